@@ -1,0 +1,292 @@
+//! Run configuration: every tunable parameter of the method, with its unit.
+//!
+//! The defaults live in code *and* in `config/default.toml`; a test keeps the
+//! two equal. A config file may set any subset of keys; an unknown key or an
+//! out-of-range value is an error before any work starts.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+use crate::error::{Error, Result};
+
+/// The whole configuration of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub input: InputConfig,
+    pub field: FieldConfig,
+    pub gvf: GvfConfig,
+    pub snake: SnakeConfig,
+    pub section: SectionConfig,
+    pub contour: ContourConfig,
+    pub ring: RingConfig,
+}
+
+/// Intake limits and interpretation of the slice values.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InputConfig {
+    /// Largest accepted slice, in pixels (width × height); larger series are
+    /// refused before anything is allocated.
+    pub max_slice_pixels: u64,
+    /// Lumen threshold for intensity series, overriding `series.toml`'s
+    /// `threshold` (lumen where value ≥ threshold). `None`: use the series'.
+    pub threshold: Option<f64>,
+    /// Smallest 3-D lumen component considered as the tube, in mm³; smaller
+    /// specks (noise) are ignored.
+    pub min_component_mm3: f64,
+}
+
+/// The smoothed lumen field from which the edge map and the contours come.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FieldConfig {
+    /// Standard deviation of the Gaussian `G_σ` applied to the lumen mask, in
+    /// mm (isotropic in physical space, so anisotropic in voxels). It makes the
+    /// edge map of the GVF and the sub-voxel wall position of the contours;
+    /// the contour corrects the inward bias (σ²κ/2) it causes.
+    pub sigma_mm: f64,
+    /// Margin around the lumen's bounding box in which the fields are
+    /// computed, in mm. Must be at least the GVF diffusion length.
+    pub margin_mm: f64,
+}
+
+/// Gradient vector flow (Xu & Prince).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GvfConfig {
+    /// Regularisation weight μ of the GVF energy, in mm² per unit time.
+    pub mu: f64,
+    /// Number of explicit iterations.
+    pub iterations: u32,
+    /// Fraction (0, 1] of the explicit stability bound used as the time step.
+    pub time_step_fraction: f64,
+}
+
+/// The GVF snake that moves to the centerline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SnakeConfig {
+    /// Desired distance between snake nodes `l_des`, in mm; also the spacing
+    /// of the rings. Neighbour distances are kept in [0.5, 1.5]·l_des.
+    pub spacing_mm: f64,
+    /// Largest number of snake iterations.
+    pub iterations: u32,
+    /// The snake has converged when no node moves more than this, in mm.
+    pub tolerance_mm: f64,
+    /// Largest move of a node in one iteration, as a fraction of the finest
+    /// voxel spacing.
+    pub step_fraction: f64,
+    /// Passes that move each node to the centroid of its cross-section
+    /// (sub-voxel centering beyond the paper; 0 disables).
+    pub refine_passes: u32,
+    /// Half-width, in nodes, of the centred difference that gives tangents.
+    pub tangent_half_width: usize,
+}
+
+/// The orthogonal cross-section planes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SectionConfig {
+    /// Pixel size of the plane grid, in mm; 0 = half the finest voxel
+    /// spacing. Never coarser than the finest voxel spacing.
+    pub pixel_mm: f64,
+    /// Half-width of the plane grid, in mm: the largest lumen radius that can
+    /// be sectioned. A section whose lumen reaches it is discarded.
+    pub half_extent_mm: f64,
+}
+
+/// Contour extraction: region growing and alpha shape.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContourConfig {
+    /// Alpha-shape radius α, in plane pixels (paper: 2.5).
+    pub alpha_px: f64,
+    /// Level of the smoothed lumen field taken as the wall (0..1).
+    pub iso_level: f64,
+    /// Correct the inward shift σ²κ/2 that the smoothing causes.
+    pub curvature_correction: bool,
+}
+
+/// Rings: resampling and alignment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RingConfig {
+    /// Nodes per ring N (paper: 100).
+    pub nodes_per_ring: usize,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            input: InputConfig::default(),
+            field: FieldConfig::default(),
+            gvf: GvfConfig::default(),
+            snake: SnakeConfig::default(),
+            section: SectionConfig::default(),
+            contour: ContourConfig::default(),
+            ring: RingConfig::default(),
+        }
+    }
+}
+
+impl Default for InputConfig {
+    fn default() -> Self {
+        InputConfig {
+            max_slice_pixels: 4096 * 4096,
+            threshold: None,
+            min_component_mm3: 5.0,
+        }
+    }
+}
+
+impl Default for FieldConfig {
+    fn default() -> Self {
+        FieldConfig {
+            sigma_mm: 0.5,
+            margin_mm: 4.0,
+        }
+    }
+}
+
+impl Default for GvfConfig {
+    fn default() -> Self {
+        GvfConfig {
+            mu: 0.2,
+            iterations: 60,
+            time_step_fraction: 0.9,
+        }
+    }
+}
+
+impl Default for SnakeConfig {
+    fn default() -> Self {
+        SnakeConfig {
+            spacing_mm: 1.0,
+            iterations: 200,
+            tolerance_mm: 0.01,
+            step_fraction: 0.5,
+            refine_passes: 3,
+            tangent_half_width: 2,
+        }
+    }
+}
+
+impl Default for SectionConfig {
+    fn default() -> Self {
+        SectionConfig {
+            pixel_mm: 0.0,
+            half_extent_mm: 20.0,
+        }
+    }
+}
+
+impl Default for ContourConfig {
+    fn default() -> Self {
+        ContourConfig {
+            alpha_px: 2.5,
+            iso_level: 0.5,
+            curvature_correction: true,
+        }
+    }
+}
+
+impl Default for RingConfig {
+    fn default() -> Self {
+        RingConfig {
+            nodes_per_ring: 100,
+        }
+    }
+}
+
+fn check(ok: bool, what: &str) -> Result<()> {
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::Config(what.to_string()))
+    }
+}
+
+fn finite_pos(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+impl Config {
+    /// Reads a TOML config file; keys it does not set keep their defaults.
+    ///
+    /// # Errors
+    /// The file cannot be read, is not UTF-8 TOML, has an unknown key, or a
+    /// value out of range (see [`Config::validate`]).
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let text = String::from_utf8(bytes)
+            .map_err(|_| Error::bad_file(path, "not UTF-8 text"))?;
+        let cfg: Config = toml::from_str(&text)
+            .map_err(|e| Error::bad_file(path, format!("invalid config: {e}")))?;
+        cfg.validate()
+            .map_err(|e| Error::bad_file(path, e.to_string()))?;
+        Ok(cfg)
+    }
+
+    /// Checks every value's range. Called before any thread starts.
+    pub fn validate(&self) -> Result<()> {
+        check(self.input.max_slice_pixels > 0, "input.max_slice_pixels must be > 0")?;
+        if let Some(t) = self.input.threshold {
+            check(t.is_finite(), "input.threshold must be finite")?;
+        }
+        check(
+            self.input.min_component_mm3.is_finite() && self.input.min_component_mm3 >= 0.0,
+            "input.min_component_mm3 must be ≥ 0",
+        )?;
+        check(
+            self.field.sigma_mm.is_finite() && self.field.sigma_mm >= 0.0 && self.field.sigma_mm <= 5.0,
+            "field.sigma_mm must be in [0, 5] mm",
+        )?;
+        check(
+            self.field.margin_mm.is_finite() && self.field.margin_mm >= 0.0,
+            "field.margin_mm must be ≥ 0",
+        )?;
+        check(finite_pos(self.gvf.mu), "gvf.mu must be > 0")?;
+        check(
+            self.gvf.time_step_fraction > 0.0 && self.gvf.time_step_fraction <= 1.0,
+            "gvf.time_step_fraction must be in (0, 1]",
+        )?;
+        check(
+            finite_pos(self.snake.spacing_mm),
+            "snake.spacing_mm must be > 0",
+        )?;
+        check(
+            finite_pos(self.snake.tolerance_mm),
+            "snake.tolerance_mm must be > 0",
+        )?;
+        check(
+            self.snake.step_fraction > 0.0 && self.snake.step_fraction <= 1.0,
+            "snake.step_fraction must be in (0, 1]",
+        )?;
+        check(
+            (1..=20).contains(&self.snake.tangent_half_width),
+            "snake.tangent_half_width must be in 1..=20",
+        )?;
+        check(
+            self.section.pixel_mm.is_finite() && self.section.pixel_mm >= 0.0,
+            "section.pixel_mm must be ≥ 0 (0 = automatic)",
+        )?;
+        check(
+            finite_pos(self.section.half_extent_mm) && self.section.half_extent_mm <= 200.0,
+            "section.half_extent_mm must be in (0, 200] mm",
+        )?;
+        check(
+            self.contour.alpha_px.is_finite() && self.contour.alpha_px >= 1.0,
+            "contour.alpha_px must be ≥ 1 pixel",
+        )?;
+        check(
+            self.contour.iso_level > 0.0 && self.contour.iso_level < 1.0,
+            "contour.iso_level must be in (0, 1)",
+        )?;
+        check(
+            (8..=10_000).contains(&self.ring.nodes_per_ring),
+            "ring.nodes_per_ring must be in 8..=10000",
+        )?;
+        Ok(())
+    }
+}

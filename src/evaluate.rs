@@ -1,0 +1,127 @@
+//! Checks a mesh against a phantom's analytic truth: the figures that the
+//! accuracy targets are stated in. Used by the tests, `lumenmesh demo` and
+//! the benches; it only reads the truth the phantom itself defines.
+
+use glam::DVec3;
+use serde::Serialize;
+
+use crate::mesher::MeshResult;
+use crate::phantom::{TubeTruth, ellipse_signed_distance};
+
+/// Accuracy of one mesh against its phantom.
+#[derive(Debug, Clone, Serialize)]
+pub struct Accuracy {
+    pub rings: usize,
+    pub discarded: usize,
+    /// Ring centres vs the true centerline (2 mm at each end ignored), mm.
+    pub center_mean_mm: f64,
+    pub center_max_mm: f64,
+    /// Mesh vertices vs the true wall, mm.
+    pub wall_mean_mm: f64,
+    pub wall_p99_mm: f64,
+    /// Ring area vs the true section, relative.
+    pub area_median_rel: f64,
+    pub area_max_rel: f64,
+    /// Ring plane vs the true cross-section plane, degrees.
+    pub angle_median_deg: f64,
+    pub angle_max_deg: f64,
+    /// Fraction of the true in-volume centerline covered by rings.
+    pub coverage: f64,
+    /// Distance from the minimum-area ring to the true narrowest point, mm.
+    pub narrowest_offset_mm: f64,
+    /// Consecutive ring pairs whose planes cross the other ring.
+    pub crossings: usize,
+    /// Quads whose normal points into the lumen.
+    pub inward_quads: usize,
+    /// Mean connecting-edge length over mean ring spacing.
+    pub twist_ratio: f64,
+}
+
+fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let idx = ((v.len() - 1) as f64 * q).round() as usize;
+    v[idx]
+}
+
+/// Compares a mesh with the phantom it was made from.
+pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
+    let (s0, s1) = truth.inside_s_mm;
+    let rings = &result.rings;
+    let mut center_err = Vec::new();
+    let mut area_err = Vec::new();
+    let mut angle = Vec::new();
+    let mut s_of_ring = Vec::new();
+    for r in rings {
+        let i = truth.nearest_index(r.center);
+        let t = truth.samples[i];
+        s_of_ring.push(t.s_mm);
+        if t.s_mm < s0 + 2.0 || t.s_mm > s1 - 2.0 {
+            continue;
+        }
+        let l = truth.local_at(r.center, i);
+        center_err.push((l.u * l.u + l.v * l.v).sqrt());
+        let true_area = truth.area_at(i);
+        area_err.push((r.area_mm2 - true_area).abs() / true_area);
+        let c = r.plane.normal.dot(t.tangent).abs().min(1.0);
+        angle.push(c.acos().to_degrees());
+    }
+    let mut wall = Vec::new();
+    for v in &result.mesh.vertices {
+        let l = truth.local(*v);
+        wall.push(ellipse_signed_distance(l.u, l.v, l.sample.a_mm, l.sample.b_mm).abs());
+    }
+    let covered = match (s_of_ring.iter().cloned().reduce(f64::min), s_of_ring.iter().cloned().reduce(f64::max)) {
+        (Some(a), Some(b)) => ((b.min(s1) - a.max(s0)) / (s1 - s0)).max(0.0),
+        _ => 0.0,
+    };
+    let narrowest = truth.samples[truth.narrowest()].pos;
+    let min_ring = rings.iter().min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2));
+    let narrowest_offset_mm = min_ring.map_or(f64::NAN, |r| (r.center - narrowest).length());
+    let mut crossings = 0;
+    let mut edge_sum = 0.0;
+    let mut edge_n = 0usize;
+    let mut spacing_sum = 0.0;
+    for w in rings.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        if crate::ring::check_crossing(&a.plane, &a.nodes, &b.plane, &b.nodes).is_some() {
+            crossings += 1;
+        }
+        for (p, q) in a.nodes.iter().zip(&b.nodes) {
+            edge_sum += (*p - *q).length();
+            edge_n += 1;
+        }
+        spacing_sum += (b.center - a.center).length();
+    }
+    let mesh = &result.mesh;
+    let mut inward = 0;
+    for q in &mesh.quads {
+        let c: DVec3 = q.iter().map(|&k| mesh.vertices[k as usize]).sum::<DVec3>() / 4.0;
+        let i = truth.nearest_index(c);
+        let t = truth.samples[i];
+        let radial = (c - t.pos) - t.tangent * (c - t.pos).dot(t.tangent);
+        if mesh.quad_normal(q).dot(radial) <= 0.0 {
+            inward += 1;
+        }
+    }
+    let pairs = rings.len().saturating_sub(1).max(1) as f64;
+    Accuracy {
+        rings: rings.len(),
+        discarded: result.discarded.len(),
+        center_mean_mm: center_err.iter().sum::<f64>() / center_err.len().max(1) as f64,
+        center_max_mm: center_err.iter().cloned().fold(0.0, f64::max),
+        wall_mean_mm: wall.iter().sum::<f64>() / wall.len().max(1) as f64,
+        wall_p99_mm: percentile(wall, 0.99),
+        area_median_rel: percentile(area_err.clone(), 0.5),
+        area_max_rel: area_err.iter().cloned().fold(0.0, f64::max),
+        angle_median_deg: percentile(angle.clone(), 0.5),
+        angle_max_deg: angle.iter().cloned().fold(0.0, f64::max),
+        coverage: covered,
+        narrowest_offset_mm,
+        crossings,
+        inward_quads: inward,
+        twist_ratio: if edge_n > 0 { (edge_sum / edge_n as f64) / (spacing_sum / pairs) } else { f64::NAN },
+    }
+}

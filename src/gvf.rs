@@ -1,0 +1,187 @@
+//! Step 2: the gradient vector flow field (Xu & Prince) of the lumen's edge
+//! map, over the region of interest only, spacing-aware.
+//!
+//! `f = |∇(G_σ * B)|²`, normalised to [0, 1]; `V = (u, v, w)` minimises
+//! `∫ μ|∇V|² + |∇f|² |V − ∇f|²`, solved by the explicit iteration
+//! `V ← V + Δt (μ ∇²V − (V − ∇f) |∇f|²)` with Δt inside the stability bound.
+//! Inside a tube `V` points from the axis to the nearest wall.
+
+use glam::DVec3;
+use ndarray::Array3;
+
+use crate::config::GvfConfig;
+use crate::volume::Field3;
+
+/// The GVF field, one [`Field3`] per component (same box as the input).
+#[derive(Debug, Clone)]
+pub struct GvfField {
+    pub u: Field3,
+    pub v: Field3,
+    pub w: Field3,
+    /// Time step used, in the units of μ (mm² per unit time → time).
+    pub time_step: f64,
+    /// Largest |V| over the box, in 1/mm.
+    pub max_magnitude: f64,
+}
+
+impl GvfField {
+    /// `V` at a point (trilinear), zero outside the box or the study.
+    pub fn at(&self, p_mm: DVec3) -> DVec3 {
+        let v = DVec3::new(self.u.sample(p_mm), self.v.sample(p_mm), self.w.sample(p_mm));
+        if v.is_finite() { v } else { DVec3::ZERO }
+    }
+
+    /// The external force of eq. (4): the mean of `V` at the six axis
+    /// neighbours one voxel away.
+    pub fn external_force(&self, p_mm: DVec3) -> DVec3 {
+        let s = self.u.spacing_mm;
+        let mut acc = DVec3::ZERO;
+        for a in 0..3 {
+            let mut d = DVec3::ZERO;
+            d[a] = s[a];
+            acc += self.at(p_mm + d) + self.at(p_mm - d);
+        }
+        acc / 6.0
+    }
+}
+
+#[inline]
+fn idx(d: [usize; 3], i: usize, j: usize, k: usize) -> usize {
+    (k * d[1] + j) * d[0] + i
+}
+
+/// Central-difference gradient (per mm) of a flat field with clamped borders.
+fn gradient(f: &[f32], d: [usize; 3], h: DVec3) -> [Vec<f32>; 3] {
+    let n = f.len();
+    let mut g = [vec![0f32; n], vec![0f32; n], vec![0f32; n]];
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let c = idx(d, i, j, k);
+                let (im, ip) = (i.saturating_sub(1), (i + 1).min(d[0] - 1));
+                let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
+                let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
+                let dx = ((ip - im).max(1) as f64) * h.x;
+                let dy = ((jp - jm).max(1) as f64) * h.y;
+                let dz = ((kp - km).max(1) as f64) * h.z;
+                g[0][c] = ((f[idx(d, ip, j, k)] - f[idx(d, im, j, k)]) as f64 / dx) as f32;
+                g[1][c] = ((f[idx(d, i, jp, k)] - f[idx(d, i, jm, k)]) as f64 / dy) as f32;
+                g[2][c] = ((f[idx(d, i, j, kp)] - f[idx(d, i, j, km)]) as f64 / dz) as f32;
+            }
+        }
+    }
+    g
+}
+
+/// Computes the GVF of the smoothed lumen field `lumen` (values in [0, 1]).
+pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
+    let d = lumen.dims();
+    let h = lumen.spacing_mm;
+    let s: Vec<f32> = lumen.data.iter().copied().collect();
+    // Edge map f = |∇S|², normalised.
+    let gs = gradient(&s, d, h);
+    let mut f: Vec<f32> = (0..s.len())
+        .map(|c| gs[0][c] * gs[0][c] + gs[1][c] * gs[1][c] + gs[2][c] * gs[2][c])
+        .collect();
+    let fmax = f.iter().cloned().fold(0f32, f32::max);
+    if fmax > 0.0 {
+        f.iter_mut().for_each(|x| *x /= fmax);
+    }
+    let gf = gradient(&f, d, h);
+    let b: Vec<f32> = (0..f.len())
+        .map(|c| gf[0][c] * gf[0][c] + gf[1][c] * gf[1][c] + gf[2][c] * gf[2][c])
+        .collect();
+    let bmax = b.iter().cloned().fold(0f32, f32::max) as f64;
+    let inv_h2 = [1.0 / (h.x * h.x), 1.0 / (h.y * h.y), 1.0 / (h.z * h.z)];
+    let diffusion_bound = 1.0 / (2.0 * cfg.mu * (inv_h2[0] + inv_h2[1] + inv_h2[2]));
+    let reaction_bound = if bmax > 0.0 { 1.0 / bmax } else { f64::INFINITY };
+    let dt = cfg.time_step_fraction * diffusion_bound.min(reaction_bound);
+    let mut cur = gf.clone();
+    let mut next = gf.clone();
+    let (mu_dt, cx, cy, cz) = (
+        (cfg.mu * dt) as f32,
+        inv_h2[0] as f32,
+        inv_h2[1] as f32,
+        inv_h2[2] as f32,
+    );
+    let dtf = dt as f32;
+    for _ in 0..cfg.iterations {
+        for comp in 0..3 {
+            let u = &cur[comp];
+            let out = &mut next[comp];
+            let g = &gf[comp];
+            for k in 0..d[2] {
+                let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
+                for j in 0..d[1] {
+                    let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
+                    let row = idx(d, 0, j, k);
+                    let row_ym = idx(d, 0, jm, k);
+                    let row_yp = idx(d, 0, jp, k);
+                    let row_zm = idx(d, 0, j, km);
+                    let row_zp = idx(d, 0, j, kp);
+                    for i in 0..d[0] {
+                        let (im, ip) = (i.saturating_sub(1), (i + 1).min(d[0] - 1));
+                        let c = row + i;
+                        let uc = u[c];
+                        let lap = cx * (u[row + im] + u[row + ip] - 2.0 * uc)
+                            + cy * (u[row_ym + i] + u[row_yp + i] - 2.0 * uc)
+                            + cz * (u[row_zm + i] + u[row_zp + i] - 2.0 * uc);
+                        out[c] = uc + mu_dt * lap - dtf * b[c] * (uc - g[c]);
+                    }
+                }
+            }
+        }
+        std::mem::swap(&mut cur, &mut next);
+    }
+    let mut max_mag = 0f64;
+    for c in 0..s.len() {
+        let m = ((cur[0][c] as f64).powi(2) + (cur[1][c] as f64).powi(2) + (cur[2][c] as f64).powi(2)).sqrt();
+        max_mag = max_mag.max(m);
+    }
+    let shape = (d[2], d[1], d[0]);
+    let [cu, cv, cw] = cur;
+    let wrap = |data: Vec<f32>| Field3 {
+        data: Array3::from_shape_vec(shape, data).expect("shape matches the box"),
+        spacing_mm: lumen.spacing_mm,
+        origin: lumen.origin,
+        study_dims: lumen.study_dims,
+    };
+    GvfField { u: wrap(cu), v: wrap(cv), w: wrap(cw), time_step: dt, max_magnitude: max_mag }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::volume::gaussian_blur;
+
+    /// A cylinder along z: V must point away from the axis (radially out)
+    /// inside the lumen, and vanish on the axis.
+    #[test]
+    fn gvf_of_a_cylinder_points_from_axis_to_wall() {
+        let sp = DVec3::new(0.5, 0.5, 1.0);
+        let (nx, ny, nz) = (32, 32, 8);
+        let c = DVec3::new(7.75, 7.75, 0.0);
+        let r = 4.0;
+        let mut data = Array3::<f32>::zeros((nz, ny, nx));
+        for ((k, j, i), v) in data.indexed_iter_mut() {
+            let p = DVec3::new(i as f64, j as f64, k as f64) * sp;
+            if ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt() <= r {
+                *v = 1.0;
+            }
+        }
+        gaussian_blur(&mut data, sp, 0.5);
+        let f = Field3 { data, spacing_mm: sp, origin: [0, 0, 0], study_dims: [nx, ny, nz] };
+        let g = compute(&f, &GvfConfig { mu: 0.2, iterations: 80, time_step_fraction: 0.9 });
+        for ang in 0..8 {
+            let a = ang as f64 * std::f64::consts::FRAC_PI_4;
+            let dir = DVec3::new(a.cos(), a.sin(), 0.0);
+            let p = c + dir * 2.0 + DVec3::Z * 3.0;
+            let v = g.external_force(p);
+            assert!(v.dot(dir) > 0.0, "V at {p} = {v} not outward");
+            assert!(v.z.abs() < 0.2 * v.length());
+        }
+        let on_axis = g.external_force(c + DVec3::Z * 3.0).length();
+        let off_axis = g.external_force(c + DVec3::new(2.0, 0.0, 3.0)).length();
+        assert!(on_axis < 0.1 * off_axis, "{on_axis} vs {off_axis}");
+    }
+}

@@ -1,0 +1,23 @@
+//! lumenmesh: structured quad meshes of tubular lumens (the urethra first)
+//! from CT slices, by the GVF-snake method. See `ARCHITECTURE.md`.
+
+pub mod config;
+pub mod contour;
+pub mod error;
+pub mod evaluate;
+pub mod gvf;
+pub mod lumen;
+pub mod mesh;
+pub mod mesher;
+pub mod phantom;
+pub mod pipeline;
+pub mod report;
+pub mod ring;
+pub mod section;
+pub mod series;
+pub mod sink;
+pub mod snake;
+pub mod volume;
+
+pub use config::Config;
+pub use error::{Error, Result};

@@ -1,0 +1,197 @@
+//! The `lumenmesh` command line.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use lumenmesh::config::Config;
+use lumenmesh::phantom::{self, PhantomSpec, Preset};
+use lumenmesh::pipeline;
+use lumenmesh::series::Dtype;
+
+#[derive(Parser)]
+#[command(name = "lumenmesh", version, about = "Structured quad meshes of tubular lumens (urethra) from CT slices")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum DtypeArg {
+    U8,
+    U16,
+    I16,
+}
+
+#[derive(clap::Args)]
+struct PhantomArgs {
+    /// Slice width and height, pixels.
+    #[arg(long, default_value_t = 96)]
+    width: usize,
+    #[arg(long, default_value_t = 96)]
+    height: usize,
+    /// Number of slices.
+    #[arg(long, default_value_t = 90)]
+    slices: usize,
+    /// Voxel spacing sx,sy,sz in mm.
+    #[arg(long, default_value = "0.6,0.6,1.0", value_parser = parse_spacing)]
+    spacing: [f64; 3],
+    /// u8: binary mask; i16: CT in HU with contrast, noise and a bright
+    /// structure; u16: the same CT values + 1024.
+    #[arg(long, value_enum, default_value = "u8")]
+    dtype: DtypeArg,
+    /// Lumen radius, mm.
+    #[arg(long, default_value_t = 3.0)]
+    radius_mm: f64,
+    /// Minor/major axis ratio of the elliptic preset.
+    #[arg(long, default_value_t = 0.45)]
+    ellipse_ratio: f64,
+    /// Random wall-position noise of the mask, mm (uniform ±).
+    #[arg(long, default_value_t = 0.0)]
+    boundary_noise_mm: f64,
+    /// CT noise standard deviation, HU.
+    #[arg(long, default_value_t = 20.0)]
+    noise_hu: f64,
+    /// Add a disconnected bright structure to a mask phantom.
+    #[arg(long)]
+    bright: bool,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Mesh a complete series folder (series.toml + slice_NNNNN.raw).
+    Mesh {
+        series: PathBuf,
+        /// Output folder (created if needed).
+        #[arg(long)]
+        out: PathBuf,
+        /// TOML config overriding config/default.toml's values.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Write an analytic phantom series folder plus truth.json.
+    Phantom {
+        #[arg(value_enum)]
+        preset: Preset,
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        args: PhantomArgs,
+    },
+    /// The built-in example: a urethra-like phantom of the paper's size
+    /// (286 × 286 × 151), meshed and checked against its truth.
+    Demo {
+        #[arg(long, default_value = "demo-out")]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value = "urethra")]
+        preset: Preset,
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+}
+
+fn parse_spacing(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [a, b, c] if [a, b, c].iter().all(|x| x.is_finite() && **x > 0.0) => Ok([*a, *b, *c]),
+        _ => Err("spacing must be three positive numbers sx,sy,sz (mm)".into()),
+    }
+}
+
+fn load_config(path: Option<&Path>) -> lumenmesh::Result<Config> {
+    match path {
+        Some(p) => Config::from_file(p),
+        None => Ok(Config::default()),
+    }
+}
+
+fn spec_from(preset: Preset, a: &PhantomArgs) -> PhantomSpec {
+    let mut s = PhantomSpec::new(preset);
+    s.width = a.width;
+    s.height = a.height;
+    s.slices = a.slices;
+    s.spacing_mm = a.spacing;
+    s.dtype = match a.dtype {
+        DtypeArg::U8 => Dtype::U8,
+        DtypeArg::U16 => Dtype::U16,
+        DtypeArg::I16 => Dtype::I16,
+    };
+    s.radius_mm = a.radius_mm;
+    s.ellipse_ratio = a.ellipse_ratio;
+    s.boundary_noise_mm = a.boundary_noise_mm;
+    s.noise_hu = a.noise_hu;
+    s.bright_structure = a.bright;
+    s.seed = a.seed;
+    s
+}
+
+fn write_phantom(spec: &PhantomSpec, dir: &Path) -> lumenmesh::Result<phantom::TubeTruth> {
+    let n = spec.slices;
+    phantom::write_series(spec, dir, &mut |k| {
+        if (k + 1) % 25 == 0 || k + 1 == n {
+            eprintln!("phantom: {}/{} slices", k + 1, n);
+        }
+    })
+}
+
+fn mesh(series: &Path, out: &Path, config: Option<&Path>) -> lumenmesh::Result<pipeline::RunOutcome> {
+    let cfg = load_config(config)?;
+    let o = pipeline::run_batch(series, out, &cfg, &mut |m| eprintln!("lumenmesh: {m}"))?;
+    let r = &o.report;
+    eprintln!(
+        "lumenmesh: {} rings ({} discarded), {} vertices, {:.0} ms → {}",
+        r.rings.len(),
+        r.discarded.len(),
+        o.result.mesh.vertices.len(),
+        r.total_ms,
+        out.display()
+    );
+    if let Some(m) = &r.minimum_area {
+        eprintln!(
+            "lumenmesh: minimum area {:.2} mm² (equivalent diameter {:.2} mm) at ring {}, {:.1} mm along the centerline",
+            m.area_mm2, m.equivalent_diameter_mm, m.ring, m.arc_length_mm
+        );
+    }
+    Ok(o)
+}
+
+fn run(cli: Cli) -> lumenmesh::Result<()> {
+    match cli.cmd {
+        Cmd::Mesh { series, out, config } => mesh(&series, &out, config.as_deref()).map(|_| ()),
+        Cmd::Phantom { preset, out, args } => {
+            let spec = spec_from(preset, &args);
+            write_phantom(&spec, &out)?;
+            eprintln!("phantom: wrote {} (series.toml, slices, truth.json)", out.display());
+            Ok(())
+        }
+        Cmd::Demo { out, preset, config } => {
+            let mut spec = PhantomSpec::new(preset);
+            spec.width = 286;
+            spec.height = 286;
+            spec.slices = 151;
+            let series = out.join("series");
+            let truth = write_phantom(&spec, &series)?;
+            let o = mesh(&series, &out.join("mesh"), config.as_deref())?;
+            let acc = lumenmesh::evaluate::evaluate(&o.result, &truth);
+            let text = serde_json::to_string_pretty(&acc).unwrap_or_default();
+            println!("accuracy against the phantom's analytic truth:\n{text}");
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("lumenmesh: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,574 @@
+//! Analytic tube phantoms: the project's own test data and the README's
+//! built-in example. A phantom is a centerline curve with a rotation-
+//! minimising frame and an elliptical section (semi-axes along the frame)
+//! that may vary along it; it is voxelised into a series folder (DESIGN §3)
+//! and knows its own truth (centerline, wall, areas) to check meshes against.
+
+use std::io::Write;
+use std::path::Path;
+
+use glam::DVec3;
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::series::{Dtype, slice_name};
+use crate::snake;
+
+/// The shapes of phantom.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// Straight along z.
+    Straight,
+    /// Straight, 35° oblique to the slice normal.
+    Oblique,
+    /// Along z, then an arc that turns to nearly parallel to the slices.
+    Curved,
+    /// Along z, the radius narrowing smoothly to 40 %.
+    Stenosis,
+    /// Down z, a prostatic narrowing, then a bend towards the bulbar part.
+    Urethra,
+    /// Oblique, elliptical (slit-like) section, axes ratio `ellipse_ratio`.
+    Elliptic,
+}
+
+/// Everything that defines a phantom study.
+#[derive(Debug, Clone, Serialize)]
+pub struct PhantomSpec {
+    pub preset: Preset,
+    pub width: usize,
+    pub height: usize,
+    pub slices: usize,
+    /// `[sx, sy, sz]` mm.
+    pub spacing_mm: [f64; 3],
+    /// `u8`: binary mask (255 = lumen); `i16`: CT in HU (lumen with
+    /// contrast, tissue, noise, a disconnected bright structure); `u16`: the
+    /// same CT values + 1024.
+    pub dtype: Dtype,
+    /// Lumen radius (mm); the minor semi-axis of elliptic phantoms is
+    /// `radius_mm × ellipse_ratio`... see [`Preset::Elliptic`].
+    pub radius_mm: f64,
+    /// Minor/major axis ratio of the elliptic preset.
+    pub ellipse_ratio: f64,
+    /// Random wall position noise of the mask (mm, uniform ±).
+    pub boundary_noise_mm: f64,
+    /// CT noise standard deviation (HU).
+    pub noise_hu: f64,
+    /// Add a disconnected bright structure (CT dtypes always have one).
+    pub bright_structure: bool,
+    pub seed: u64,
+}
+
+impl PhantomSpec {
+    /// Defaults: 96 × 96 pixels of 0.6 mm, 90 slices of 1.0 mm, u8 mask, r = 3 mm.
+    pub fn new(preset: Preset) -> Self {
+        PhantomSpec {
+            preset,
+            width: 96,
+            height: 96,
+            slices: 90,
+            spacing_mm: [0.6, 0.6, 1.0],
+            dtype: Dtype::U8,
+            radius_mm: 3.0,
+            ellipse_ratio: 0.45,
+            boundary_noise_mm: 0.0,
+            noise_hu: 20.0,
+            bright_structure: false,
+            seed: 1,
+        }
+    }
+
+    pub fn spacing(&self) -> DVec3 {
+        DVec3::from_array(self.spacing_mm)
+    }
+
+    /// Physical extent of the volume (last voxel centre), mm.
+    pub fn extent_mm(&self) -> DVec3 {
+        DVec3::new(
+            (self.width - 1) as f64,
+            (self.height - 1) as f64,
+            (self.slices - 1) as f64,
+        ) * self.spacing()
+    }
+}
+
+/// HU of the contrast-filled lumen, the surrounding tissue and the bright
+/// structure of CT phantoms.
+pub const LUMEN_HU: f64 = 300.0;
+pub const TISSUE_HU: f64 = 30.0;
+pub const BRIGHT_HU: f64 = 900.0;
+/// The threshold written into CT phantoms' `series.toml`.
+pub const CT_THRESHOLD_HU: f64 = 0.5 * (LUMEN_HU + TISSUE_HU);
+
+/// One sample of the analytic tube.
+#[derive(Debug, Clone, Copy)]
+pub struct TubeSample {
+    pub s_mm: f64,
+    pub pos: DVec3,
+    pub tangent: DVec3,
+    pub n1: DVec3,
+    pub n2: DVec3,
+    /// Semi-axes along `n1` and `n2`, mm.
+    pub a_mm: f64,
+    pub b_mm: f64,
+}
+
+/// The analytic tube of a phantom: dense samples (0.05 mm apart).
+#[derive(Debug, Clone)]
+pub struct TubeTruth {
+    pub samples: Vec<TubeSample>,
+    pub bright: Option<(DVec3, f64)>,
+    /// Arc-length range of the centerline inside the volume, mm.
+    pub inside_s_mm: (f64, f64),
+}
+
+/// Where a point sits relative to the tube.
+#[derive(Debug, Clone, Copy)]
+pub struct Local {
+    pub s_mm: f64,
+    /// Coordinates in the normal plane (along n1, n2), mm.
+    pub u: f64,
+    pub v: f64,
+    /// Offset along the tangent (≈ 0 for points in the tube), mm.
+    pub w: f64,
+    pub sample: TubeSample,
+}
+
+fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+impl TubeTruth {
+    /// Builds the analytic tube of a spec.
+    pub fn new(spec: &PhantomSpec) -> Self {
+        let e = spec.extent_mm();
+        let r = spec.radius_mm;
+        // Centre of the slice plane, off the voxel grid on purpose.
+        let cx = 0.5 * e.x + 0.37 * spec.spacing_mm[0];
+        let cy = 0.5 * e.y - 0.21 * spec.spacing_mm[1];
+        let ds = 0.05;
+        let margin = 4.0 * r + 5.0;
+        let mut pts: Vec<DVec3> = Vec::new();
+        let mut radii: Vec<(f64, f64)> = Vec::new();
+        // Each preset is a path: a start point, a start direction, and a
+        // curvature profile (turn rate per mm about a fixed axis).
+        let (start, dir, turn_axis, turn): (DVec3, DVec3, DVec3, Box<dyn Fn(f64) -> f64>) = match spec.preset {
+            Preset::Straight | Preset::Stenosis => (
+                DVec3::new(cx, cy, -margin),
+                DVec3::Z,
+                DVec3::Y,
+                Box::new(|_| 0.0),
+            ),
+            Preset::Oblique | Preset::Elliptic => {
+                let a = 35f64.to_radians();
+                let d = DVec3::new(a.sin() * 0.8, a.sin() * 0.6, a.cos());
+                let mid = DVec3::new(cx, cy, 0.5 * e.z);
+                (mid - d * (0.5 * e.z / d.z + margin), d, DVec3::Y, Box::new(|_| 0.0))
+            }
+            Preset::Curved => {
+                // lead-in along z for 25 % of the depth, then a 75° arc.
+                let lead = 0.25 * e.z;
+                let bend_r = (0.55 * e.z).min(0.6 * e.x).max(4.0 * r);
+                let arc = 75f64.to_radians() * bend_r;
+                let x0 = cx - 0.35 * e.x;
+                (
+                    DVec3::new(x0, cy, -margin),
+                    DVec3::Z,
+                    DVec3::Y,
+                    Box::new(move |s: f64| {
+                        let s = s - margin - lead;
+                        if (0.0..arc).contains(&s) { 1.0 / bend_r } else { 0.0 }
+                    }),
+                )
+            }
+            Preset::Urethra => {
+                let lead = 0.55 * e.z;
+                let bend_r = (0.35 * e.z).max(4.0 * r);
+                let arc = 70f64.to_radians() * bend_r;
+                (
+                    DVec3::new(cx - 0.25 * e.x, cy, -margin),
+                    DVec3::Z,
+                    DVec3::NEG_Y,
+                    Box::new(move |s: f64| {
+                        let s = s - margin - lead;
+                        if (0.0..arc).contains(&s) { 1.0 / bend_r } else { 0.0 }
+                    }),
+                )
+            }
+        };
+        let mut p = start;
+        let mut d = dir;
+        let mut s = 0.0;
+        let limit = 4.0 * (e.x + e.y + e.z) + 2.0 * margin;
+        let inside = |q: DVec3| q.x >= -margin && q.y >= -margin && q.z >= -margin && q.x <= e.x + margin && q.y <= e.y + margin && q.z <= e.z + margin;
+        while s < limit && inside(p) {
+            pts.push(p);
+            let k = turn(s);
+            // rotate d about turn_axis by k*ds (the axis is ⟂ to the path plane)
+            let ax = turn_axis.cross(d).normalize_or_zero();
+            let _ = ax;
+            let rot = glam::DQuat::from_axis_angle(turn_axis, k * ds);
+            d = (rot * d).normalize();
+            p += d * ds;
+            s += ds;
+        }
+        // Section semi-axes along the path.
+        let total = (pts.len().max(1) - 1) as f64 * ds;
+        for (i, _) in pts.iter().enumerate() {
+            let s = i as f64 * ds;
+            let (a, b) = match spec.preset {
+                Preset::Stenosis => {
+                    // narrowing to 40 % over 16 mm around the middle of the volume part
+                    let mid = margin + 0.5 * e.z + 3.0;
+                    let x = ((s - mid) / 8.0).abs();
+                    let f = 1.0 - 0.6 * (1.0 - smoothstep(x));
+                    (r * f, r * f)
+                }
+                Preset::Urethra => {
+                    // prostatic narrowing to 55 % at 35 % of the depth
+                    let mid = margin + 0.35 * e.z;
+                    let x = ((s - mid) / 9.0).abs();
+                    let f = 1.0 - 0.45 * (1.0 - smoothstep(x));
+                    (r * f, r * f)
+                }
+                Preset::Elliptic => (r, r * spec.ellipse_ratio),
+                _ => (r, r),
+            };
+            radii.push((a, b));
+        }
+        let _ = total;
+        let tangents = snake::tangents(&pts, 1);
+        let frames = snake::rotation_minimising_frame(&pts, &tangents);
+        let samples: Vec<TubeSample> = (0..pts.len())
+            .map(|i| TubeSample {
+                s_mm: i as f64 * ds,
+                pos: pts[i],
+                tangent: tangents[i],
+                n1: frames[i].0,
+                n2: frames[i].1,
+                a_mm: radii[i].0,
+                b_mm: radii[i].1,
+            })
+            .collect();
+        let in_vol = |q: DVec3| {
+            let v = q / spec.spacing();
+            v.x >= -0.5 && v.y >= -0.5 && v.z >= -0.5 && v.x <= spec.width as f64 - 0.5 && v.y <= spec.height as f64 - 0.5 && v.z <= spec.slices as f64 - 0.5
+        };
+        let first = samples.iter().position(|t| in_vol(t.pos)).unwrap_or(0);
+        let last = samples.iter().rposition(|t| in_vol(t.pos)).unwrap_or(0);
+        let bright = (spec.bright_structure || spec.dtype != Dtype::U8).then(|| {
+            // A sphere away from the tube: in the corner farthest from it.
+            let rad = (0.12 * e.x.min(e.y)).max(2.0 * r);
+            let corners = [
+                DVec3::new(rad + 2.0, rad + 2.0, 0.5 * e.z),
+                DVec3::new(e.x - rad - 2.0, rad + 2.0, 0.5 * e.z),
+                DVec3::new(rad + 2.0, e.y - rad - 2.0, 0.5 * e.z),
+                DVec3::new(e.x - rad - 2.0, e.y - rad - 2.0, 0.5 * e.z),
+            ];
+            let far = corners
+                .iter()
+                .copied()
+                .max_by(|a, b| {
+                    let da = samples.iter().map(|t| (t.pos - *a).length()).fold(f64::INFINITY, f64::min);
+                    let db = samples.iter().map(|t| (t.pos - *b).length()).fold(f64::INFINITY, f64::min);
+                    da.total_cmp(&db)
+                })
+                .unwrap_or(corners[0]);
+            (far, rad)
+        });
+        TubeTruth {
+            inside_s_mm: (samples[first].s_mm, samples[last].s_mm),
+            samples,
+            bright,
+        }
+    }
+
+    /// Index of the sample nearest to `p`, searching all samples.
+    pub fn nearest_index(&self, p: DVec3) -> usize {
+        let mut best = (f64::INFINITY, 0);
+        for (i, t) in self.samples.iter().enumerate() {
+            let d = (t.pos - p).length_squared();
+            if d < best.0 {
+                best = (d, i);
+            }
+        }
+        best.1
+    }
+
+    /// Local coordinates of `p` relative to the sample `i` (nearest).
+    pub fn local_at(&self, p: DVec3, i: usize) -> Local {
+        let t = self.samples[i];
+        let d = p - t.pos;
+        Local { s_mm: t.s_mm, u: d.dot(t.n1), v: d.dot(t.n2), w: d.dot(t.tangent), sample: t }
+    }
+
+    pub fn local(&self, p: DVec3) -> Local {
+        self.local_at(p, self.nearest_index(p))
+    }
+
+    /// Signed distance (mm) from `p` to the wall within its normal plane:
+    /// negative inside the lumen.
+    pub fn wall_distance(&self, p: DVec3) -> f64 {
+        let l = self.local(p);
+        ellipse_signed_distance(l.u, l.v, l.sample.a_mm, l.sample.b_mm)
+    }
+
+    /// True cross-section area at arc length `s`, mm².
+    pub fn area_at(&self, i: usize) -> f64 {
+        let t = self.samples[i];
+        std::f64::consts::PI * t.a_mm * t.b_mm
+    }
+
+    /// Membership of a point (1 inside the lumen).
+    pub fn inside(&self, p: DVec3, i: usize) -> bool {
+        let l = self.local_at(p, i);
+        let (a, b) = (l.sample.a_mm, l.sample.b_mm);
+        (l.u / a).powi(2) + (l.v / b).powi(2) <= 1.0
+    }
+
+    /// The narrowest sample inside the volume.
+    pub fn narrowest(&self) -> usize {
+        let (s0, s1) = self.inside_s_mm;
+        (0..self.samples.len())
+            .filter(|&i| self.samples[i].s_mm >= s0 && self.samples[i].s_mm <= s1)
+            .min_by(|&a, &b| self.area_at(a).total_cmp(&self.area_at(b)))
+            .unwrap_or(0)
+    }
+}
+
+/// Signed distance from `(u, v)` to the ellipse with semi-axes `a` (u) and
+/// `b` (v): negative inside.
+pub fn ellipse_signed_distance(u: f64, v: f64, a: f64, b: f64) -> f64 {
+    if (a - b).abs() < 1e-12 {
+        return (u * u + v * v).sqrt() - a;
+    }
+    // Closest point by Newton on the angle parameter, from a good start.
+    let (pu, pv) = (u.abs(), v.abs());
+    let mut t = pv.atan2(pu * b / a);
+    for _ in 0..30 {
+        let (s, c) = t.sin_cos();
+        let (x, y) = (a * c, b * s);
+        let (dx, dy) = (-a * s, b * c);
+        let f = (x - pu) * dx + (y - pv) * dy;
+        let df = dx * dx + dy * dy + (x - pu) * (-a * c) + (y - pv) * (-b * s);
+        if df.abs() < 1e-15 {
+            break;
+        }
+        let step = f / df;
+        t = (t - step).clamp(0.0, std::f64::consts::FRAC_PI_2);
+        if step.abs() < 1e-12 {
+            break;
+        }
+    }
+    let d = ((a * t.cos() - pu).powi(2) + (b * t.sin() - pv).powi(2)).sqrt();
+    if (pu / a).powi(2) + (pv / b).powi(2) <= 1.0 { -d } else { d }
+}
+
+/// SplitMix64: a tiny seeded generator for the phantom's noise.
+struct Rng(u64);
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn gauss(&mut self) -> f64 {
+        let u1 = self.uniform().max(1e-300);
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}
+
+/// Voxelises one slice `k` of a phantom into `out` (row-major raw values,
+/// `width × height`, as f64 before the dtype's conversion).
+pub fn render_slice(spec: &PhantomSpec, truth: &TubeTruth, k: usize, out: &mut Vec<f64>) {
+    let sp = spec.spacing();
+    let (w, h) = (spec.width, spec.height);
+    out.clear();
+    out.resize(w * h, 0.0);
+    let z = k as f64 * sp.z;
+    let rmax = truth.samples.iter().map(|t| t.a_mm.max(t.b_mm)).fold(0.0, f64::max) + spec.boundary_noise_mm;
+    let reach = rmax + sp.max_element();
+    // nearest sample per pixel among the samples that reach this slice
+    let mut best = vec![(f64::INFINITY, usize::MAX); w * h];
+    for (i, t) in truth.samples.iter().enumerate() {
+        if (t.pos.z - z).abs() > reach {
+            continue;
+        }
+        let i0 = ((t.pos.x - reach) / sp.x).floor().max(0.0) as usize;
+        let i1 = (((t.pos.x + reach) / sp.x).ceil().max(0.0) as usize).min(w - 1);
+        let j0 = ((t.pos.y - reach) / sp.y).floor().max(0.0) as usize;
+        let j1 = (((t.pos.y + reach) / sp.y).ceil().max(0.0) as usize).min(h - 1);
+        if i0 > i1 || j0 > j1 {
+            continue;
+        }
+        for j in j0..=j1 {
+            for ii in i0..=i1 {
+                let p = DVec3::new(ii as f64 * sp.x, j as f64 * sp.y, z);
+                let d = (p - t.pos).length_squared();
+                let b = &mut best[j * w + ii];
+                if d < b.0 {
+                    *b = (d, i);
+                }
+            }
+        }
+    }
+    let ct = spec.dtype != Dtype::U8;
+    let mut rng = Rng(spec.seed ^ (k as u64).wrapping_mul(0xA24B_AED4_963E_E407));
+    for j in 0..h {
+        for ii in 0..w {
+            let p = DVec3::new(ii as f64 * sp.x, j as f64 * sp.y, z);
+            let (_, idx) = best[j * w + ii];
+            let mut frac = 0.0;
+            if idx != usize::MAX {
+                if ct {
+                    // partial volume: 3×3×3 sub-samples near the wall
+                    let l = truth.local_at(p, idx);
+                    let dw = ellipse_signed_distance(l.u, l.v, l.sample.a_mm, l.sample.b_mm);
+                    if dw.abs() < sp.length() {
+                        let mut c = 0;
+                        for a in [-1.0, 0.0, 1.0] {
+                            for b in [-1.0, 0.0, 1.0] {
+                                for cc in [-1.0, 0.0, 1.0] {
+                                    let q = p + DVec3::new(a, b, cc) * sp / 3.0;
+                                    c += truth.inside(q, idx) as usize;
+                                }
+                            }
+                        }
+                        frac = c as f64 / 27.0;
+                    } else {
+                        frac = (dw < 0.0) as u8 as f64;
+                    }
+                } else {
+                    let l = truth.local_at(p, idx);
+                    let dw = ellipse_signed_distance(l.u, l.v, l.sample.a_mm, l.sample.b_mm);
+                    let jitter = if spec.boundary_noise_mm > 0.0 { (2.0 * rng.uniform() - 1.0) * spec.boundary_noise_mm } else { 0.0 };
+                    frac = (dw <= jitter) as u8 as f64;
+                }
+            }
+            let bright = truth.bright.is_some_and(|(c, r)| (p - c).length() <= r);
+            out[j * w + ii] = if ct {
+                let base = if bright { BRIGHT_HU } else { TISSUE_HU };
+                base + frac * (LUMEN_HU - base) + spec.noise_hu * rng.gauss()
+            } else if frac > 0.5 || bright {
+                255.0
+            } else {
+                0.0
+            };
+        }
+    }
+}
+
+/// Dense truth written beside a phantom series.
+#[derive(Debug, Serialize)]
+pub struct TruthFile<'a> {
+    pub spec: &'a PhantomSpec,
+    /// Centerline inside the volume, every 0.5 mm, mm.
+    pub centerline: Vec<[f64; 3]>,
+    /// Equivalent radius sqrt(a·b) per centerline point, mm.
+    pub radius: Vec<f64>,
+    /// Semi-axes (along the frame's n1, n2) per centerline point, mm.
+    pub semi_axes: Vec<[f64; 2]>,
+    pub narrowest: Narrowest,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Narrowest {
+    pub point: [f64; 3],
+    pub area_mm2: f64,
+}
+
+/// Writes a phantom series folder (`series.toml`, slices) and `truth.json`
+/// into `dir`, calling `progress(k)` after each slice.
+pub fn write_series(spec: &PhantomSpec, dir: &Path, progress: &mut dyn FnMut(usize)) -> Result<TubeTruth> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let truth = TubeTruth::new(spec);
+    let dtype = match spec.dtype {
+        Dtype::U8 => "u8",
+        Dtype::U16 => "u16",
+        Dtype::I16 => "i16",
+    };
+    let mut toml = format!(
+        "width = {}\nheight = {}\nspacing = [{}, {}, {}]\ndtype = \"{dtype}\"\nslices = {}\n",
+        spec.width, spec.height, spec.spacing_mm[0], spec.spacing_mm[1], spec.spacing_mm[2], spec.slices
+    );
+    match spec.dtype {
+        Dtype::I16 => toml.push_str(&format!("threshold = {CT_THRESHOLD_HU}\n")),
+        Dtype::U16 => toml.push_str(&format!("threshold = {}\n", CT_THRESHOLD_HU + 1024.0)),
+        Dtype::U8 => {}
+    }
+    let p = dir.join("series.toml");
+    std::fs::write(&p, toml).map_err(|e| Error::io(&p, e))?;
+    let mut vals = Vec::new();
+    let mut bytes = Vec::with_capacity(spec.width * spec.height * 2);
+    for k in 0..spec.slices {
+        render_slice(spec, &truth, k, &mut vals);
+        bytes.clear();
+        for v in &vals {
+            match spec.dtype {
+                Dtype::U8 => bytes.push(v.round().clamp(0.0, 255.0) as u8),
+                Dtype::I16 => bytes.extend_from_slice(&(v.round().clamp(-32768.0, 32767.0) as i16).to_le_bytes()),
+                Dtype::U16 => bytes.extend_from_slice(&((v + 1024.0).round().clamp(0.0, 65535.0) as u16).to_le_bytes()),
+            }
+        }
+        let tmp = dir.join(format!("{}.tmp", slice_name(k)));
+        let fin = dir.join(slice_name(k));
+        let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        f.write_all(&bytes).map_err(|e| Error::io(&tmp, e))?;
+        drop(f);
+        std::fs::rename(&tmp, &fin).map_err(|e| Error::io(&fin, e))?;
+        progress(k);
+    }
+    let (s0, s1) = truth.inside_s_mm;
+    let mut centerline = Vec::new();
+    let mut radius = Vec::new();
+    let mut semi_axes = Vec::new();
+    for t in truth.samples.iter().filter(|t| t.s_mm >= s0 && t.s_mm <= s1).step_by(10) {
+        centerline.push(t.pos.to_array());
+        radius.push((t.a_mm * t.b_mm).sqrt());
+        semi_axes.push([t.a_mm, t.b_mm]);
+    }
+    let nw = truth.narrowest();
+    let file = TruthFile {
+        spec,
+        centerline,
+        radius,
+        semi_axes,
+        narrowest: Narrowest { point: truth.samples[nw].pos.to_array(), area_mm2: truth.area_at(nw) },
+    };
+    let p = dir.join("truth.json");
+    let text = serde_json::to_string_pretty(&file).map_err(|e| Error::bad_file(&p, e.to_string()))?;
+    std::fs::write(&p, text).map_err(|e| Error::io(&p, e))?;
+    Ok(truth)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ellipse_distance_is_exact_on_axes_and_circles() {
+        assert!((ellipse_signed_distance(5.0, 0.0, 4.0, 2.0) - 1.0).abs() < 1e-9);
+        assert!((ellipse_signed_distance(0.0, 1.0, 4.0, 2.0) + 1.0).abs() < 1e-9);
+        assert!((ellipse_signed_distance(3.0, 4.0, 2.0, 2.0) - 3.0).abs() < 1e-12);
+        // a point on the ellipse
+        let t: f64 = 0.7;
+        assert!(ellipse_signed_distance(4.0 * t.cos(), 2.0 * t.sin(), 4.0, 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn every_preset_crosses_the_volume() {
+        for p in [Preset::Straight, Preset::Oblique, Preset::Curved, Preset::Stenosis, Preset::Urethra, Preset::Elliptic] {
+            let spec = PhantomSpec::new(p);
+            let t = TubeTruth::new(&spec);
+            let (s0, s1) = t.inside_s_mm;
+            assert!(s1 - s0 > 40.0, "{p:?}: only {} mm inside", s1 - s0);
+        }
+    }
+}

@@ -1,0 +1,143 @@
+//! Steps 7 and 9: intersection prevention between consecutive sections
+//! (eq. 8) and alignment of each ring to the previous one by the cyclic shift
+//! that minimises the sum of connecting edge lengths (brute force, O(n²)).
+
+use glam::DVec3;
+
+use crate::section::Plane;
+
+/// One accepted, aligned ring of the mesh.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ring {
+    /// Position in the mesh (0, 1, 2, … over accepted rings).
+    pub index: usize,
+    pub plane: Plane,
+    /// The N aligned nodes, mm.
+    pub nodes: Vec<DVec3>,
+    /// Area centroid of the contour, mm.
+    pub center: DVec3,
+    pub area_mm2: f64,
+    pub perimeter_mm: f64,
+    /// Smallest and largest width of the section (mm) across its centroid.
+    pub min_diameter_mm: f64,
+    pub max_diameter_mm: f64,
+    /// Arc length of the centerline at this ring's node, mm.
+    pub arc_length_mm: f64,
+    /// The last slice whose data this ring depends on.
+    pub finalized_by_slice: usize,
+    /// Milliseconds since the run started when the ring was emitted.
+    pub emitted_ms: f64,
+}
+
+impl Ring {
+    /// Diameter of the circle of the same area, mm.
+    pub fn equivalent_diameter_mm(&self) -> f64 {
+        2.0 * (self.area_mm2 / std::f64::consts::PI).sqrt()
+    }
+}
+
+/// How two consecutive sections cross, if they do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Crossing {
+    /// A node of the new contour lies behind the previous plane.
+    NewBehindPrevious,
+    /// A node of the previous contour lies ahead of the new plane.
+    PreviousAheadOfNew,
+}
+
+impl Crossing {
+    pub fn reason(self) -> &'static str {
+        match self {
+            Crossing::NewBehindPrevious => "contour crosses the previous accepted plane (eq. 8)",
+            Crossing::PreviousAheadOfNew => "previous accepted contour crosses this plane (eq. 8)",
+        }
+    }
+}
+
+/// Intersection prevention (eq. 8): every node of the new contour must lie
+/// strictly ahead of the previous plane, and every node of the previous
+/// contour strictly behind the new plane.
+pub fn check_crossing(prev_plane: &Plane, prev_nodes: &[DVec3], plane: &Plane, nodes: &[DVec3]) -> Option<Crossing> {
+    if nodes.iter().any(|p| prev_plane.signed_distance(*p) <= 0.0) {
+        return Some(Crossing::NewBehindPrevious);
+    }
+    if prev_nodes.iter().any(|p| plane.signed_distance(*p) >= 0.0) {
+        return Some(Crossing::PreviousAheadOfNew);
+    }
+    None
+}
+
+/// The cyclic shift `s` minimising `Σ_i |prev[i] − cur[(i + s) mod n]|`,
+/// by brute force over all n shifts (the paper's O(n²) search). Ties go to
+/// the smallest shift.
+pub fn best_shift(prev: &[DVec3], cur: &[DVec3]) -> usize {
+    let n = cur.len();
+    let mut best = (f64::INFINITY, 0);
+    for s in 0..n {
+        let mut sum = 0.0;
+        for (i, p) in prev.iter().enumerate() {
+            sum += (*p - cur[(i + s) % n]).length();
+            if sum >= best.0 {
+                break;
+            }
+        }
+        if sum < best.0 {
+            best = (sum, s);
+        }
+    }
+    best.1
+}
+
+/// Re-indexes `cur` so that node i connects to `prev[i]` with the least
+/// total edge length.
+pub fn align(prev: &[DVec3], cur: &mut [DVec3]) {
+    let s = best_shift(prev, cur);
+    cur.rotate_left(s);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    fn circle(r: f64, z: f64, n: usize, phase: f64) -> Vec<DVec3> {
+        (0..n)
+            .map(|k| {
+                let a = 2.0 * PI * k as f64 / n as f64 + phase;
+                DVec3::new(r * a.cos(), r * a.sin(), z)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn alignment_finds_a_known_shift() {
+        let prev = circle(3.0, 0.0, 100, 0.0);
+        for shift in [0usize, 1, 37, 99] {
+            let mut cur = circle(3.2, 1.0, 100, 0.0);
+            cur.rotate_left(100 - shift);
+            assert_eq!(best_shift(&prev, &cur), shift % 100);
+            align(&prev, &mut cur);
+            assert!((cur[0] - DVec3::new(3.2, 0.0, 1.0)).length() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn crossing_planes_are_detected() {
+        let p0 = Plane { origin: DVec3::ZERO, normal: DVec3::Z, e1: DVec3::X, e2: DVec3::Y };
+        let ring0 = circle(3.0, 0.0, 20, 0.0);
+        // Parallel plane 1 mm ahead: fine.
+        let p1 = Plane { origin: DVec3::Z, ..p0 };
+        assert_eq!(check_crossing(&p0, &ring0, &p1, &circle(3.0, 1.0, 20, 0.0)), None);
+        // Tilted by 30° about y: a 3 mm ring dips 1.5 mm, below the old plane.
+        let n = DVec3::new(0.5, 0.0, 3f64.sqrt() / 2.0);
+        let e1 = DVec3::Y.cross(n).normalize();
+        let p2 = Plane { origin: DVec3::Z, normal: n, e1, e2: n.cross(e1) };
+        let ring2: Vec<DVec3> = (0..20)
+            .map(|k| {
+                let a = 2.0 * PI * k as f64 / 20.0;
+                p2.to_world(3.0 * a.cos(), 3.0 * a.sin())
+            })
+            .collect();
+        assert_eq!(check_crossing(&p0, &ring0, &p2, &ring2), Some(Crossing::NewBehindPrevious));
+    }
+}

@@ -1,0 +1,224 @@
+//! Step 4 (and the first half of step 5): the cross-section plane at a snake
+//! node, sampled lazily by trilinear interpolation, and region growing from
+//! the node's pixel, which keeps only the lumen component that holds the
+//! centerline and yields its sub-pixel wall points (iso-level crossings).
+
+use glam::DVec3;
+
+use crate::volume::Field3;
+
+/// A cross-section plane with an orthonormal in-plane frame; `e1 × e2 =
+/// normal`, and `normal` is the centerline tangent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plane {
+    pub origin: DVec3,
+    pub normal: DVec3,
+    pub e1: DVec3,
+    pub e2: DVec3,
+}
+
+impl Plane {
+    /// World point (mm) of plane coordinates (mm).
+    pub fn to_world(&self, x_mm: f64, y_mm: f64) -> DVec3 {
+        self.origin + self.e1 * x_mm + self.e2 * y_mm
+    }
+
+    /// Plane coordinates of the projection of a world point.
+    pub fn to_plane(&self, p: DVec3) -> [f64; 2] {
+        let d = p - self.origin;
+        [d.dot(self.e1), d.dot(self.e2)]
+    }
+
+    /// `Ax + By + Cz + D` of eq. (8) with `(A, B, C)` the unit normal: the
+    /// signed distance in mm, positive ahead of the plane.
+    pub fn signed_distance(&self, p: DVec3) -> f64 {
+        (p - self.origin).dot(self.normal)
+    }
+}
+
+/// The lumen region found in one section.
+#[derive(Debug, Clone, Default)]
+pub struct Region {
+    /// Plane coordinates (mm) of the region's pixel centres.
+    pub pixels_mm: Vec<[f64; 2]>,
+    /// Sub-pixel wall points: where the field crosses the iso-level between
+    /// a region pixel and a 4-neighbour outside it.
+    pub wall_mm: Vec<[f64; 2]>,
+    /// The region reaches a pixel outside the scanned volume.
+    pub truncated: bool,
+    /// The region reaches the edge of the plane grid.
+    pub at_extent: bool,
+}
+
+/// Why a section holds no usable lumen region.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SectionMiss {
+    /// No lumen pixel near the node.
+    NoLumen,
+}
+
+/// Reusable lazily-sampled plane grid (scratch buffers made once).
+pub struct SectionSampler {
+    side: usize,
+    pixel_mm: f64,
+    values: Vec<f32>,
+    sampled: Vec<bool>,
+    in_region: Vec<bool>,
+    touched: Vec<usize>,
+    stack: Vec<usize>,
+}
+
+const UNSET: f32 = f32::NAN;
+
+impl SectionSampler {
+    /// A grid of `pixel_mm` pixels covering `[-half_extent_mm, half_extent_mm]²`.
+    pub fn new(pixel_mm: f64, half_extent_mm: f64) -> Self {
+        let half = (half_extent_mm / pixel_mm).ceil() as usize;
+        let side = 2 * half + 1;
+        let n = side * side;
+        SectionSampler {
+            side,
+            pixel_mm,
+            values: vec![UNSET; n],
+            sampled: vec![false; n],
+            in_region: vec![false; n],
+            touched: Vec::new(),
+            stack: Vec::new(),
+        }
+    }
+
+    pub fn pixel_mm(&self) -> f64 {
+        self.pixel_mm
+    }
+
+    fn coords(&self, a: usize, b: usize) -> [f64; 2] {
+        let c = (self.side / 2) as f64;
+        [(a as f64 - c) * self.pixel_mm, (b as f64 - c) * self.pixel_mm]
+    }
+
+    fn value(&mut self, field: &Field3, plane: &Plane, a: usize, b: usize) -> f32 {
+        let n = b * self.side + a;
+        if !self.sampled[n] {
+            let [x, y] = self.coords(a, b);
+            self.values[n] = field.sample(plane.to_world(x, y)) as f32;
+            self.sampled[n] = true;
+            self.touched.push(n);
+        }
+        self.values[n]
+    }
+
+    fn reset(&mut self) {
+        for &n in &self.touched {
+            self.sampled[n] = false;
+            self.in_region[n] = false;
+        }
+        self.touched.clear();
+    }
+
+    /// Grows the lumen region (field ≥ `iso`, 4-connected) from the pixel at
+    /// the plane origin, or from the nearest lumen pixel within 3 pixels.
+    pub fn grow(&mut self, field: &Field3, plane: &Plane, iso: f64, out: &mut Region) -> Result<(), SectionMiss> {
+        self.reset();
+        out.pixels_mm.clear();
+        out.wall_mm.clear();
+        out.truncated = false;
+        out.at_extent = false;
+        let iso = iso as f32;
+        let c = self.side / 2;
+        let mut seed = None;
+        'search: for r in 0..=3usize {
+            for db in -(r as isize)..=(r as isize) {
+                for da in -(r as isize)..=(r as isize) {
+                    if da.unsigned_abs().max(db.unsigned_abs()) != r {
+                        continue;
+                    }
+                    let (a, b) = ((c as isize + da) as usize, (c as isize + db) as usize);
+                    let v = self.value(field, plane, a, b);
+                    if v >= iso {
+                        seed = Some((a, b));
+                        break 'search;
+                    }
+                }
+            }
+        }
+        let Some((sa, sb)) = seed else {
+            return Err(SectionMiss::NoLumen);
+        };
+        let side = self.side;
+        self.stack.clear();
+        self.stack.push(sb * side + sa);
+        self.in_region[sb * side + sa] = true;
+        while let Some(n) = self.stack.pop() {
+            let (a, b) = (n % side, n / side);
+            let here = self.values[n];
+            out.pixels_mm.push(self.coords(a, b));
+            let neighbours = [
+                (a as isize - 1, b as isize),
+                (a as isize + 1, b as isize),
+                (a as isize, b as isize - 1),
+                (a as isize, b as isize + 1),
+            ];
+            for (na, nb) in neighbours {
+                if na < 0 || nb < 0 || na >= side as isize || nb >= side as isize {
+                    out.at_extent = true;
+                    continue;
+                }
+                let (na, nb) = (na as usize, nb as usize);
+                let m = nb * side + na;
+                if self.in_region[m] {
+                    continue;
+                }
+                let v = self.value(field, plane, na, nb);
+                if v.is_nan() {
+                    out.truncated = true;
+                } else if v >= iso {
+                    self.in_region[m] = true;
+                    self.stack.push(m);
+                } else {
+                    // Iso crossing on the segment from this pixel to the neighbour.
+                    let t = ((here - iso) / (here - v)) as f64;
+                    let p = self.coords(a, b);
+                    let q = self.coords(na, nb);
+                    out.wall_mm.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array3;
+
+    #[test]
+    fn region_of_an_oblique_slab_cut_is_connected_and_walled() {
+        // Field: 1 inside a cylinder of radius 3 mm along z, 0 outside,
+        // plus a separate blob that the region must not include.
+        let sp = DVec3::new(0.5, 0.5, 0.5);
+        let n = 40;
+        let mut data = Array3::<f32>::zeros((n, n, n));
+        for ((k, j, i), v) in data.indexed_iter_mut() {
+            let p = DVec3::new(i as f64, j as f64, k as f64) * sp;
+            let r = ((p.x - 10.0).powi(2) + (p.y - 10.0).powi(2)).sqrt();
+            let blob = ((p.x - 17.0).powi(2) + (p.y - 17.0).powi(2)).sqrt();
+            *v = (r <= 3.0 || blob <= 1.5) as u8 as f32;
+        }
+        let f = Field3 { data, spacing_mm: sp, origin: [0, 0, 0], study_dims: [n, n, n] };
+        let plane = Plane { origin: DVec3::new(10.0, 10.0, 10.0), normal: DVec3::Z, e1: DVec3::X, e2: DVec3::Y };
+        let mut s = SectionSampler::new(0.25, 12.0);
+        let mut reg = Region::default();
+        s.grow(&f, &plane, 0.5, &mut reg).unwrap();
+        assert!(!reg.truncated && !reg.at_extent);
+        let area = reg.pixels_mm.len() as f64 * 0.25 * 0.25;
+        assert!((area - std::f64::consts::PI * 9.0).abs() < 2.5, "area {area}");
+        for w in &reg.wall_mm {
+            let r = (w[0] * w[0] + w[1] * w[1]).sqrt();
+            assert!((r - 3.0).abs() < 0.5, "wall point at r = {r}");
+        }
+        // Re-use the sampler at a plane away from the lumen: no region.
+        let off = Plane { origin: DVec3::new(3.0, 3.0, 10.0), ..plane };
+        assert_eq!(s.grow(&f, &off, 0.5, &mut reg).unwrap_err(), SectionMiss::NoLumen);
+    }
+}

@@ -1,0 +1,182 @@
+//! Series intake (DESIGN §3): `series.toml` plus `slice_NNNNN.raw` files,
+//! read through `memmap2` and turned into lumen-membership values in [0, 1].
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use memmap2::Mmap;
+use serde::Deserialize;
+
+use crate::config::InputConfig;
+use crate::error::{Error, Result};
+
+/// Pixel type of the slice files (little-endian).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Dtype {
+    U8,
+    U16,
+    I16,
+}
+
+impl Dtype {
+    pub fn bytes(self) -> usize {
+        match self {
+            Dtype::U8 => 1,
+            Dtype::U16 | Dtype::I16 => 2,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SeriesToml {
+    width: u64,
+    height: u64,
+    spacing: [f64; 3],
+    dtype: Dtype,
+    slices: Option<u64>,
+    threshold: Option<f64>,
+}
+
+/// The validated description of a series folder.
+#[derive(Debug, Clone)]
+pub struct SeriesInfo {
+    pub dir: PathBuf,
+    pub width: usize,
+    pub height: usize,
+    /// Voxel spacing `[sx, sy, sz]` in mm.
+    pub spacing_mm: [f64; 3],
+    pub dtype: Dtype,
+    /// Expected number of slices, if the series says.
+    pub slices: Option<usize>,
+    /// Lumen where value ≥ threshold; `None`: any non-zero value.
+    pub threshold: Option<f64>,
+}
+
+/// Name of slice `k` inside a series folder.
+pub fn slice_name(k: usize) -> String {
+    format!("slice_{k:05}.raw")
+}
+
+impl SeriesInfo {
+    /// Reads and validates `DIR/series.toml`.
+    ///
+    /// # Errors
+    /// Missing or unreadable file, malformed TOML, unknown keys, zero or
+    /// oversized dimensions, non-positive or non-finite spacing.
+    pub fn open(dir: &Path, input: &InputConfig) -> Result<Self> {
+        let path = dir.join("series.toml");
+        let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+        let text = String::from_utf8(bytes).map_err(|_| Error::bad_file(&path, "not UTF-8 text"))?;
+        let raw: SeriesToml = toml::from_str(&text)
+            .map_err(|e| Error::bad_file(&path, format!("invalid series description: {e}")))?;
+        let bad = |m: String| Error::bad_file(&path, m);
+        if raw.width == 0 || raw.height == 0 {
+            return Err(bad(format!(
+                "width and height must be > 0 (got {} × {})",
+                raw.width, raw.height
+            )));
+        }
+        let pixels = raw.width.checked_mul(raw.height).unwrap_or(u64::MAX);
+        if pixels > input.max_slice_pixels {
+            return Err(bad(format!(
+                "a {} × {} slice exceeds the limit of {} pixels (input.max_slice_pixels)",
+                raw.width, raw.height, input.max_slice_pixels
+            )));
+        }
+        for (axis, s) in ["x", "y", "z"].iter().zip(raw.spacing) {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(bad(format!("spacing along {axis} must be a positive number of mm (got {s})")));
+            }
+        }
+        if let Some(t) = raw.threshold {
+            if !t.is_finite() {
+                return Err(bad("threshold must be finite".into()));
+            }
+        }
+        if raw.slices == Some(0) {
+            return Err(bad("slices must be > 0 when given".into()));
+        }
+        Ok(SeriesInfo {
+            dir: dir.to_path_buf(),
+            width: raw.width as usize,
+            height: raw.height as usize,
+            spacing_mm: raw.spacing,
+            dtype: raw.dtype,
+            slices: raw.slices.map(|s| s as usize),
+            threshold: input.threshold.or(raw.threshold),
+        })
+    }
+
+    /// Bytes of one slice file.
+    pub fn slice_bytes(&self) -> usize {
+        self.width * self.height * self.dtype.bytes()
+    }
+
+    pub fn slice_path(&self, k: usize) -> PathBuf {
+        self.dir.join(slice_name(k))
+    }
+
+    /// Number of consecutive slices present from slice 0, and whether a
+    /// later slice exists past a gap (a missing slice in the numbering).
+    pub fn count_present(&self) -> usize {
+        let mut k = 0;
+        while self.slice_path(k).is_file() {
+            k += 1;
+        }
+        k
+    }
+
+    /// Maps slice `k` and writes its lumen membership (0 or 1, row-major) to
+    /// `out`, which must hold `width × height` values.
+    ///
+    /// # Errors
+    /// The file is missing, unreadable, or not exactly one slice long.
+    pub fn read_slice(&self, k: usize, out: &mut [f32]) -> Result<()> {
+        let path = self.slice_path(k);
+        let file = File::open(&path).map_err(|e| Error::io(&path, e))?;
+        let len = file.metadata().map_err(|e| Error::io(&path, e))?.len();
+        let want = self.slice_bytes() as u64;
+        if len != want {
+            return Err(Error::bad_file(
+                &path,
+                format!(
+                    "slice is {len} bytes, expected {want} ({} × {} {:?})",
+                    self.width, self.height, self.dtype
+                ),
+            ));
+        }
+        // SAFETY: the series contract says a `.raw` file is complete once it
+        // exists (writers write `*.tmp` and rename) and is never modified
+        // afterwards, so the mapping is not changed under us.
+        let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(&path, e))?;
+        decode_slice(&map, self.dtype, self.threshold, out);
+        Ok(())
+    }
+}
+
+/// Turns the raw bytes of one slice into lumen membership (1.0 inside).
+pub fn decode_slice(bytes: &[u8], dtype: Dtype, threshold: Option<f64>, out: &mut [f32]) {
+    let inside = |v: f64| match threshold {
+        Some(t) => v >= t,
+        None => v != 0.0,
+    };
+    match dtype {
+        Dtype::U8 => {
+            for (o, &b) in out.iter_mut().zip(bytes) {
+                *o = inside(b as f64) as u8 as f32;
+            }
+        }
+        Dtype::U16 => {
+            for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+                *o = inside(u16::from_le_bytes([c[0], c[1]]) as f64) as u8 as f32;
+            }
+        }
+        Dtype::I16 => {
+            for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+                *o = inside(i16::from_le_bytes([c[0], c[1]]) as f64) as u8 as f32;
+            }
+        }
+    }
+}
