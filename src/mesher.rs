@@ -286,7 +286,11 @@ pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring:
         max_step_mm: cfg.snake.step_fraction * sp.min_element(),
         tangent_half_width: hw,
     };
-    let snake_out = snake::run(start, &gvf_field, &params);
+    let iso = cfg.contour.iso_level;
+    let dbg = std::env::var("LM_DEBUG").is_ok();
+    if dbg { eprintln!("start z: {:?}", start.iter().map(|p| (p.z*10.0).round()/10.0).collect::<Vec<_>>()); }
+    let snake_out = snake::run(start, &gvf_field, &params, &|q| field.sample(q) >= iso);
+    if dbg { eprintln!("snake z: {:?}", snake_out.nodes.iter().map(|p| (p.z*10.0).round()/10.0).collect::<Vec<_>>()); }
     times.snake_ms = ms(t0);
 
     // 4. Sub-voxel centering: centroid passes, and tracking to the ends.
@@ -304,7 +308,10 @@ pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring:
             extend(&mut nodes, &field, &mut sect, l, hw, max_steps);
             nodes.reverse();
         }
+        snake::remove_folds(&mut nodes, snake::MAX_TURN_RAD);
+        snake::smooth(&mut nodes);
         nodes = snake::resample_uniform(&nodes, l);
+        if dbg { eprintln!("pass {pass} z: {:?}", nodes.iter().map(|p| (p.z*10.0).round()/10.0).collect::<Vec<_>>()); }
     }
     times.refine_ms = ms(t0);
 

@@ -45,8 +45,8 @@ pub struct PhantomSpec {
     /// contrast, tissue, noise, a disconnected bright structure); `u16`: the
     /// same CT values + 1024.
     pub dtype: Dtype,
-    /// Lumen radius (mm); the minor semi-axis of elliptic phantoms is
-    /// `radius_mm × ellipse_ratio`... see [`Preset::Elliptic`].
+    /// Lumen radius (mm); for the elliptic preset the equivalent radius
+    /// `sqrt(a·b)`, with `b/a = ellipse_ratio`.
     pub radius_mm: f64,
     /// Minor/major axis ratio of the elliptic preset.
     pub ellipse_ratio: f64,
@@ -232,7 +232,7 @@ impl TubeTruth {
                     let f = 1.0 - 0.45 * (1.0 - smoothstep(x));
                     (r * f, r * f)
                 }
-                Preset::Elliptic => (r, r * spec.ellipse_ratio),
+                Preset::Elliptic => (r / spec.ellipse_ratio.sqrt(), r * spec.ellipse_ratio.sqrt()),
                 _ => (r, r),
             };
             radii.push((a, b));

@@ -147,7 +147,12 @@ pub struct SnakeResult {
 /// Moves the nodes along `−V_ext` (eq. 5), within the plane normal to the
 /// local tangent so that they do not slide along the axis, until no node
 /// moves more than the tolerance. The end nodes move in their plane too.
-pub fn run(mut nodes: Vec<DVec3>, gvf: &GvfField, p: &SnakeParams) -> SnakeResult {
+///
+/// `inside(p)` tells whether a point is in the lumen. Outside the wall `V`
+/// points back at the wall, so `−V` would push a node that crossed it ever
+/// farther out; a move that would leave the lumen is halved until it does
+/// not (or dropped).
+pub fn run(mut nodes: Vec<DVec3>, gvf: &GvfField, p: &SnakeParams, inside: &dyn Fn(DVec3) -> bool) -> SnakeResult {
     // Scale so that the strongest force in the field moves a node by
     // `max_step_mm`: eq. (5) in voxel units, made spacing-independent.
     let gain = if gvf.max_magnitude > 0.0 { p.max_step_mm / gvf.max_magnitude } else { 0.0 };
@@ -160,17 +165,69 @@ pub fn run(mut nodes: Vec<DVec3>, gvf: &GvfField, p: &SnakeParams) -> SnakeResul
         for (node, ti) in nodes.iter_mut().zip(&t) {
             let f = -gvf.external_force(*node) * gain;
             let f = f - *ti * f.dot(*ti);
-            let f = if f.length() > p.max_step_mm { f * (p.max_step_mm / f.length()) } else { f };
-            *node += f;
-            largest = largest.max(f.length());
+            let mut f = if f.length() > p.max_step_mm { f * (p.max_step_mm / f.length()) } else { f };
+            let mut tries = 0;
+            while !inside(*node + f) && tries < 4 {
+                f *= 0.5;
+                tries += 1;
+            }
+            if inside(*node + f) {
+                *node += f;
+                largest = largest.max(f.length());
+            }
         }
         keep_spacing(&mut nodes, p.l_des_mm);
+        // Tangent errors let a little of the force through along the axis;
+        // respacing now and then keeps that from bunching the nodes.
+        if it % 10 == 0 {
+            remove_folds(&mut nodes, MAX_TURN_RAD);
+            nodes = resample_uniform(&nodes, p.l_des_mm);
+        }
         if largest < p.tolerance_mm {
             converged = true;
             break;
         }
     }
+    remove_folds(&mut nodes, MAX_TURN_RAD);
     SnakeResult { nodes, iterations: it, converged }
+}
+
+/// Largest turn between consecutive centerline segments that a tube can
+/// make within one node spacing (a real bend turns a few degrees).
+pub const MAX_TURN_RAD: f64 = std::f64::consts::FRAC_PI_4;
+
+/// Drops interior nodes where the polyline turns by more than `max_turn_rad`
+/// (a zigzag or a fold, never a real bend at node spacing), repeatedly.
+pub fn remove_folds(points: &mut Vec<DVec3>, max_turn_rad: f64) {
+    let cos_max = max_turn_rad.cos();
+    loop {
+        let mut worst: Option<(f64, usize)> = None;
+        for i in 1..points.len().saturating_sub(1) {
+            let a = (points[i] - points[i - 1]).normalize_or_zero();
+            let b = (points[i + 1] - points[i]).normalize_or_zero();
+            let c = a.dot(b);
+            if c < cos_max && worst.is_none_or(|w| c < w.0) {
+                worst = Some((c, i));
+            }
+        }
+        match worst {
+            Some((_, i)) if points.len() > 3 => {
+                points.remove(i);
+            }
+            _ => return,
+        }
+    }
+}
+
+/// One pass of `[1, 2, 1] / 4` smoothing on the interior nodes.
+pub fn smooth(points: &mut [DVec3]) {
+    if points.len() < 3 {
+        return;
+    }
+    let orig = points.to_vec();
+    for i in 1..points.len() - 1 {
+        points[i] = (orig[i - 1] + orig[i] * 2.0 + orig[i + 1]) * 0.25;
+    }
 }
 
 #[cfg(test)]
@@ -237,6 +294,24 @@ mod tests {
         }
         assert_eq!(pts[0], DVec3::ZERO);
         assert_eq!(*pts.last().unwrap(), DVec3::new(0.0, 0.0, 6.0));
+    }
+
+    #[test]
+    fn folds_are_removed_and_bends_kept() {
+        let mut bend: Vec<DVec3> = (0..40)
+            .map(|k| {
+                let a = k as f64 / 12.0;
+                DVec3::new(12.0 * (1.0 - a.cos()), 0.0, 12.0 * a.sin())
+            })
+            .collect();
+        let n = bend.len();
+        remove_folds(&mut bend, MAX_TURN_RAD);
+        assert_eq!(bend.len(), n);
+        let mut zig = vec![DVec3::ZERO, DVec3::Z, DVec3::new(0.0, 0.0, 2.0), DVec3::new(0.0, 0.0, 1.5), DVec3::new(0.0, 0.0, 3.0), DVec3::new(0.0, 0.0, 4.0)];
+        remove_folds(&mut zig, MAX_TURN_RAD);
+        for w in zig.windows(2) {
+            assert!(w[1].z > w[0].z, "{zig:?}");
+        }
     }
 
     #[test]

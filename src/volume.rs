@@ -31,17 +31,18 @@ impl Field3 {
         p_mm / self.spacing_mm
     }
 
-    /// Whether a point lies inside the scanned volume (within half a voxel of
-    /// the outer voxel centres).
+    /// Whether a point lies inside the scanned volume: within half a voxel
+    /// of the outer voxel centres.
     pub fn in_study(&self, p_mm: DVec3) -> bool {
         let v = self.to_voxel(p_mm);
         let d = self.study_dims;
         (0..3).all(|a| v[a] >= -0.5 && v[a] <= d[a] as f64 - 0.5)
     }
 
-    /// Trilinear value at `p_mm`. Outside the scanned volume: `NaN`. Inside
-    /// the volume but outside this box: the nearest box value (the box is
-    /// chosen so that the field is constant there).
+    /// Trilinear value at `p_mm`. Outside the scanned volume: `NaN`. In the
+    /// outer half voxel of the volume: linear extrapolation from the last
+    /// two voxel layers. Inside the volume but outside this box: the nearest
+    /// box value (the box is chosen so that the field is constant there).
     pub fn sample(&self, p_mm: DVec3) -> f64 {
         if !self.in_study(p_mm) {
             return f64::NAN;
@@ -51,8 +52,13 @@ impl Field3 {
         let mut idx = [0usize; 3];
         let mut frac = [0f64; 3];
         for a in 0..3 {
-            let local = (v[a] - self.origin[a] as f64).clamp(0.0, (dims[a] - 1) as f64);
-            let i0 = (local.floor() as usize).min(dims[a].saturating_sub(2));
+            let top = (dims[a] - 1) as f64;
+            let mut local = v[a] - self.origin[a] as f64;
+            // Extrapolate only where the box edge is the study's edge.
+            let lo = if self.origin[a] == 0 { -0.5 } else { 0.0 };
+            let hi = if self.origin[a] + dims[a] == self.study_dims[a] { top + 0.5 } else { top };
+            local = local.clamp(lo, hi);
+            let i0 = (local.max(0.0).floor() as usize).min(dims[a].saturating_sub(2));
             idx[a] = i0;
             frac[a] = if dims[a] > 1 { local - i0 as f64 } else { 0.0 };
         }
