@@ -15,7 +15,7 @@ fn main() {
     spec.dtype = if a.get(5).map(|s| s.as_str()) == Some("i16") { Dtype::I16 } else { Dtype::U8 };
     spec.width = (58.0 / sp[0]) as usize;
     spec.height = (58.0 / sp[1]) as usize;
-    spec.slices = (90.0 / sp[2]) as usize;
+    spec.slices = (std::env::var("DEPTH").ok().and_then(|d| d.parse().ok()).unwrap_or(90.0) / sp[2]) as usize;
     let dir = std::path::Path::new("/tmp/lumenmesh-probe");
     let truth = write_series(&spec, &dir.join("series"), &mut |_| {}).unwrap();
     let o = run_batch(&dir.join("series"), &dir.join("out"), &Config::default(), &mut |_| {}).unwrap();

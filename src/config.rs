@@ -32,6 +32,12 @@ pub struct InputConfig {
     /// Lumen threshold for intensity series, overriding `series.toml`'s
     /// `threshold` (lumen where value ≥ threshold). `None`: use the series'.
     pub threshold: Option<f64>,
+    /// Partial-volume ramp for intensity series, in the series' intensity
+    /// units: lumen membership rises linearly from 0 at `threshold − w/2` to
+    /// 1 at `threshold + w/2`, so that voxels on the wall keep their
+    /// sub-voxel information. 0 = hard threshold. Keep it below the
+    /// lumen–tissue contrast. Unused for masks without a threshold.
+    pub ramp_width: f64,
     /// Smallest 3-D lumen component considered as the tube, in mm³; smaller
     /// specks (noise) are ignored.
     pub min_component_mm3: f64,
@@ -135,6 +141,7 @@ impl Default for InputConfig {
         InputConfig {
             max_slice_pixels: 4096 * 4096,
             threshold: None,
+            ramp_width: 100.0,
             min_component_mm3: 5.0,
         }
     }
@@ -234,6 +241,10 @@ impl Config {
         if let Some(t) = self.input.threshold {
             check(t.is_finite(), "input.threshold must be finite")?;
         }
+        check(
+            self.input.ramp_width.is_finite() && self.input.ramp_width >= 0.0,
+            "input.ramp_width must be ≥ 0 (0 = hard threshold)",
+        )?;
         check(
             self.input.min_component_mm3.is_finite() && self.input.min_component_mm3 >= 0.0,
             "input.min_component_mm3 must be ≥ 0",

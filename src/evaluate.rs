@@ -27,6 +27,10 @@ pub struct Accuracy {
     pub angle_max_deg: f64,
     /// Fraction of the true in-volume centerline covered by rings.
     pub coverage: f64,
+    /// Fraction covered of the part of the centerline whose whole true
+    /// cross-section lies inside the volume (near an oblique end of the
+    /// volume a perpendicular section is cut off by the volume's edge).
+    pub coverage_sectionable: f64,
     /// Distance from the minimum-area ring to the true narrowest point, mm.
     pub narrowest_offset_mm: f64,
     /// Consecutive ring pairs whose planes cross the other ring.
@@ -73,8 +77,9 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
         let l = truth.local(*v);
         wall.push(ellipse_signed_distance(l.u, l.v, l.sample.a_mm, l.sample.b_mm).abs());
     }
-    let covered = match (s_of_ring.iter().cloned().reduce(f64::min), s_of_ring.iter().cloned().reduce(f64::max)) {
-        (Some(a), Some(b)) => ((b.min(s1) - a.max(s0)) / (s1 - s0)).max(0.0),
+    let span = (s_of_ring.iter().cloned().reduce(f64::min), s_of_ring.iter().cloned().reduce(f64::max));
+    let cover = |(lo, hi): (f64, f64)| match span {
+        (Some(a), Some(b)) => ((b.min(hi) - a.max(lo)) / (hi - lo)).clamp(0.0, 1.0),
         _ => 0.0,
     };
     let narrowest = truth.samples[truth.narrowest()].pos;
@@ -118,7 +123,8 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
         area_max_rel: area_err.iter().cloned().fold(0.0, f64::max),
         angle_median_deg: percentile(angle.clone(), 0.5),
         angle_max_deg: angle.iter().cloned().fold(0.0, f64::max),
-        coverage: covered,
+        coverage: cover((s0, s1)),
+        coverage_sectionable: cover(truth.sectionable_s_mm),
         narrowest_offset_mm,
         crossings,
         inward_quads: inward,

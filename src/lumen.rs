@@ -9,6 +9,7 @@ use std::collections::BinaryHeap;
 use glam::DVec3;
 use ndarray::Array3;
 
+use crate::series::{FULL, HALF};
 use crate::volume::{Field3, gaussian_blur};
 
 /// A 3-D connected lumen component.
@@ -55,8 +56,8 @@ fn offsets_26() -> [[i32; 3]; NEIGHBOURS_26] {
     out
 }
 
-/// 26-connected components of `mask != 0` with at least `min_voxels`
-/// voxels, largest first.
+/// 26-connected components of lumen voxels (membership ≥ half) with at
+/// least `min_voxels` voxels, largest first.
 pub fn components(mask: &Array3<u8>, min_voxels: usize) -> Vec<Component> {
     let (nz, ny, nx) = mask.dim();
     // dynamic allocation: once per study (visited flags)
@@ -65,7 +66,7 @@ pub fn components(mask: &Array3<u8>, min_voxels: usize) -> Vec<Component> {
     let mut out = Vec::new();
     let mut stack: Vec<[u32; 3]> = Vec::new();
     for ((k, j, i), &m) in mask.indexed_iter() {
-        if m == 0 || seen[[k, j, i]] {
+        if m < HALF || seen[[k, j, i]] {
             continue;
         }
         seen[[k, j, i]] = true;
@@ -88,7 +89,7 @@ pub fn components(mask: &Array3<u8>, min_voxels: usize) -> Vec<Component> {
                     continue;
                 }
                 let (ni, nj, nk) = (ni as usize, nj as usize, nk as usize);
-                if mask[[nk, nj, ni]] != 0 && !seen[[nk, nj, ni]] {
+                if mask[[nk, nj, ni]] >= HALF && !seen[[nk, nj, ni]] {
                     seen[[nk, nj, ni]] = true;
                     stack.push([ni as u32, nj as u32, nk as u32]);
                 }
@@ -244,9 +245,12 @@ pub fn find_tube(comps: Vec<Component>, spacing_mm: DVec3, band_mm: f64, candida
 }
 
 /// The smoothed lumen field of one component over its bounding box plus a
-/// margin: the component's voxels are 1, everything else 0, then blurred
-/// with σ (mm). Both the GVF edge map and the contours are taken from it.
-pub fn lumen_field(comp: &Component, spacing_mm: DVec3, study_dims: [usize; 3], margin_mm: f64, sigma_mm: f64) -> Field3 {
+/// margin: the membership of the component's voxels and of their 26
+/// neighbours (which carry the partial-volume fringe), 0 elsewhere, then
+/// blurred with σ (mm). Both the GVF edge map and the contours come from it.
+pub fn lumen_field(comp: &Component, mask: &Array3<u8>, spacing_mm: DVec3, margin_mm: f64, sigma_mm: f64) -> Field3 {
+    let (nz, ny, nx) = mask.dim();
+    let study_dims = [nx, ny, nz];
     let mut lo = [0usize; 3];
     let mut dims = [0usize; 3];
     for a in 0..3 {
@@ -257,8 +261,18 @@ pub fn lumen_field(comp: &Component, spacing_mm: DVec3, study_dims: [usize; 3], 
     }
     // dynamic allocation: once per study (the region of interest)
     let mut data = Array3::<f32>::zeros((dims[2], dims[1], dims[0]));
+    let offs = offsets_26();
+    let scale = 1.0 / FULL as f32;
     for v in &comp.voxels {
-        data[[v[2] as usize - lo[2], v[1] as usize - lo[1], v[0] as usize - lo[0]]] = 1.0;
+        let (i, j, k) = (v[0] as i64, v[1] as i64, v[2] as i64);
+        for o in offs.iter().chain(std::iter::once(&[0, 0, 0])) {
+            let (gi, gj, gk) = (i + o[0] as i64, j + o[1] as i64, k + o[2] as i64);
+            if gi < 0 || gj < 0 || gk < 0 || gi >= nx as i64 || gj >= ny as i64 || gk >= nz as i64 {
+                continue;
+            }
+            let (gi, gj, gk) = (gi as usize, gj as usize, gk as usize);
+            data[[gk - lo[2], gj - lo[1], gi - lo[0]]] = mask[[gk, gj, gi]] as f32 * scale;
+        }
     }
     gaussian_blur(&mut data, spacing_mm, sigma_mm);
     Field3 { data, spacing_mm, origin: lo, study_dims }
@@ -275,14 +289,14 @@ mod tests {
         for i in 5..45 {
             for j in 2..5 {
                 for k in 2..5 {
-                    m[[k, j, i]] = 1;
+                    m[[k, j, i]] = FULL;
                 }
             }
         }
         for k in 6..18 {
             for j in 7..19 {
                 for i in 46..58 {
-                    m[[k, j, i]] = 1;
+                    m[[k, j, i]] = FULL;
                 }
             }
         }

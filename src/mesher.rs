@@ -19,7 +19,8 @@ use crate::section::{Plane, Region, SectionMiss, SectionSampler};
 use crate::snake::{self, SnakeParams};
 use crate::volume::Field3;
 
-/// A study in memory: lumen mask (1 = lumen) indexed `[[k, j, i]]`.
+/// A study in memory: lumen membership (0..=255, see [`crate::series::FULL`])
+/// indexed `[[k, j, i]]`.
 #[derive(Debug, Clone)]
 pub struct Study {
     pub mask: Array3<u8>,
@@ -229,6 +230,37 @@ fn extend(nodes: &mut Vec<DVec3>, field: &Field3, sect: &mut Sectioner, l_mm: f6
     }
 }
 
+/// Where the first node(s) give no section (it leaves the volume), moves
+/// the end node to the farthest point, between the last failing and the
+/// first good node, whose section is still whole (bisection), so that the
+/// mesh reaches as close to the volume's edge as the data allows.
+fn reach_valid_ends(nodes: &mut Vec<DVec3>, field: &Field3, sect: &mut Sectioner, half_width: usize) {
+    for _ in 0..2 {
+        let t = snake::tangents(nodes, half_width);
+        let ok = |sect: &mut Sectioner, p: DVec3, t: DVec3| sect.contour(field, &plane_at(p, t, any_frame(t))).is_ok();
+        let first = (0..nodes.len().min(8)).find(|&i| ok(sect, nodes[i], t[i]));
+        if let Some(i) = first.filter(|&i| i > 0) {
+            let (bad, good) = (nodes[i - 1], nodes[i]);
+            let (mut lo, mut hi) = (0.0, 1.0); // fraction from good towards bad
+            for _ in 0..6 {
+                let mid = 0.5 * (lo + hi);
+                if ok(sect, good.lerp(bad, mid), t[i]) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let end = good.lerp(bad, lo);
+            nodes.drain(..i);
+            // Keep the new end only if it adds length worth a ring.
+            if lo > 0.1 {
+                nodes.insert(0, end);
+            }
+        }
+        nodes.reverse();
+    }
+}
+
 /// Index of the study slice past which no data changes a ring with these
 /// nodes: trilinear support plus the smoothing kernel.
 fn last_slice(nodes: &[DVec3], spacing_mm: DVec3, sigma_mm: f64, nz: usize) -> usize {
@@ -261,7 +293,7 @@ pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring:
             cfg.input.min_component_mm3
         ))
     })?;
-    let field = lumen::lumen_field(&tube.component, sp, dims, cfg.field.margin_mm, cfg.field.sigma_mm);
+    let field = lumen::lumen_field(&tube.component, &study.mask, sp, cfg.field.margin_mm, cfg.field.sigma_mm);
     times.lumen_ms = ms(t0);
 
     // 2. GVF over the region of interest.
@@ -313,6 +345,7 @@ pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring:
         nodes = snake::resample_uniform(&nodes, l);
         if dbg { eprintln!("pass {pass} z: {:?}", nodes.iter().map(|p| (p.z*10.0).round()/10.0).collect::<Vec<_>>()); }
     }
+    reach_valid_ends(&mut nodes, &field, &mut sect, hw);
     times.refine_ms = ms(t0);
 
     // 5–10. Sections, contours, orientation, discards, alignment, mesh.

@@ -120,6 +120,9 @@ pub struct TubeTruth {
     pub bright: Option<(DVec3, f64)>,
     /// Arc-length range of the centerline inside the volume, mm.
     pub inside_s_mm: (f64, f64),
+    /// Arc-length range over which the whole true cross-section lies inside
+    /// the volume (where a perpendicular section can exist at all), mm.
+    pub sectionable_s_mm: (f64, f64),
 }
 
 /// Where a point sits relative to the tube.
@@ -257,6 +260,14 @@ impl TubeTruth {
         };
         let first = samples.iter().position(|t| in_vol(t.pos)).unwrap_or(0);
         let last = samples.iter().rposition(|t| in_vol(t.pos)).unwrap_or(0);
+        let whole = |t: &TubeSample| {
+            (0..32).all(|k| {
+                let a = std::f64::consts::TAU * k as f64 / 32.0;
+                in_vol(t.pos + t.n1 * (t.a_mm * a.cos()) + t.n2 * (t.b_mm * a.sin()))
+            })
+        };
+        let sec_first = samples.iter().position(whole).unwrap_or(first);
+        let sec_last = samples.iter().rposition(whole).unwrap_or(last);
         let bright = (spec.bright_structure || spec.dtype != Dtype::U8).then(|| {
             // A sphere away from the tube: in the corner farthest from it.
             let rad = (0.12 * e.x.min(e.y)).max(2.0 * r);
@@ -279,6 +290,7 @@ impl TubeTruth {
         });
         TubeTruth {
             inside_s_mm: (samples[first].s_mm, samples[last].s_mm),
+            sectionable_s_mm: (samples[sec_first].s_mm, samples[sec_last].s_mm),
             samples,
             bright,
         }

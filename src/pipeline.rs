@@ -46,14 +46,11 @@ pub fn load_study(info: &SeriesInfo, t0: Instant, progress: &mut dyn FnMut(usize
     }
     let (w, h) = (info.width, info.height);
     let mut mask = Array3::<u8>::zeros((n, h, w));
-    let mut buf = vec![0f32; w * h];
     let mut arrival_ms = Vec::with_capacity(n);
     for k in 0..n {
-        info.read_slice(k, &mut buf)?;
         let mut slice = mask.index_axis_mut(ndarray::Axis(0), k);
-        for (m, v) in slice.iter_mut().zip(&buf) {
-            *m = (*v >= 0.5) as u8;
-        }
+        let buf = slice.as_slice_mut().ok_or_else(|| Error::Study("slice buffer is not contiguous".into()))?;
+        info.read_slice(k, buf)?;
         arrival_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         progress(k + 1, n);
     }

@@ -100,7 +100,7 @@ impl SectionSampler {
         let n = b * self.side + a;
         if !self.sampled[n] {
             let [x, y] = self.coords(a, b);
-            self.values[n] = field.sample(plane.to_world(x, y)) as f32;
+            self.values[n] = field.sample_cubic(plane.to_world(x, y)) as f32;
             self.sampled[n] = true;
             self.touched.push(n);
         }

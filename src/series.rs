@@ -52,6 +52,8 @@ pub struct SeriesInfo {
     pub slices: Option<usize>,
     /// Lumen where value ≥ threshold; `None`: any non-zero value.
     pub threshold: Option<f64>,
+    /// Partial-volume ramp width around the threshold (0 = hard).
+    pub ramp_width: f64,
 }
 
 /// Name of slice `k` inside a series folder.
@@ -106,6 +108,7 @@ impl SeriesInfo {
             dtype: raw.dtype,
             slices: raw.slices.map(|s| s as usize),
             threshold: input.threshold.or(raw.threshold),
+            ramp_width: input.ramp_width,
         })
     }
 
@@ -128,12 +131,12 @@ impl SeriesInfo {
         k
     }
 
-    /// Maps slice `k` and writes its lumen membership (0 or 1, row-major) to
-    /// `out`, which must hold `width × height` values.
+    /// Maps slice `k` and writes its lumen membership (0..=255 for 0..1,
+    /// row-major) to `out`, which must hold `width × height` values.
     ///
     /// # Errors
     /// The file is missing, unreadable, or not exactly one slice long.
-    pub fn read_slice(&self, k: usize, out: &mut [f32]) -> Result<()> {
+    pub fn read_slice(&self, k: usize, out: &mut [u8]) -> Result<()> {
         let path = self.slice_path(k);
         let file = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let len = file.metadata().map_err(|e| Error::io(&path, e))?.len();
@@ -151,32 +154,75 @@ impl SeriesInfo {
         // exists (writers write `*.tmp` and rename) and is never modified
         // afterwards, so the mapping is not changed under us.
         let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(&path, e))?;
-        decode_slice(&map, self.dtype, self.threshold, out);
+        decode_slice(&map, self.dtype, self.threshold, self.ramp_width, out);
         Ok(())
     }
 }
 
-/// Turns the raw bytes of one slice into lumen membership (1.0 inside).
-pub fn decode_slice(bytes: &[u8], dtype: Dtype, threshold: Option<f64>, out: &mut [f32]) {
-    let inside = |v: f64| match threshold {
-        Some(t) => v >= t,
-        None => v != 0.0,
+/// Membership scale: 255 is wholly lumen; 128 and above counts as lumen.
+pub const FULL: u8 = 255;
+pub const HALF: u8 = 128;
+
+/// Turns the raw bytes of one slice into lumen membership (0..=255).
+///
+/// Without a threshold any non-zero value is lumen (a mask). With one, a
+/// value `v` has membership `clamp(0.5 + (v − threshold) / ramp_width)`,
+/// or `v ≥ threshold` when `ramp_width` is 0.
+pub fn decode_slice(bytes: &[u8], dtype: Dtype, threshold: Option<f64>, ramp_width: f64, out: &mut [u8]) {
+    let member = |v: f64| -> u8 {
+        match threshold {
+            None => {
+                if v != 0.0 { FULL } else { 0 }
+            }
+            Some(t) if ramp_width > 0.0 => {
+                let m = (0.5 + (v - t) / ramp_width).clamp(0.0, 1.0);
+                // at the threshold itself membership is exactly HALF
+                if v >= t { ((m * 254.0).round() as u8 + 1).max(HALF) } else { ((m * 254.0).round() as u8).min(HALF - 1) }
+            }
+            Some(t) => {
+                if v >= t { FULL } else { 0 }
+            }
+        }
     };
     match dtype {
         Dtype::U8 => {
             for (o, &b) in out.iter_mut().zip(bytes) {
-                *o = inside(b as f64) as u8 as f32;
+                *o = member(b as f64);
             }
         }
         Dtype::U16 => {
             for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
-                *o = inside(u16::from_le_bytes([c[0], c[1]]) as f64) as u8 as f32;
+                *o = member(u16::from_le_bytes([c[0], c[1]]) as f64);
             }
         }
         Dtype::I16 => {
             for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
-                *o = inside(i16::from_le_bytes([c[0], c[1]]) as f64) as u8 as f32;
+                *o = member(i16::from_le_bytes([c[0], c[1]]) as f64);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn membership_of_masks_thresholds_and_ramps() {
+        let mut out = [0u8; 4];
+        decode_slice(&[0, 1, 255, 7], Dtype::U8, None, 100.0, &mut out);
+        assert_eq!(out, [0, FULL, FULL, FULL]);
+        let vals: Vec<u8> = [-100i16, 164, 165, 400].iter().flat_map(|v| v.to_le_bytes()).collect();
+        decode_slice(&vals, Dtype::I16, Some(165.0), 0.0, &mut out);
+        assert_eq!(out, [0, 0, FULL, FULL]);
+        decode_slice(&vals, Dtype::I16, Some(165.0), 100.0, &mut out);
+        assert_eq!(out[0], 0);
+        assert!(out[1] < HALF && out[1] > 100);
+        assert!(out[2] >= HALF);
+        assert_eq!(out[3], FULL);
+        let vals: Vec<u8> = [1000u16, 1189, 1190].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let mut out = [0u8; 3];
+        decode_slice(&vals, Dtype::U16, Some(1189.0), 0.0, &mut out);
+        assert_eq!(out, [0, FULL, FULL]);
     }
 }

@@ -13,22 +13,17 @@ pub fn tangents(points: &[DVec3], half_width: usize) -> Vec<DVec3> {
     let n = points.len();
     let mut out = Vec::with_capacity(n);
     for i in 0..n {
-        let k = half_width.min(i).min(n - 1 - i).max(1);
-        let (a, b) = if i < k {
-            (0, (i + k).min(n - 1))
-        } else if i + k >= n {
-            (i.saturating_sub(k), n - 1)
+        let a = i.saturating_sub(half_width);
+        let b = (i + half_width).min(n - 1);
+        let k = (i - a).min(b - i);
+        let t = if k == half_width {
+            // Weighted sum of symmetric differences: smoother than one chord.
+            (1..=k).map(|m| (points[i + m] - points[i - m]) / m as f64).sum::<DVec3>()
         } else {
-            (i - k, i + k)
+            // Near an end: the chord over the nodes there is (a short
+            // one-sided difference would follow the noise of one node).
+            points[b] - points[a]
         };
-        // Weighted sum of symmetric differences: smoother than one chord.
-        let mut t = points[b] - points[a];
-        if i >= k && i + k < n {
-            t = DVec3::ZERO;
-            for m in 1..=k {
-                t += (points[i + m] - points[i - m]) / m as f64;
-            }
-        }
         out.push(t.normalize_or(DVec3::Z));
     }
     out

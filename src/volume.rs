@@ -78,6 +78,56 @@ impl Field3 {
         c0 * (1.0 - fz) + c1 * fz
     }
 
+    /// Tricubic (Catmull-Rom) value at `p_mm`, same domain rules as
+    /// [`Field3::sample`]. Its error is O(h⁴) where trilinear is O(h²):
+    /// trilinear interpolation of a smooth convex profile shifts the
+    /// iso-line inward by about h²κ/12, which the contours cannot afford.
+    pub fn sample_cubic(&self, p_mm: DVec3) -> f64 {
+        if !self.in_study(p_mm) {
+            return f64::NAN;
+        }
+        let v = self.to_voxel(p_mm);
+        let dims = self.dims();
+        let mut base = [0i64; 3];
+        let mut frac = [0f64; 3];
+        for a in 0..3 {
+            let top = (dims[a] - 1) as f64;
+            let local = (v[a] - self.origin[a] as f64).clamp(-0.5, top + 0.5);
+            let f = local.floor();
+            base[a] = f as i64;
+            frac[a] = local - f;
+        }
+        let w = |t: f64| -> [f64; 4] {
+            let t2 = t * t;
+            let t3 = t2 * t;
+            [
+                0.5 * (-t3 + 2.0 * t2 - t),
+                0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
+                0.5 * (-3.0 * t3 + 4.0 * t2 + t),
+                0.5 * (t3 - t2),
+            ]
+        };
+        let (wx, wy, wz) = (w(frac[0]), w(frac[1]), w(frac[2]));
+        // Indices outside the box repeat the edge; at the study's edge that
+        // extrapolates the last layers, elsewhere the field is constant.
+        let clampi = |i: i64, n: usize| i.clamp(0, n as i64 - 1) as usize;
+        let mut acc = 0.0;
+        for (dk, wk) in wz.iter().enumerate() {
+            let k = clampi(base[2] + dk as i64 - 1, dims[2]);
+            for (dj, wj) in wy.iter().enumerate() {
+                let j = clampi(base[1] + dj as i64 - 1, dims[1]);
+                let row = self.data.slice(ndarray::s![k, j, ..]);
+                let mut line = 0.0;
+                for (di, wi) in wx.iter().enumerate() {
+                    let i = clampi(base[0] + di as i64 - 1, dims[0]);
+                    line += wi * row[i] as f64;
+                }
+                acc += wk * wj * line;
+            }
+        }
+        acc
+    }
+
     /// Centre of box voxel `(i, j, k)` in mm.
     pub fn voxel_center_mm(&self, i: usize, j: usize, k: usize) -> DVec3 {
         DVec3::new(
@@ -146,6 +196,18 @@ mod tests {
         let want = 2.0 * p.x - p.y + 0.5 * p.z;
         assert!((f.sample(p) - want).abs() < 1e-4);
         assert!(f.sample(DVec3::new(-1.0, 0.0, 0.0)).is_nan());
+        assert!((f.sample_cubic(p) - want).abs() < 1e-4);
+    }
+
+    #[test]
+    fn cubic_is_exact_on_quadratics_where_trilinear_is_not() {
+        let sp = DVec3::new(0.7, 0.6, 1.5);
+        let q = |p: DVec3| 0.3 * p.x * p.x - 0.2 * p.y * p.z + 0.1 * p.z * p.z;
+        let data = Array3::from_shape_fn((8, 8, 8), |(k, j, i)| q(DVec3::new(i as f64, j as f64, k as f64) * sp) as f32);
+        let f = Field3 { data, spacing_mm: sp, origin: [0, 0, 0], study_dims: [8, 8, 8] };
+        let p = DVec3::new(2.45, 2.05, 5.2);
+        assert!((f.sample_cubic(p) - q(p)).abs() < 1e-3, "{} vs {}", f.sample_cubic(p), q(p));
+        assert!((f.sample(p) - q(p)).abs() > 1e-2);
     }
 
     #[test]
