@@ -23,23 +23,49 @@ fn main() {
                     let p = DVec3::new(i as f64 * h, j as f64 * h, k as f64);
                     // 4x4 supersampled partial volume
                     let mut cnt = 0;
-                    for a in 0..4 { for b in 0..4 {
-                        let q = p + DVec3::new((a as f64 - 1.5) / 4.0 * h, (b as f64 - 1.5) / 4.0 * h, 0.0);
-                        if ((q.x - c.x).powi(2) + (q.y - c.y).powi(2)).sqrt() <= r { cnt += 1; }
-                    }}
-                    *v = if std::env::var("BIN").is_ok() { (((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt() <= r) as u8 as f32 } else { cnt as f32 / 16.0 };
+                    for a in 0..4 {
+                        for b in 0..4 {
+                            let q = p + DVec3::new(
+                                (a as f64 - 1.5) / 4.0 * h,
+                                (b as f64 - 1.5) / 4.0 * h,
+                                0.0,
+                            );
+                            if ((q.x - c.x).powi(2) + (q.y - c.y).powi(2)).sqrt() <= r {
+                                cnt += 1;
+                            }
+                        }
+                    }
+                    *v = if std::env::var("BIN").is_ok() {
+                        (((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt() <= r) as u8 as f32
+                    } else {
+                        cnt as f32 / 16.0
+                    };
                 }
                 let sp = DVec3::new(h, h, 1.0);
                 gaussian_blur(&mut data, sp, sigma);
-                let f = Field3 { data, spacing_mm: sp, origin: [0, 0, 0], study_dims: [n, n, 5] };
+                let f = Field3 {
+                    data,
+                    spacing_mm: sp,
+                    origin: [0, 0, 0],
+                    study_dims: [n, n, 5],
+                };
                 let mut s = Sectioner::new(&cfg, sp);
-                let plane = Plane { origin: DVec3::new(c.x, c.y, 2.0), normal: DVec3::Z, e1: DVec3::X, e2: DVec3::Y };
+                let plane = Plane {
+                    origin: DVec3::new(c.x, c.y, 2.0),
+                    normal: DVec3::Z,
+                    e1: DVec3::X,
+                    e2: DVec3::Y,
+                };
                 let ct = s.contour(&f, &plane).unwrap();
                 errs.push(ct.area_mm2 / (std::f64::consts::PI * r * r) - 1.0);
             }
             let mean = errs.iter().sum::<f64>() / errs.len() as f64;
-            let spread = errs.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - errs.iter().cloned().fold(f64::INFINITY, f64::min);
-            println!("h {h} sigma {sigma}: mean area err {:+.4} spread {:.4}", mean, spread);
+            let spread = errs.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+                - errs.iter().cloned().fold(f64::INFINITY, f64::min);
+            println!(
+                "h {h} sigma {sigma}: mean area err {:+.4} spread {:.4}",
+                mean, spread
+            );
         }
     }
 }

@@ -9,12 +9,45 @@ use lumenmesh::pipeline::run_batch;
 use lumenmesh::series::Dtype;
 
 fn main() {
-    let out = std::env::args().nth(1).unwrap_or_else(|| "/tmp/lumenmesh-sweep".into());
-    let presets = [Preset::Straight, Preset::Oblique, Preset::Curved, Preset::Stenosis, Preset::Urethra, Preset::Elliptic];
-    let spacings = [[0.5, 0.5, 0.8], [0.6, 0.6, 1.0], [0.7, 0.7, 1.5], [0.55, 0.65, 1.25]];
+    let out = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "/tmp/lumenmesh-sweep".into());
+    let presets = [
+        Preset::Straight,
+        Preset::Oblique,
+        Preset::Curved,
+        Preset::Stenosis,
+        Preset::Urethra,
+        Preset::Elliptic,
+    ];
+    let spacings = [
+        [0.5, 0.5, 0.8],
+        [0.6, 0.6, 1.0],
+        [0.7, 0.7, 1.5],
+        [0.55, 0.65, 1.25],
+    ];
     let dtypes = [Dtype::U8, Dtype::I16];
-    println!("{:<9} {:<16} {:<4} {:>5} {:>4} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>5} {:>5} {:>5} {:>3} {:>5}",
-        "preset", "spacing", "type", "rings", "disc", "c_mean", "c_max", "w_mean", "w_p99", "a_med", "a_max", "ang50", "angmx", "cover", "csec", "narr", "x", "twist");
+    println!(
+        "{:<9} {:<16} {:<4} {:>5} {:>4} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>5} {:>5} {:>5} {:>3} {:>5}",
+        "preset",
+        "spacing",
+        "type",
+        "rings",
+        "disc",
+        "c_mean",
+        "c_max",
+        "w_mean",
+        "w_p99",
+        "a_med",
+        "a_max",
+        "ang50",
+        "angmx",
+        "cover",
+        "csec",
+        "narr",
+        "x",
+        "twist"
+    );
     for p in presets {
         for sp in spacings {
             for dt in dtypes {
@@ -27,12 +60,35 @@ fn main() {
                 spec.slices = (90.0 / sp[2]) as usize;
                 let dir = std::path::Path::new(&out).join(format!("{p:?}-{}-{:?}", sp[2], dt));
                 let truth = write_series(&spec, &dir.join("series"), &mut |_| {}).expect("phantom");
-                match run_batch(&dir.join("series"), &dir.join("out"), &Config::default(), &mut |_| {}) {
+                match run_batch(
+                    &dir.join("series"),
+                    &dir.join("out"),
+                    &Config::default(),
+                    &mut |_| {},
+                ) {
                     Ok(o) => {
                         let a = evaluate(&o.result, &truth);
-                        println!("{:<9} {:<16} {:<4} {:>5} {:>4} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>5.2} {:>5.2} {:>5.3} {:>5.3} {:>5.2} {:>3} {:>5.3}",
-                            format!("{p:?}"), format!("{sp:?}"), format!("{dt:?}"), a.rings, a.discarded, a.center_mean_mm, a.center_max_mm, a.wall_mean_mm, a.wall_p99_mm,
-                            a.area_median_rel, a.area_max_rel, a.angle_median_deg, a.angle_max_deg, a.coverage, a.coverage_sectionable, a.narrowest_offset_mm, a.crossings + a.inward_quads, a.twist_ratio);
+                        println!(
+                            "{:<9} {:<16} {:<4} {:>5} {:>4} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>5.2} {:>5.2} {:>5.3} {:>5.3} {:>5.2} {:>3} {:>5.3}",
+                            format!("{p:?}"),
+                            format!("{sp:?}"),
+                            format!("{dt:?}"),
+                            a.rings,
+                            a.discarded,
+                            a.center_mean_mm,
+                            a.center_max_mm,
+                            a.wall_mean_mm,
+                            a.wall_p99_mm,
+                            a.area_median_rel,
+                            a.area_max_rel,
+                            a.angle_median_deg,
+                            a.angle_max_deg,
+                            a.coverage,
+                            a.coverage_sectionable,
+                            a.narrowest_offset_mm,
+                            a.crossings + a.inward_quads,
+                            a.twist_ratio
+                        );
                     }
                     Err(e) => println!("{p:?} {sp:?} {dt:?}: error {e}"),
                 }

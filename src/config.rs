@@ -10,7 +10,7 @@ use std::path::Path;
 use crate::error::{Error, Result};
 
 /// The whole configuration of a run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     pub input: InputConfig,
@@ -122,20 +122,6 @@ pub struct RingConfig {
     pub nodes_per_ring: usize,
 }
 
-impl Default for Config {
-    fn default() -> Self {
-        Config {
-            input: InputConfig::default(),
-            field: FieldConfig::default(),
-            gvf: GvfConfig::default(),
-            snake: SnakeConfig::default(),
-            section: SectionConfig::default(),
-            contour: ContourConfig::default(),
-            ring: RingConfig::default(),
-        }
-    }
-}
-
 impl Default for InputConfig {
     fn default() -> Self {
         InputConfig {
@@ -226,8 +212,7 @@ impl Config {
     /// value out of range (see [`Config::validate`]).
     pub fn from_file(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let text = String::from_utf8(bytes)
-            .map_err(|_| Error::bad_file(path, "not UTF-8 text"))?;
+        let text = String::from_utf8(bytes).map_err(|_| Error::bad_file(path, "not UTF-8 text"))?;
         let cfg: Config = toml::from_str(&text)
             .map_err(|e| Error::bad_file(path, format!("invalid config: {e}")))?;
         cfg.validate()
@@ -237,7 +222,10 @@ impl Config {
 
     /// Checks every value's range. Called before any thread starts.
     pub fn validate(&self) -> Result<()> {
-        check(self.input.max_slice_pixels > 0, "input.max_slice_pixels must be > 0")?;
+        check(
+            self.input.max_slice_pixels > 0,
+            "input.max_slice_pixels must be > 0",
+        )?;
         if let Some(t) = self.input.threshold {
             check(t.is_finite(), "input.threshold must be finite")?;
         }
@@ -250,7 +238,9 @@ impl Config {
             "input.min_component_mm3 must be ≥ 0",
         )?;
         check(
-            self.field.sigma_mm.is_finite() && self.field.sigma_mm >= 0.0 && self.field.sigma_mm <= 5.0,
+            self.field.sigma_mm.is_finite()
+                && self.field.sigma_mm >= 0.0
+                && self.field.sigma_mm <= 5.0,
             "field.sigma_mm must be in [0, 5] mm",
         )?;
         check(
@@ -299,5 +289,34 @@ impl Config {
             "ring.nodes_per_ring must be in 8..=10000",
         )?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_toml_equals_builtin_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/default.toml");
+        let cfg = Config::from_file(&path).expect("config/default.toml parses");
+        assert_eq!(cfg, Config::default());
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_errors() {
+        let e = toml::from_str::<Config>("[ring]\nnodes = 100\n").unwrap_err();
+        assert!(e.to_string().contains("unknown field"), "{e}");
+        let bad = [
+            "[contour]\nalpha_px = -1.0",
+            "[ring]\nnodes_per_ring = 0",
+            "[snake]\nspacing_mm = 0.0",
+            "[field]\nsigma_mm = nan",
+            "[gvf]\ntime_step_fraction = 1.5",
+        ];
+        for b in bad {
+            let cfg: Config = toml::from_str(b).unwrap();
+            assert!(cfg.validate().is_err(), "{b} should be refused");
+        }
     }
 }

@@ -48,7 +48,9 @@ pub fn centroid(poly: &[[f64; 2]]) -> [f64; 2] {
     let n = poly.len();
     let a = signed_area(poly);
     if a.abs() < 1e-12 {
-        let s = poly.iter().fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+        let s = poly
+            .iter()
+            .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
         return [s[0] / n as f64, s[1] / n as f64];
     }
     let (mut cx, mut cy) = (0.0, 0.0);
@@ -69,7 +71,10 @@ fn dist(p: [f64; 2], q: [f64; 2]) -> f64 {
 /// The outer boundary of the alpha shape of `points`: the union of Delaunay
 /// triangles whose circumradius is below `alpha_mm`. Returned
 /// counter-clockwise. Holes and smaller pieces are dropped.
-pub fn alpha_shape_boundary(points: &[[f64; 2]], alpha_mm: f64) -> Result<Vec<[f64; 2]>, ContourError> {
+pub fn alpha_shape_boundary(
+    points: &[[f64; 2]],
+    alpha_mm: f64,
+) -> Result<Vec<[f64; 2]>, ContourError> {
     if points.len() < 3 {
         return Err(ContourError::TooFewPoints);
     }
@@ -161,7 +166,10 @@ pub fn resample_closed(poly: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
     // Rotate the polygon so it starts at that crossing.
     let p0 = poly[start_edge];
     let q0 = poly[(start_edge + 1) % m];
-    let first = [p0[0] + start_t * (q0[0] - p0[0]), p0[1] + start_t * (q0[1] - p0[1])];
+    let first = [
+        p0[0] + start_t * (q0[0] - p0[0]),
+        p0[1] + start_t * (q0[1] - p0[1]),
+    ];
     let mut ring = Vec::with_capacity(m + 2);
     ring.push(first);
     for k in 1..=m {
@@ -180,7 +188,11 @@ pub fn resample_closed(poly: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
             seg += 1;
         }
         let l = dist(ring[seg], ring[seg + 1]);
-        let t = if l > 0.0 { ((s - seg_start) / l).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if l > 0.0 {
+            ((s - seg_start) / l).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let (p, q) = (ring[seg], ring[seg + 1]);
         out.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
     }

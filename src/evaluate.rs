@@ -77,13 +77,18 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
         let l = truth.local(*v);
         wall.push(ellipse_signed_distance(l.u, l.v, l.sample.a_mm, l.sample.b_mm).abs());
     }
-    let span = (s_of_ring.iter().cloned().reduce(f64::min), s_of_ring.iter().cloned().reduce(f64::max));
+    let span = (
+        s_of_ring.iter().cloned().reduce(f64::min),
+        s_of_ring.iter().cloned().reduce(f64::max),
+    );
     let cover = |(lo, hi): (f64, f64)| match span {
         (Some(a), Some(b)) => ((b.min(hi) - a.max(lo)) / (hi - lo)).clamp(0.0, 1.0),
         _ => 0.0,
     };
     let narrowest = truth.samples[truth.narrowest()].pos;
-    let min_ring = rings.iter().min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2));
+    let min_ring = rings
+        .iter()
+        .min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2));
     let narrowest_offset_mm = min_ring.map_or(f64::NAN, |r| (r.center - narrowest).length());
     let mut crossings = 0;
     let mut edge_sum = 0.0;
@@ -128,6 +133,10 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
         narrowest_offset_mm,
         crossings,
         inward_quads: inward,
-        twist_ratio: if edge_n > 0 { (edge_sum / edge_n as f64) / (spacing_sum / pairs) } else { f64::NAN },
+        twist_ratio: if edge_n > 0 {
+            (edge_sum / edge_n as f64) / (spacing_sum / pairs)
+        } else {
+            f64::NAN
+        },
     }
 }

@@ -27,7 +27,11 @@ pub struct GvfField {
 impl GvfField {
     /// `V` at a point (trilinear), zero outside the box or the study.
     pub fn at(&self, p_mm: DVec3) -> DVec3 {
-        let v = DVec3::new(self.u.sample(p_mm), self.v.sample(p_mm), self.w.sample(p_mm));
+        let v = DVec3::new(
+            self.u.sample(p_mm),
+            self.v.sample(p_mm),
+            self.w.sample(p_mm),
+        );
         if v.is_finite() { v } else { DVec3::ZERO }
     }
 
@@ -94,7 +98,11 @@ pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
     let bmax = b.iter().cloned().fold(0f32, f32::max) as f64;
     let inv_h2 = [1.0 / (h.x * h.x), 1.0 / (h.y * h.y), 1.0 / (h.z * h.z)];
     let diffusion_bound = 1.0 / (2.0 * cfg.mu * (inv_h2[0] + inv_h2[1] + inv_h2[2]));
-    let reaction_bound = if bmax > 0.0 { 1.0 / bmax } else { f64::INFINITY };
+    let reaction_bound = if bmax > 0.0 {
+        1.0 / bmax
+    } else {
+        f64::INFINITY
+    };
     let dt = cfg.time_step_fraction * diffusion_bound.min(reaction_bound);
     let mut cur = gf.clone();
     let mut next = gf.clone();
@@ -133,11 +141,12 @@ pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
         }
         std::mem::swap(&mut cur, &mut next);
     }
-    let mut max_mag = 0f64;
-    for c in 0..s.len() {
-        let m = ((cur[0][c] as f64).powi(2) + (cur[1][c] as f64).powi(2) + (cur[2][c] as f64).powi(2)).sqrt();
-        max_mag = max_mag.max(m);
-    }
+    let max_mag = cur[0]
+        .iter()
+        .zip(&cur[1])
+        .zip(&cur[2])
+        .map(|((a, b), c)| ((*a as f64).powi(2) + (*b as f64).powi(2) + (*c as f64).powi(2)).sqrt())
+        .fold(0f64, f64::max);
     let shape = (d[2], d[1], d[0]);
     let [cu, cv, cw] = cur;
     let wrap = |data: Vec<f32>| Field3 {
@@ -146,7 +155,13 @@ pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
         origin: lumen.origin,
         study_dims: lumen.study_dims,
     };
-    GvfField { u: wrap(cu), v: wrap(cv), w: wrap(cw), time_step: dt, max_magnitude: max_mag }
+    GvfField {
+        u: wrap(cu),
+        v: wrap(cv),
+        w: wrap(cw),
+        time_step: dt,
+        max_magnitude: max_mag,
+    }
 }
 
 #[cfg(test)]
@@ -170,8 +185,20 @@ mod tests {
             }
         }
         gaussian_blur(&mut data, sp, 0.5);
-        let f = Field3 { data, spacing_mm: sp, origin: [0, 0, 0], study_dims: [nx, ny, nz] };
-        let g = compute(&f, &GvfConfig { mu: 0.2, iterations: 80, time_step_fraction: 0.9 });
+        let f = Field3 {
+            data,
+            spacing_mm: sp,
+            origin: [0, 0, 0],
+            study_dims: [nx, ny, nz],
+        };
+        let g = compute(
+            &f,
+            &GvfConfig {
+                mu: 0.2,
+                iterations: 80,
+                time_step_fraction: 0.9,
+            },
+        );
         for ang in 0..8 {
             let a = ang as f64 * std::f64::consts::FRAC_PI_4;
             let dir = DVec3::new(a.cos(), a.sin(), 0.0);

@@ -85,7 +85,13 @@ pub fn components(mask: &Array3<u8>, min_voxels: usize) -> Vec<Component> {
                 let ni = v[0] as i64 + o[0] as i64;
                 let nj = v[1] as i64 + o[1] as i64;
                 let nk = v[2] as i64 + o[2] as i64;
-                if ni < 0 || nj < 0 || nk < 0 || ni >= nx as i64 || nj >= ny as i64 || nk >= nz as i64 {
+                if ni < 0
+                    || nj < 0
+                    || nk < 0
+                    || ni >= nx as i64
+                    || nj >= ny as i64
+                    || nk >= nz as i64
+                {
                     continue;
                 }
                 let (ni, nj, nk) = (ni as usize, nj as usize, nk as usize);
@@ -96,7 +102,11 @@ pub fn components(mask: &Array3<u8>, min_voxels: usize) -> Vec<Component> {
             }
         }
         if voxels.len() >= min_voxels.max(1) {
-            out.push(Component { voxels, min: lo, max: hi });
+            out.push(Component {
+                voxels,
+                min: lo,
+                max: hi,
+            });
         }
     }
     out.sort_by_key(|c| std::cmp::Reverse(c.voxels.len()));
@@ -148,7 +158,13 @@ impl<'a> Geodesic<'a> {
             let d = DVec3::new(o[0] as f64, o[1] as f64, o[2] as f64) * spacing_mm;
             *w = d.length() as f32;
         }
-        Geodesic { comp, dims, slot, weights, offs }
+        Geodesic {
+            comp,
+            dims,
+            slot,
+            weights,
+            offs,
+        }
     }
 
     fn distances(&self, sources: &[u32]) -> Vec<f32> {
@@ -203,7 +219,12 @@ fn argmax(d: &[f32]) -> u32 {
 /// Picks the tube among the components: the one with the longest geodesic
 /// extent (a tube is long; a bright blob is not), among the `candidates`
 /// largest. Returns `None` if there is no component.
-pub fn find_tube(comps: Vec<Component>, spacing_mm: DVec3, band_mm: f64, candidates: usize) -> Option<Tube> {
+pub fn find_tube(
+    comps: Vec<Component>,
+    spacing_mm: DVec3,
+    band_mm: f64,
+    candidates: usize,
+) -> Option<Tube> {
     let mut best: Option<(f64, Component, Vec<f32>)> = None;
     for comp in comps.into_iter().take(candidates.max(1)) {
         let geo = Geodesic::new(&comp, spacing_mm);
@@ -241,14 +262,24 @@ pub fn find_tube(comps: Vec<Component>, spacing_mm: DVec3, band_mm: f64, candida
         .filter(|(_, c)| **c > 0)
         .map(|(s, c)| *s / *c as f64)
         .collect();
-    Some(Tube { component, length_mm, guess_mm })
+    Some(Tube {
+        component,
+        length_mm,
+        guess_mm,
+    })
 }
 
 /// The smoothed lumen field of one component over its bounding box plus a
 /// margin: the membership of the component's voxels and of their 26
 /// neighbours (which carry the partial-volume fringe), 0 elsewhere, then
 /// blurred with σ (mm). Both the GVF edge map and the contours come from it.
-pub fn lumen_field(comp: &Component, mask: &Array3<u8>, spacing_mm: DVec3, margin_mm: f64, sigma_mm: f64) -> Field3 {
+pub fn lumen_field(
+    comp: &Component,
+    mask: &Array3<u8>,
+    spacing_mm: DVec3,
+    margin_mm: f64,
+    sigma_mm: f64,
+) -> Field3 {
     let (nz, ny, nx) = mask.dim();
     let study_dims = [nx, ny, nz];
     let mut lo = [0usize; 3];
@@ -275,7 +306,12 @@ pub fn lumen_field(comp: &Component, mask: &Array3<u8>, spacing_mm: DVec3, margi
         }
     }
     gaussian_blur(&mut data, spacing_mm, sigma_mm);
-    Field3 { data, spacing_mm, origin: lo, study_dims }
+    Field3 {
+        data,
+        spacing_mm,
+        origin: lo,
+        study_dims,
+    }
 }
 
 #[cfg(test)]

@@ -10,7 +10,11 @@ use lumenmesh::pipeline;
 use lumenmesh::series::Dtype;
 
 #[derive(Parser)]
-#[command(name = "lumenmesh", version, about = "Structured quad meshes of tubular lumens (urethra) from CT slices")]
+#[command(
+    name = "lumenmesh",
+    version,
+    about = "Structured quad meshes of tubular lumens (urethra) from CT slices"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -139,7 +143,11 @@ fn write_phantom(spec: &PhantomSpec, dir: &Path) -> lumenmesh::Result<phantom::T
     })
 }
 
-fn mesh(series: &Path, out: &Path, config: Option<&Path>) -> lumenmesh::Result<pipeline::RunOutcome> {
+fn mesh(
+    series: &Path,
+    out: &Path,
+    config: Option<&Path>,
+) -> lumenmesh::Result<pipeline::RunOutcome> {
     let cfg = load_config(config)?;
     let o = pipeline::run_batch(series, out, &cfg, &mut |m| eprintln!("lumenmesh: {m}"))?;
     let r = &o.report;
@@ -162,14 +170,25 @@ fn mesh(series: &Path, out: &Path, config: Option<&Path>) -> lumenmesh::Result<p
 
 fn run(cli: Cli) -> lumenmesh::Result<()> {
     match cli.cmd {
-        Cmd::Mesh { series, out, config } => mesh(&series, &out, config.as_deref()).map(|_| ()),
+        Cmd::Mesh {
+            series,
+            out,
+            config,
+        } => mesh(&series, &out, config.as_deref()).map(|_| ()),
         Cmd::Phantom { preset, out, args } => {
             let spec = spec_from(preset, &args);
             write_phantom(&spec, &out)?;
-            eprintln!("phantom: wrote {} (series.toml, slices, truth.json)", out.display());
+            eprintln!(
+                "phantom: wrote {} (series.toml, slices, truth.json)",
+                out.display()
+            );
             Ok(())
         }
-        Cmd::Demo { out, preset, config } => {
+        Cmd::Demo {
+            out,
+            preset,
+            config,
+        } => {
             let mut spec = PhantomSpec::new(preset);
             spec.width = 286;
             spec.height = 286;

@@ -18,7 +18,10 @@ impl QuadMesh {
     /// Builds the mesh from aligned rings, all with the same node count.
     pub fn from_rings(rings: &[Ring]) -> Self {
         let n = rings.first().map_or(0, |r| r.nodes.len());
-        let mut mesh = QuadMesh { nodes_per_ring: n, ..Default::default() };
+        let mut mesh = QuadMesh {
+            nodes_per_ring: n,
+            ..Default::default()
+        };
         for r in rings {
             mesh.push_ring(&r.nodes);
         }
@@ -34,13 +37,21 @@ impl QuadMesh {
         if r > 0 {
             let base = |ring: usize, i: usize| (ring * n + i % n) as u32;
             for i in 0..n {
-                self.quads.push([base(r - 1, i), base(r - 1, i + 1), base(r, i + 1), base(r, i)]);
+                self.quads.push([
+                    base(r - 1, i),
+                    base(r - 1, i + 1),
+                    base(r, i + 1),
+                    base(r, i),
+                ]);
             }
         }
     }
 
     pub fn rings(&self) -> usize {
-        if self.nodes_per_ring == 0 { 0 } else { self.vertices.len() / self.nodes_per_ring }
+        self.vertices
+            .len()
+            .checked_div(self.nodes_per_ring)
+            .unwrap_or(0)
     }
 
     /// Unnormalised normal of a quad (the cross product of its diagonals).
@@ -51,7 +62,9 @@ impl QuadMesh {
 
     /// Two triangles per quad, same orientation: `(a, b, c)` and `(a, c, d)`.
     pub fn triangles(&self) -> impl Iterator<Item = [u32; 3]> + '_ {
-        self.quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+        self.quads
+            .iter()
+            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
     }
 
     /// Checks the topology invariants: every quad joins two consecutive
@@ -59,18 +72,33 @@ impl QuadMesh {
     pub fn sanity_check(&self) -> Result<(), String> {
         let n = self.nodes_per_ring;
         if n == 0 {
-            return if self.vertices.is_empty() { Ok(()) } else { Err("vertices without rings".into()) };
+            return if self.vertices.is_empty() {
+                Ok(())
+            } else {
+                Err("vertices without rings".into())
+            };
         }
-        if self.vertices.len() % n != 0 {
-            return Err(format!("{} vertices is not a whole number of {n}-node rings", self.vertices.len()));
+        if !self.vertices.len().is_multiple_of(n) {
+            return Err(format!(
+                "{} vertices is not a whole number of {n}-node rings",
+                self.vertices.len()
+            ));
         }
         let rings = self.rings();
         if self.quads.len() != rings.saturating_sub(1) * n {
-            return Err(format!("{} quads for {rings} rings of {n}", self.quads.len()));
+            return Err(format!(
+                "{} quads for {rings} rings of {n}",
+                self.quads.len()
+            ));
         }
         for (k, q) in self.quads.iter().enumerate() {
             let (r, i) = (k / n, k % n);
-            let want = [r * n + i, r * n + (i + 1) % n, (r + 1) * n + (i + 1) % n, (r + 1) * n + i];
+            let want = [
+                r * n + i,
+                r * n + (i + 1) % n,
+                (r + 1) * n + (i + 1) % n,
+                (r + 1) * n + i,
+            ];
             if q.iter().zip(want).any(|(a, b)| *a as usize != b) {
                 return Err(format!("quad {k} is {q:?}, expected {want:?}"));
             }
@@ -90,7 +118,12 @@ mod tests {
         let n = 12;
         let rings: Vec<Ring> = (0..3)
             .map(|r| {
-                let plane = Plane { origin: DVec3::Z * r as f64, normal: DVec3::Z, e1: DVec3::X, e2: DVec3::Y };
+                let plane = Plane {
+                    origin: DVec3::Z * r as f64,
+                    normal: DVec3::Z,
+                    e1: DVec3::X,
+                    e2: DVec3::Y,
+                };
                 let nodes = (0..n)
                     .map(|k| {
                         let a = 2.0 * PI * k as f64 / n as f64;

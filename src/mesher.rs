@@ -93,7 +93,9 @@ impl SectionFault {
         match self {
             SectionFault::NoLumen => "no lumen at the centerline node".into(),
             SectionFault::Truncated => "section leaves the scanned volume".into(),
-            SectionFault::TooWide => "lumen reaches the edge of the section (section.half_extent_mm)".into(),
+            SectionFault::TooWide => {
+                "lumen reaches the edge of the section (section.half_extent_mm)".into()
+            }
             SectionFault::Contour(e) => format!("no contour: {e}"),
         }
     }
@@ -114,7 +116,11 @@ pub struct Sectioner {
 impl Sectioner {
     pub fn new(cfg: &Config, spacing_mm: DVec3) -> Self {
         let finest = spacing_mm.min_element();
-        let px = if cfg.section.pixel_mm > 0.0 { cfg.section.pixel_mm.min(finest) } else { 0.5 * finest };
+        let px = if cfg.section.pixel_mm > 0.0 {
+            cfg.section.pixel_mm.min(finest)
+        } else {
+            0.5 * finest
+        };
         Sectioner {
             sampler: SectionSampler::new(px, cfg.section.half_extent_mm),
             region: Region::default(),
@@ -145,7 +151,8 @@ impl Sectioner {
         self.points.clear();
         self.points.extend_from_slice(&self.region.pixels_mm);
         self.points.extend_from_slice(&self.region.wall_mm);
-        let outline = contour::alpha_shape_boundary(&self.points, self.alpha_mm).map_err(SectionFault::Contour)?;
+        let outline = contour::alpha_shape_boundary(&self.points, self.alpha_mm)
+            .map_err(SectionFault::Contour)?;
         let n = self.nodes_per_ring;
         let mut nodes = contour::resample_closed(&outline, n);
         if self.correct && self.sigma_mm > 0.0 {
@@ -162,7 +169,12 @@ impl Sectioner {
 }
 
 fn plane_at(origin: DVec3, normal: DVec3, frame: (DVec3, DVec3)) -> Plane {
-    Plane { origin, normal, e1: frame.0, e2: frame.1 }
+    Plane {
+        origin,
+        normal,
+        e1: frame.0,
+        e2: frame.1,
+    }
 }
 
 fn any_frame(t: DVec3) -> (DVec3, DVec3) {
@@ -204,7 +216,14 @@ fn refine(nodes: &mut [DVec3], field: &Field3, sect: &mut Sectioner, half_width:
 /// Extends the centerline past its last node by tracking: step one l_des
 /// along the tangent, re-centre on the section's centroid, until the lumen
 /// ends, leaves the volume, or `max_steps`.
-fn extend(nodes: &mut Vec<DVec3>, field: &Field3, sect: &mut Sectioner, l_mm: f64, half_width: usize, max_steps: usize) {
+fn extend(
+    nodes: &mut Vec<DVec3>,
+    field: &Field3,
+    sect: &mut Sectioner,
+    l_mm: f64,
+    half_width: usize,
+    max_steps: usize,
+) {
     for _ in 0..max_steps {
         let n = nodes.len();
         if n < 2 {
@@ -234,10 +253,17 @@ fn extend(nodes: &mut Vec<DVec3>, field: &Field3, sect: &mut Sectioner, l_mm: f6
 /// the end node to the farthest point, between the last failing and the
 /// first good node, whose section is still whole (bisection), so that the
 /// mesh reaches as close to the volume's edge as the data allows.
-fn reach_valid_ends(nodes: &mut Vec<DVec3>, field: &Field3, sect: &mut Sectioner, half_width: usize) {
+fn reach_valid_ends(
+    nodes: &mut Vec<DVec3>,
+    field: &Field3,
+    sect: &mut Sectioner,
+    half_width: usize,
+) {
     for _ in 0..2 {
         let t = snake::tangents(nodes, half_width);
-        let ok = |sect: &mut Sectioner, p: DVec3, t: DVec3| sect.contour(field, &plane_at(p, t, any_frame(t))).is_ok();
+        let ok = |sect: &mut Sectioner, p: DVec3, t: DVec3| {
+            sect.contour(field, &plane_at(p, t, any_frame(t))).is_ok()
+        };
         let first = (0..nodes.len().min(8)).find(|&i| ok(sect, nodes[i], t[i]));
         if let Some(i) = first.filter(|&i| i > 0) {
             let (bad, good) = (nodes[i - 1], nodes[i]);
@@ -265,7 +291,9 @@ fn reach_valid_ends(nodes: &mut Vec<DVec3>, field: &Field3, sect: &mut Sectioner
 /// nodes: trilinear support plus the smoothing kernel.
 fn last_slice(nodes: &[DVec3], spacing_mm: DVec3, sigma_mm: f64, nz: usize) -> usize {
     let zmax = nodes.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
-    let k = (zmax / spacing_mm.z).floor().max(0.0) as usize + 1 + (3.0 * sigma_mm / spacing_mm.z).ceil() as usize;
+    let k = (zmax / spacing_mm.z).floor().max(0.0) as usize
+        + 1
+        + (3.0 * sigma_mm / spacing_mm.z).ceil() as usize;
     k.min(nz - 1)
 }
 
@@ -275,7 +303,12 @@ fn last_slice(nodes: &[DVec3], spacing_mm: DVec3, sigma_mm: f64, nz: usize) -> u
 /// # Errors
 /// The study holds no lumen component large enough to be a tube, or no
 /// section of it gave a ring.
-pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring: &mut dyn FnMut(&Ring) -> Result<()>) -> Result<MeshResult> {
+pub fn mesh_study(
+    study: &Study,
+    cfg: &Config,
+    clock: &dyn Fn() -> f64,
+    on_ring: &mut dyn FnMut(&Ring) -> Result<()>,
+) -> Result<MeshResult> {
     let sp = study.spacing_mm;
     let dims = study.dims();
     let mut times = StageTimes::default();
@@ -293,7 +326,13 @@ pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring:
             cfg.input.min_component_mm3
         ))
     })?;
-    let field = lumen::lumen_field(&tube.component, &study.mask, sp, cfg.field.margin_mm, cfg.field.sigma_mm);
+    let field = lumen::lumen_field(
+        &tube.component,
+        &study.mask,
+        sp,
+        cfg.field.margin_mm,
+        cfg.field.sigma_mm,
+    );
     times.lumen_ms = ms(t0);
 
     // 2. GVF over the region of interest.
@@ -320,9 +359,26 @@ pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring:
     };
     let iso = cfg.contour.iso_level;
     let dbg = std::env::var("LM_DEBUG").is_ok();
-    if dbg { eprintln!("start z: {:?}", start.iter().map(|p| (p.z*10.0).round()/10.0).collect::<Vec<_>>()); }
+    if dbg {
+        eprintln!(
+            "start z: {:?}",
+            start
+                .iter()
+                .map(|p| (p.z * 10.0).round() / 10.0)
+                .collect::<Vec<_>>()
+        );
+    }
     let snake_out = snake::run(start, &gvf_field, &params, &|q| field.sample(q) >= iso);
-    if dbg { eprintln!("snake z: {:?}", snake_out.nodes.iter().map(|p| (p.z*10.0).round()/10.0).collect::<Vec<_>>()); }
+    if dbg {
+        eprintln!(
+            "snake z: {:?}",
+            snake_out
+                .nodes
+                .iter()
+                .map(|p| (p.z * 10.0).round() / 10.0)
+                .collect::<Vec<_>>()
+        );
+    }
     times.snake_ms = ms(t0);
 
     // 4. Sub-voxel centering: centroid passes, and tracking to the ends.
@@ -343,7 +399,15 @@ pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring:
         snake::remove_folds(&mut nodes, snake::MAX_TURN_RAD);
         snake::smooth(&mut nodes);
         nodes = snake::resample_uniform(&nodes, l);
-        if dbg { eprintln!("pass {pass} z: {:?}", nodes.iter().map(|p| (p.z*10.0).round()/10.0).collect::<Vec<_>>()); }
+        if dbg {
+            eprintln!(
+                "pass {pass} z: {:?}",
+                nodes
+                    .iter()
+                    .map(|p| (p.z * 10.0).round() / 10.0)
+                    .collect::<Vec<_>>()
+            );
+        }
     }
     reach_valid_ends(&mut nodes, &field, &mut sect, hw);
     times.refine_ms = ms(t0);
@@ -355,7 +419,10 @@ pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring:
     let mut rings: Vec<Ring> = Vec::new();
     let mut discarded = Vec::new();
     let mut arc = 0.0;
-    let mut mesh = QuadMesh { nodes_per_ring: cfg.ring.nodes_per_ring, ..Default::default() };
+    let mut mesh = QuadMesh {
+        nodes_per_ring: cfg.ring.nodes_per_ring,
+        ..Default::default()
+    };
     for (i, node) in nodes.iter().enumerate() {
         if i > 0 {
             arc += (*node - nodes[i - 1]).length();
@@ -364,7 +431,10 @@ pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring:
         let c = match sect.contour(&field, &plane) {
             Ok(c) => c,
             Err(f) => {
-                discarded.push(Discard { center: *node, reason: f.reason() });
+                discarded.push(Discard {
+                    center: *node,
+                    reason: f.reason(),
+                });
                 continue;
             }
         };
@@ -372,7 +442,10 @@ pub fn mesh_study(study: &Study, cfg: &Config, clock: &dyn Fn() -> f64, on_ring:
         let center = plane.to_world(c.centroid[0], c.centroid[1]);
         if let Some(prev) = rings.last() {
             if let Some(x) = ring::check_crossing(&prev.plane, &prev.nodes, &plane, &world) {
-                discarded.push(Discard { center, reason: x.reason().into() });
+                discarded.push(Discard {
+                    center,
+                    reason: x.reason().into(),
+                });
                 continue;
             }
             ring::align(&prev.nodes, &mut world);

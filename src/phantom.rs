@@ -156,55 +156,76 @@ impl TubeTruth {
         let mut radii: Vec<(f64, f64)> = Vec::new();
         // Each preset is a path: a start point, a start direction, and a
         // curvature profile (turn rate per mm about a fixed axis).
-        let (start, dir, turn_axis, turn): (DVec3, DVec3, DVec3, Box<dyn Fn(f64) -> f64>) = match spec.preset {
-            Preset::Straight | Preset::Stenosis => (
-                DVec3::new(cx, cy, -margin),
-                DVec3::Z,
-                DVec3::Y,
-                Box::new(|_| 0.0),
-            ),
-            Preset::Oblique | Preset::Elliptic => {
-                let a = 35f64.to_radians();
-                let d = DVec3::new(a.sin() * 0.8, a.sin() * 0.6, a.cos());
-                let mid = DVec3::new(cx, cy, 0.5 * e.z);
-                (mid - d * (0.5 * e.z / d.z + margin), d, DVec3::Y, Box::new(|_| 0.0))
-            }
-            Preset::Curved => {
-                // lead-in along z for 25 % of the depth, then a 75° arc.
-                let lead = 0.25 * e.z;
-                let bend_r = (0.55 * e.z).min(0.6 * e.x).max(4.0 * r);
-                let arc = 75f64.to_radians() * bend_r;
-                let x0 = cx - 0.35 * e.x;
-                (
-                    DVec3::new(x0, cy, -margin),
+        let (start, dir, turn_axis, turn): (DVec3, DVec3, DVec3, Box<dyn Fn(f64) -> f64>) =
+            match spec.preset {
+                Preset::Straight | Preset::Stenosis => (
+                    DVec3::new(cx, cy, -margin),
                     DVec3::Z,
                     DVec3::Y,
-                    Box::new(move |s: f64| {
-                        let s = s - margin - lead;
-                        if (0.0..arc).contains(&s) { 1.0 / bend_r } else { 0.0 }
-                    }),
-                )
-            }
-            Preset::Urethra => {
-                let lead = 0.55 * e.z;
-                let bend_r = (0.35 * e.z).max(4.0 * r);
-                let arc = 70f64.to_radians() * bend_r;
-                (
-                    DVec3::new(cx - 0.25 * e.x, cy, -margin),
-                    DVec3::Z,
-                    DVec3::NEG_Y,
-                    Box::new(move |s: f64| {
-                        let s = s - margin - lead;
-                        if (0.0..arc).contains(&s) { 1.0 / bend_r } else { 0.0 }
-                    }),
-                )
-            }
-        };
+                    Box::new(|_| 0.0),
+                ),
+                Preset::Oblique | Preset::Elliptic => {
+                    let a = 35f64.to_radians();
+                    let d = DVec3::new(a.sin() * 0.8, a.sin() * 0.6, a.cos());
+                    let mid = DVec3::new(cx, cy, 0.5 * e.z);
+                    (
+                        mid - d * (0.5 * e.z / d.z + margin),
+                        d,
+                        DVec3::Y,
+                        Box::new(|_| 0.0),
+                    )
+                }
+                Preset::Curved => {
+                    // lead-in along z for 25 % of the depth, then a 75° arc.
+                    let lead = 0.25 * e.z;
+                    let bend_r = (0.55 * e.z).min(0.6 * e.x).max(4.0 * r);
+                    let arc = 75f64.to_radians() * bend_r;
+                    let x0 = cx - 0.35 * e.x;
+                    (
+                        DVec3::new(x0, cy, -margin),
+                        DVec3::Z,
+                        DVec3::Y,
+                        Box::new(move |s: f64| {
+                            let s = s - margin - lead;
+                            if (0.0..arc).contains(&s) {
+                                1.0 / bend_r
+                            } else {
+                                0.0
+                            }
+                        }),
+                    )
+                }
+                Preset::Urethra => {
+                    let lead = 0.55 * e.z;
+                    let bend_r = (0.35 * e.z).max(4.0 * r);
+                    let arc = 70f64.to_radians() * bend_r;
+                    (
+                        DVec3::new(cx - 0.25 * e.x, cy, -margin),
+                        DVec3::Z,
+                        DVec3::NEG_Y,
+                        Box::new(move |s: f64| {
+                            let s = s - margin - lead;
+                            if (0.0..arc).contains(&s) {
+                                1.0 / bend_r
+                            } else {
+                                0.0
+                            }
+                        }),
+                    )
+                }
+            };
         let mut p = start;
         let mut d = dir;
         let mut s = 0.0;
         let limit = 4.0 * (e.x + e.y + e.z) + 2.0 * margin;
-        let inside = |q: DVec3| q.x >= -margin && q.y >= -margin && q.z >= -margin && q.x <= e.x + margin && q.y <= e.y + margin && q.z <= e.z + margin;
+        let inside = |q: DVec3| {
+            q.x >= -margin
+                && q.y >= -margin
+                && q.z >= -margin
+                && q.x <= e.x + margin
+                && q.y <= e.y + margin
+                && q.z <= e.z + margin
+        };
         while s < limit && inside(p) {
             pts.push(p);
             let k = turn(s);
@@ -256,7 +277,12 @@ impl TubeTruth {
             .collect();
         let in_vol = |q: DVec3| {
             let v = q / spec.spacing();
-            v.x >= -0.5 && v.y >= -0.5 && v.z >= -0.5 && v.x <= spec.width as f64 - 0.5 && v.y <= spec.height as f64 - 0.5 && v.z <= spec.slices as f64 - 0.5
+            v.x >= -0.5
+                && v.y >= -0.5
+                && v.z >= -0.5
+                && v.x <= spec.width as f64 - 0.5
+                && v.y <= spec.height as f64 - 0.5
+                && v.z <= spec.slices as f64 - 0.5
         };
         let first = samples.iter().position(|t| in_vol(t.pos)).unwrap_or(0);
         let last = samples.iter().rposition(|t| in_vol(t.pos)).unwrap_or(0);
@@ -281,8 +307,14 @@ impl TubeTruth {
                 .iter()
                 .copied()
                 .max_by(|a, b| {
-                    let da = samples.iter().map(|t| (t.pos - *a).length()).fold(f64::INFINITY, f64::min);
-                    let db = samples.iter().map(|t| (t.pos - *b).length()).fold(f64::INFINITY, f64::min);
+                    let da = samples
+                        .iter()
+                        .map(|t| (t.pos - *a).length())
+                        .fold(f64::INFINITY, f64::min);
+                    let db = samples
+                        .iter()
+                        .map(|t| (t.pos - *b).length())
+                        .fold(f64::INFINITY, f64::min);
                     da.total_cmp(&db)
                 })
                 .unwrap_or(corners[0]);
@@ -312,7 +344,13 @@ impl TubeTruth {
     pub fn local_at(&self, p: DVec3, i: usize) -> Local {
         let t = self.samples[i];
         let d = p - t.pos;
-        Local { s_mm: t.s_mm, u: d.dot(t.n1), v: d.dot(t.n2), w: d.dot(t.tangent), sample: t }
+        Local {
+            s_mm: t.s_mm,
+            u: d.dot(t.n1),
+            v: d.dot(t.n2),
+            w: d.dot(t.tangent),
+            sample: t,
+        }
     }
 
     pub fn local(&self, p: DVec3) -> Local {
@@ -374,7 +412,11 @@ pub fn ellipse_signed_distance(u: f64, v: f64, a: f64, b: f64) -> f64 {
         }
     }
     let d = ((a * t.cos() - pu).powi(2) + (b * t.sin() - pv).powi(2)).sqrt();
-    if (pu / a).powi(2) + (pv / b).powi(2) <= 1.0 { -d } else { d }
+    if (pu / a).powi(2) + (pv / b).powi(2) <= 1.0 {
+        -d
+    } else {
+        d
+    }
 }
 
 /// SplitMix64: a tiny seeded generator for the phantom's noise.
@@ -405,7 +447,12 @@ pub fn render_slice(spec: &PhantomSpec, truth: &TubeTruth, k: usize, out: &mut V
     out.clear();
     out.resize(w * h, 0.0);
     let z = k as f64 * sp.z;
-    let rmax = truth.samples.iter().map(|t| t.a_mm.max(t.b_mm)).fold(0.0, f64::max) + spec.boundary_noise_mm;
+    let rmax = truth
+        .samples
+        .iter()
+        .map(|t| t.a_mm.max(t.b_mm))
+        .fold(0.0, f64::max)
+        + spec.boundary_noise_mm;
     let reach = rmax + sp.max_element();
     // nearest sample per pixel among the samples that reach this slice
     let mut best = vec![(f64::INFINITY, usize::MAX); w * h];
@@ -460,7 +507,11 @@ pub fn render_slice(spec: &PhantomSpec, truth: &TubeTruth, k: usize, out: &mut V
                 } else {
                     let l = truth.local_at(p, idx);
                     let dw = ellipse_signed_distance(l.u, l.v, l.sample.a_mm, l.sample.b_mm);
-                    let jitter = if spec.boundary_noise_mm > 0.0 { (2.0 * rng.uniform() - 1.0) * spec.boundary_noise_mm } else { 0.0 };
+                    let jitter = if spec.boundary_noise_mm > 0.0 {
+                        (2.0 * rng.uniform() - 1.0) * spec.boundary_noise_mm
+                    } else {
+                        0.0
+                    };
                     frac = (dw <= jitter) as u8 as f64;
                 }
             }
@@ -498,7 +549,11 @@ pub struct Narrowest {
 
 /// Writes a phantom series folder (`series.toml`, slices) and `truth.json`
 /// into `dir`, calling `progress(k)` after each slice.
-pub fn write_series(spec: &PhantomSpec, dir: &Path, progress: &mut dyn FnMut(usize)) -> Result<TubeTruth> {
+pub fn write_series(
+    spec: &PhantomSpec,
+    dir: &Path,
+    progress: &mut dyn FnMut(usize),
+) -> Result<TubeTruth> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let truth = TubeTruth::new(spec);
     let dtype = match spec.dtype {
@@ -508,7 +563,12 @@ pub fn write_series(spec: &PhantomSpec, dir: &Path, progress: &mut dyn FnMut(usi
     };
     let mut toml = format!(
         "width = {}\nheight = {}\nspacing = [{}, {}, {}]\ndtype = \"{dtype}\"\nslices = {}\n",
-        spec.width, spec.height, spec.spacing_mm[0], spec.spacing_mm[1], spec.spacing_mm[2], spec.slices
+        spec.width,
+        spec.height,
+        spec.spacing_mm[0],
+        spec.spacing_mm[1],
+        spec.spacing_mm[2],
+        spec.slices
     );
     match spec.dtype {
         Dtype::I16 => toml.push_str(&format!("threshold = {CT_THRESHOLD_HU}\n")),
@@ -525,8 +585,11 @@ pub fn write_series(spec: &PhantomSpec, dir: &Path, progress: &mut dyn FnMut(usi
         for v in &vals {
             match spec.dtype {
                 Dtype::U8 => bytes.push(v.round().clamp(0.0, 255.0) as u8),
-                Dtype::I16 => bytes.extend_from_slice(&(v.round().clamp(-32768.0, 32767.0) as i16).to_le_bytes()),
-                Dtype::U16 => bytes.extend_from_slice(&((v + 1024.0).round().clamp(0.0, 65535.0) as u16).to_le_bytes()),
+                Dtype::I16 => bytes
+                    .extend_from_slice(&(v.round().clamp(-32768.0, 32767.0) as i16).to_le_bytes()),
+                Dtype::U16 => bytes.extend_from_slice(
+                    &((v + 1024.0).round().clamp(0.0, 65535.0) as u16).to_le_bytes(),
+                ),
             }
         }
         let tmp = dir.join(format!("{}.tmp", slice_name(k)));
@@ -541,7 +604,12 @@ pub fn write_series(spec: &PhantomSpec, dir: &Path, progress: &mut dyn FnMut(usi
     let mut centerline = Vec::new();
     let mut radius = Vec::new();
     let mut semi_axes = Vec::new();
-    for t in truth.samples.iter().filter(|t| t.s_mm >= s0 && t.s_mm <= s1).step_by(10) {
+    for t in truth
+        .samples
+        .iter()
+        .filter(|t| t.s_mm >= s0 && t.s_mm <= s1)
+        .step_by(10)
+    {
         centerline.push(t.pos.to_array());
         radius.push((t.a_mm * t.b_mm).sqrt());
         semi_axes.push([t.a_mm, t.b_mm]);
@@ -552,10 +620,14 @@ pub fn write_series(spec: &PhantomSpec, dir: &Path, progress: &mut dyn FnMut(usi
         centerline,
         radius,
         semi_axes,
-        narrowest: Narrowest { point: truth.samples[nw].pos.to_array(), area_mm2: truth.area_at(nw) },
+        narrowest: Narrowest {
+            point: truth.samples[nw].pos.to_array(),
+            area_mm2: truth.area_at(nw),
+        },
     };
     let p = dir.join("truth.json");
-    let text = serde_json::to_string_pretty(&file).map_err(|e| Error::bad_file(&p, e.to_string()))?;
+    let text =
+        serde_json::to_string_pretty(&file).map_err(|e| Error::bad_file(&p, e.to_string()))?;
     std::fs::write(&p, text).map_err(|e| Error::io(&p, e))?;
     Ok(truth)
 }
@@ -576,7 +648,14 @@ mod tests {
 
     #[test]
     fn every_preset_crosses_the_volume() {
-        for p in [Preset::Straight, Preset::Oblique, Preset::Curved, Preset::Stenosis, Preset::Urethra, Preset::Elliptic] {
+        for p in [
+            Preset::Straight,
+            Preset::Oblique,
+            Preset::Curved,
+            Preset::Stenosis,
+            Preset::Urethra,
+            Preset::Elliptic,
+        ] {
             let spec = PhantomSpec::new(p);
             let t = TubeTruth::new(&spec);
             let (s0, s1) = t.inside_s_mm;

@@ -21,26 +21,38 @@ use crate::sink;
 /// # Errors
 /// A slice is missing, unreadable or of the wrong size; the series promises
 /// more slices than there are; there are none.
-pub fn load_study(info: &SeriesInfo, t0: Instant, progress: &mut dyn FnMut(usize, usize)) -> Result<Study> {
+pub fn load_study(
+    info: &SeriesInfo,
+    t0: Instant,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Study> {
     let present = info.count_present();
     let n = match info.slices {
         Some(want) if present < want => {
             return Err(Error::bad_file(
                 info.slice_path(present),
-                format!("missing: the series promises {want} slices but only {present} are present from slice 0"),
+                format!(
+                    "missing: the series promises {want} slices but only {present} are present from slice 0"
+                ),
             ));
         }
         Some(want) => want,
         None => present,
     };
     if n == 0 {
-        return Err(Error::bad_file(info.slice_path(0), "missing: the series holds no slice"));
+        return Err(Error::bad_file(
+            info.slice_path(0),
+            "missing: the series holds no slice",
+        ));
     }
     // A slice past a gap in the numbering means one is missing.
     if info.slices.is_none() {
         for k in n + 1..n + 64 {
             if info.slice_path(k).is_file() {
-                return Err(Error::bad_file(info.slice_path(n), format!("missing, but {} exists", crate::series::slice_name(k))));
+                return Err(Error::bad_file(
+                    info.slice_path(n),
+                    format!("missing, but {} exists", crate::series::slice_name(k)),
+                ));
             }
         }
     }
@@ -49,12 +61,18 @@ pub fn load_study(info: &SeriesInfo, t0: Instant, progress: &mut dyn FnMut(usize
     let mut arrival_ms = Vec::with_capacity(n);
     for k in 0..n {
         let mut slice = mask.index_axis_mut(ndarray::Axis(0), k);
-        let buf = slice.as_slice_mut().ok_or_else(|| Error::Study("slice buffer is not contiguous".into()))?;
+        let buf = slice
+            .as_slice_mut()
+            .ok_or_else(|| Error::Study("slice buffer is not contiguous".into()))?;
         info.read_slice(k, buf)?;
         arrival_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         progress(k + 1, n);
     }
-    Ok(Study { mask, spacing_mm: DVec3::from_array(info.spacing_mm), arrival_ms })
+    Ok(Study {
+        mask,
+        spacing_mm: DVec3::from_array(info.spacing_mm),
+        arrival_ms,
+    })
 }
 
 /// What a run produced.
@@ -64,7 +82,12 @@ pub struct RunOutcome {
 }
 
 /// `lumenmesh mesh`: reads the series, meshes it, writes every output.
-pub fn run_batch(series_dir: &Path, out_dir: &Path, cfg: &Config, progress: &mut dyn FnMut(&str)) -> Result<RunOutcome> {
+pub fn run_batch(
+    series_dir: &Path,
+    out_dir: &Path,
+    cfg: &Config,
+    progress: &mut dyn FnMut(&str),
+) -> Result<RunOutcome> {
     cfg.validate()?;
     let t0 = Instant::now();
     let info = SeriesInfo::open(series_dir, &cfg.input)?;

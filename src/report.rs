@@ -54,7 +54,10 @@ pub struct RingLine {
 
 impl RingLine {
     pub fn new(r: &Ring) -> Self {
-        RingLine { ring: RingEntry::new(r), nodes: r.nodes.iter().map(|p| arr(*p)).collect() }
+        RingLine {
+            ring: RingEntry::new(r),
+            nodes: r.nodes.iter().map(|p| arr(*p)).collect(),
+        }
     }
 }
 
@@ -120,7 +123,11 @@ pub fn latency(rings: &[Ring], arrival_ms: &[f64]) -> Latency {
     let mut last_emit = vec![f64::NAN; arrival_ms.len()];
     for r in rings {
         if let Some(e) = last_emit.get_mut(r.finalized_by_slice) {
-            *e = if e.is_nan() { r.emitted_ms } else { e.max(r.emitted_ms) };
+            *e = if e.is_nan() {
+                r.emitted_ms
+            } else {
+                e.max(r.emitted_ms)
+            };
         }
     }
     let mut lat: Vec<f64> = last_emit
@@ -130,17 +137,36 @@ pub fn latency(rings: &[Ring], arrival_ms: &[f64]) -> Latency {
         .map(|(e, a)| e - a)
         .collect();
     lat.sort_by(|a, b| a.total_cmp(b));
-    Latency { p50: percentile(&lat, 0.5), p99: percentile(&lat, 0.99), max: lat.last().copied().unwrap_or(0.0) }
+    Latency {
+        p50: percentile(&lat, 0.5),
+        p99: percentile(&lat, 0.99),
+        max: lat.last().copied().unwrap_or(0.0),
+    }
 }
 
 impl Report {
     #[allow(clippy::too_many_arguments)]
-    pub fn new(series: String, spacing_mm: [f64; 3], arrival_ms: &[f64], ring_spacing_mm: f64, res: &MeshResult, read_ms: f64, write_ms: f64, total_ms: f64) -> Self {
-        let min = res.rings.iter().min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2));
+    pub fn new(
+        series: String,
+        spacing_mm: [f64; 3],
+        arrival_ms: &[f64],
+        ring_spacing_mm: f64,
+        res: &MeshResult,
+        read_ms: f64,
+        write_ms: f64,
+        total_ms: f64,
+    ) -> Self {
+        let min = res
+            .rings
+            .iter()
+            .min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2));
         let lag = res
             .rings
             .iter()
-            .map(|r| r.finalized_by_slice.saturating_sub((r.center.z / spacing_mm[2]).round().max(0.0) as usize))
+            .map(|r| {
+                r.finalized_by_slice
+                    .saturating_sub((r.center.z / spacing_mm[2]).round().max(0.0) as usize)
+            })
             .max()
             .unwrap_or(0);
         Report {
@@ -152,7 +178,14 @@ impl Report {
             nodes_per_ring: res.mesh.nodes_per_ring,
             ring_spacing_mm,
             rings: res.rings.iter().map(RingEntry::new).collect(),
-            discarded: res.discarded.iter().map(|d| DiscardEntry { center: arr(d.center), reason: d.reason.clone() }).collect(),
+            discarded: res
+                .discarded
+                .iter()
+                .map(|d| DiscardEntry {
+                    center: arr(d.center),
+                    reason: d.reason.clone(),
+                })
+                .collect(),
             centerline: res.centerline.iter().map(|p| arr(*p)).collect(),
             minimum_area: min.map(|r| MinimumArea {
                 ring: r.index,

@@ -57,7 +57,12 @@ impl Crossing {
 /// Intersection prevention (eq. 8): every node of the new contour must lie
 /// strictly ahead of the previous plane, and every node of the previous
 /// contour strictly behind the new plane.
-pub fn check_crossing(prev_plane: &Plane, prev_nodes: &[DVec3], plane: &Plane, nodes: &[DVec3]) -> Option<Crossing> {
+pub fn check_crossing(
+    prev_plane: &Plane,
+    prev_nodes: &[DVec3],
+    plane: &Plane,
+    nodes: &[DVec3],
+) -> Option<Crossing> {
     if nodes.iter().any(|p| prev_plane.signed_distance(*p) <= 0.0) {
         return Some(Crossing::NewBehindPrevious);
     }
@@ -123,21 +128,40 @@ mod tests {
 
     #[test]
     fn crossing_planes_are_detected() {
-        let p0 = Plane { origin: DVec3::ZERO, normal: DVec3::Z, e1: DVec3::X, e2: DVec3::Y };
+        let p0 = Plane {
+            origin: DVec3::ZERO,
+            normal: DVec3::Z,
+            e1: DVec3::X,
+            e2: DVec3::Y,
+        };
         let ring0 = circle(3.0, 0.0, 20, 0.0);
         // Parallel plane 1 mm ahead: fine.
-        let p1 = Plane { origin: DVec3::Z, ..p0 };
-        assert_eq!(check_crossing(&p0, &ring0, &p1, &circle(3.0, 1.0, 20, 0.0)), None);
+        let p1 = Plane {
+            origin: DVec3::Z,
+            ..p0
+        };
+        assert_eq!(
+            check_crossing(&p0, &ring0, &p1, &circle(3.0, 1.0, 20, 0.0)),
+            None
+        );
         // Tilted by 30° about y: a 3 mm ring dips 1.5 mm, below the old plane.
         let n = DVec3::new(0.5, 0.0, 3f64.sqrt() / 2.0);
         let e1 = DVec3::Y.cross(n).normalize();
-        let p2 = Plane { origin: DVec3::Z, normal: n, e1, e2: n.cross(e1) };
+        let p2 = Plane {
+            origin: DVec3::Z,
+            normal: n,
+            e1,
+            e2: n.cross(e1),
+        };
         let ring2: Vec<DVec3> = (0..20)
             .map(|k| {
                 let a = 2.0 * PI * k as f64 / 20.0;
                 p2.to_world(3.0 * a.cos(), 3.0 * a.sin())
             })
             .collect();
-        assert_eq!(check_crossing(&p0, &ring0, &p2, &ring2), Some(Crossing::NewBehindPrevious));
+        assert_eq!(
+            check_crossing(&p0, &ring0, &p2, &ring2),
+            Some(Crossing::NewBehindPrevious)
+        );
     }
 }

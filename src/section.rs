@@ -93,7 +93,10 @@ impl SectionSampler {
 
     fn coords(&self, a: usize, b: usize) -> [f64; 2] {
         let c = (self.side / 2) as f64;
-        [(a as f64 - c) * self.pixel_mm, (b as f64 - c) * self.pixel_mm]
+        [
+            (a as f64 - c) * self.pixel_mm,
+            (b as f64 - c) * self.pixel_mm,
+        ]
     }
 
     fn value(&mut self, field: &Field3, plane: &Plane, a: usize, b: usize) -> f32 {
@@ -117,7 +120,13 @@ impl SectionSampler {
 
     /// Grows the lumen region (field ≥ `iso`, 4-connected) from the pixel at
     /// the plane origin, or from the nearest lumen pixel within 3 pixels.
-    pub fn grow(&mut self, field: &Field3, plane: &Plane, iso: f64, out: &mut Region) -> Result<(), SectionMiss> {
+    pub fn grow(
+        &mut self,
+        field: &Field3,
+        plane: &Plane,
+        iso: f64,
+        out: &mut Region,
+    ) -> Result<(), SectionMiss> {
         self.reset();
         out.pixels_mm.clear();
         out.wall_mm.clear();
@@ -179,7 +188,8 @@ impl SectionSampler {
                     let t = ((here - iso) / (here - v)) as f64;
                     let p = self.coords(a, b);
                     let q = self.coords(na, nb);
-                    out.wall_mm.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
+                    out.wall_mm
+                        .push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
                 }
             }
         }
@@ -205,20 +215,39 @@ mod tests {
             let blob = ((p.x - 17.0).powi(2) + (p.y - 17.0).powi(2)).sqrt();
             *v = (r <= 3.0 || blob <= 1.5) as u8 as f32;
         }
-        let f = Field3 { data, spacing_mm: sp, origin: [0, 0, 0], study_dims: [n, n, n] };
-        let plane = Plane { origin: DVec3::new(10.0, 10.0, 10.0), normal: DVec3::Z, e1: DVec3::X, e2: DVec3::Y };
+        let f = Field3 {
+            data,
+            spacing_mm: sp,
+            origin: [0, 0, 0],
+            study_dims: [n, n, n],
+        };
+        let plane = Plane {
+            origin: DVec3::new(10.0, 10.0, 10.0),
+            normal: DVec3::Z,
+            e1: DVec3::X,
+            e2: DVec3::Y,
+        };
         let mut s = SectionSampler::new(0.25, 12.0);
         let mut reg = Region::default();
         s.grow(&f, &plane, 0.5, &mut reg).unwrap();
         assert!(!reg.truncated && !reg.at_extent);
         let area = reg.pixels_mm.len() as f64 * 0.25 * 0.25;
-        assert!((area - std::f64::consts::PI * 9.0).abs() < 2.5, "area {area}");
+        assert!(
+            (area - std::f64::consts::PI * 9.0).abs() < 2.5,
+            "area {area}"
+        );
         for w in &reg.wall_mm {
             let r = (w[0] * w[0] + w[1] * w[1]).sqrt();
             assert!((r - 3.0).abs() < 0.5, "wall point at r = {r}");
         }
         // Re-use the sampler at a plane away from the lumen: no region.
-        let off = Plane { origin: DVec3::new(3.0, 3.0, 10.0), ..plane };
-        assert_eq!(s.grow(&f, &off, 0.5, &mut reg).unwrap_err(), SectionMiss::NoLumen);
+        let off = Plane {
+            origin: DVec3::new(3.0, 3.0, 10.0),
+            ..plane
+        };
+        assert_eq!(
+            s.grow(&f, &off, 0.5, &mut reg).unwrap_err(),
+            SectionMiss::NoLumen
+        );
     }
 }

@@ -70,7 +70,8 @@ impl SeriesInfo {
     pub fn open(dir: &Path, input: &InputConfig) -> Result<Self> {
         let path = dir.join("series.toml");
         let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
-        let text = String::from_utf8(bytes).map_err(|_| Error::bad_file(&path, "not UTF-8 text"))?;
+        let text =
+            String::from_utf8(bytes).map_err(|_| Error::bad_file(&path, "not UTF-8 text"))?;
         let raw: SeriesToml = toml::from_str(&text)
             .map_err(|e| Error::bad_file(&path, format!("invalid series description: {e}")))?;
         let bad = |m: String| Error::bad_file(&path, m);
@@ -80,7 +81,7 @@ impl SeriesInfo {
                 raw.width, raw.height
             )));
         }
-        let pixels = raw.width.checked_mul(raw.height).unwrap_or(u64::MAX);
+        let pixels = raw.width.saturating_mul(raw.height);
         if pixels > input.max_slice_pixels {
             return Err(bad(format!(
                 "a {} × {} slice exceeds the limit of {} pixels (input.max_slice_pixels)",
@@ -89,13 +90,13 @@ impl SeriesInfo {
         }
         for (axis, s) in ["x", "y", "z"].iter().zip(raw.spacing) {
             if !(s.is_finite() && s > 0.0) {
-                return Err(bad(format!("spacing along {axis} must be a positive number of mm (got {s})")));
+                return Err(bad(format!(
+                    "spacing along {axis} must be a positive number of mm (got {s})"
+                )));
             }
         }
-        if let Some(t) = raw.threshold {
-            if !t.is_finite() {
-                return Err(bad("threshold must be finite".into()));
-            }
+        if raw.threshold.is_some_and(|t| !t.is_finite()) {
+            return Err(bad("threshold must be finite".into()));
         }
         if raw.slices == Some(0) {
             return Err(bad("slices must be > 0 when given".into()));
@@ -168,19 +169,37 @@ pub const HALF: u8 = 128;
 /// Without a threshold any non-zero value is lumen (a mask). With one, a
 /// value `v` has membership `clamp(0.5 + (v − threshold) / ramp_width)`,
 /// or `v ≥ threshold` when `ramp_width` is 0.
-pub fn decode_slice(bytes: &[u8], dtype: Dtype, threshold: Option<f64>, ramp_width: f64, out: &mut [u8]) {
+pub fn decode_slice(
+    bytes: &[u8],
+    dtype: Dtype,
+    threshold: Option<f64>,
+    ramp_width: f64,
+    out: &mut [u8],
+) {
     let member = |v: f64| -> u8 {
         match threshold {
             None => {
-                if v != 0.0 { FULL } else { 0 }
+                if v != 0.0 {
+                    FULL
+                } else {
+                    0
+                }
             }
             Some(t) if ramp_width > 0.0 => {
                 let m = (0.5 + (v - t) / ramp_width).clamp(0.0, 1.0);
                 // at the threshold itself membership is exactly HALF
-                if v >= t { ((m * 254.0).round() as u8 + 1).max(HALF) } else { ((m * 254.0).round() as u8).min(HALF - 1) }
+                if v >= t {
+                    ((m * 254.0).round() as u8 + 1).max(HALF)
+                } else {
+                    ((m * 254.0).round() as u8).min(HALF - 1)
+                }
             }
             Some(t) => {
-                if v >= t { FULL } else { 0 }
+                if v >= t {
+                    FULL
+                } else {
+                    0
+                }
             }
         }
     };
@@ -212,7 +231,10 @@ mod tests {
         let mut out = [0u8; 4];
         decode_slice(&[0, 1, 255, 7], Dtype::U8, None, 100.0, &mut out);
         assert_eq!(out, [0, FULL, FULL, FULL]);
-        let vals: Vec<u8> = [-100i16, 164, 165, 400].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let vals: Vec<u8> = [-100i16, 164, 165, 400]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
         decode_slice(&vals, Dtype::I16, Some(165.0), 0.0, &mut out);
         assert_eq!(out, [0, 0, FULL, FULL]);
         decode_slice(&vals, Dtype::I16, Some(165.0), 100.0, &mut out);
@@ -220,7 +242,10 @@ mod tests {
         assert!(out[1] < HALF && out[1] > 100);
         assert!(out[2] >= HALF);
         assert_eq!(out[3], FULL);
-        let vals: Vec<u8> = [1000u16, 1189, 1190].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let vals: Vec<u8> = [1000u16, 1189, 1190]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
         let mut out = [0u8; 3];
         decode_slice(&vals, Dtype::U16, Some(1189.0), 0.0, &mut out);
         assert_eq!(out, [0, FULL, FULL]);

@@ -16,18 +16,26 @@ use crate::ring::Ring;
 /// Creates the output folder, or explains why it cannot be one.
 pub fn prepare_out_dir(dir: &Path) -> Result<()> {
     if dir.exists() && !dir.is_dir() {
-        return Err(Error::bad_file(dir, "output path exists and is not a folder"));
+        return Err(Error::bad_file(
+            dir,
+            "output path exists and is not a folder",
+        ));
     }
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
 }
 
 /// Writes a file atomically: `path.tmp`, then rename.
-pub fn write_atomic(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
+pub fn write_atomic(
+    path: &Path,
+    fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<()> {
     let tmp = PathBuf::from(format!("{}.tmp", path.display()));
     let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
     let mut w = BufWriter::new(file);
     fill(&mut w).map_err(|e| Error::io(&tmp, e))?;
-    let file = w.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;
+    let file = w
+        .into_inner()
+        .map_err(|e| Error::io(&tmp, e.into_error()))?;
     file.sync_all().map_err(|e| Error::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
@@ -42,11 +50,15 @@ impl RingLog {
     /// Starts a new log (truncating an old one).
     pub fn create(path: &Path) -> Result<Self> {
         let file = File::create(path).map_err(|e| Error::io(path, e))?;
-        Ok(RingLog { path: path.to_path_buf(), file: BufWriter::new(file) })
+        Ok(RingLog {
+            path: path.to_path_buf(),
+            file: BufWriter::new(file),
+        })
     }
 
     pub fn append(&mut self, ring: &Ring) -> Result<()> {
-        let line = serde_json::to_string(&RingLine::new(ring)).map_err(|e| Error::bad_file(&self.path, e.to_string()))?;
+        let line = serde_json::to_string(&RingLine::new(ring))
+            .map_err(|e| Error::bad_file(&self.path, e.to_string()))?;
         self.file
             .write_all(line.as_bytes())
             .and_then(|_| self.file.write_all(b"\n"))
@@ -59,7 +71,12 @@ impl RingLog {
 pub fn write_mesh_vtk(path: &Path, mesh: &QuadMesh) -> Result<()> {
     write_atomic(path, |w| {
         writeln!(w, "# vtk DataFile Version 3.0")?;
-        writeln!(w, "lumenmesh quad mesh ({} rings x {} nodes, mm)", mesh.rings(), mesh.nodes_per_ring)?;
+        writeln!(
+            w,
+            "lumenmesh quad mesh ({} rings x {} nodes, mm)",
+            mesh.rings(),
+            mesh.nodes_per_ring
+        )?;
         writeln!(w, "ASCII\nDATASET POLYDATA")?;
         writeln!(w, "POINTS {} double", mesh.vertices.len())?;
         for v in &mesh.vertices {
@@ -118,7 +135,10 @@ pub fn write_centerline_vtk(path: &Path, rings: &[Ring]) -> Result<()> {
         for r in rings {
             writeln!(w, "{:.9}", r.area_mm2)?;
         }
-        writeln!(w, "SCALARS equivalent_diameter_mm double 1\nLOOKUP_TABLE default")?;
+        writeln!(
+            w,
+            "SCALARS equivalent_diameter_mm double 1\nLOOKUP_TABLE default"
+        )?;
         for r in rings {
             writeln!(w, "{:.9}", r.equivalent_diameter_mm())?;
         }
@@ -128,6 +148,7 @@ pub fn write_centerline_vtk(path: &Path, rings: &[Ring]) -> Result<()> {
 
 /// Any serialisable value as pretty JSON, atomically.
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| Error::bad_file(path, e.to_string()))?;
+    let text =
+        serde_json::to_string_pretty(value).map_err(|e| Error::bad_file(path, e.to_string()))?;
     write_atomic(path, |w| w.write_all(text.as_bytes()))
 }

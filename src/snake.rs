@@ -18,7 +18,9 @@ pub fn tangents(points: &[DVec3], half_width: usize) -> Vec<DVec3> {
         let k = (i - a).min(b - i);
         let t = if k == half_width {
             // Weighted sum of symmetric differences: smoother than one chord.
-            (1..=k).map(|m| (points[i + m] - points[i - m]) / m as f64).sum::<DVec3>()
+            (1..=k)
+                .map(|m| (points[i + m] - points[i - m]) / m as f64)
+                .sum::<DVec3>()
         } else {
             // Near an end: the chord over the nodes there is (a short
             // one-sided difference would follow the noise of one node).
@@ -47,13 +49,20 @@ pub fn rotation_minimising_frame(points: &[DVec3], tangents: &[DVec3]) -> Vec<(D
         let c1 = v1.dot(v1);
         let (ti, tn) = (tangents[i], tangents[i + 1]);
         let (r_l, t_l) = if c1 > 1e-18 {
-            (r - v1 * (2.0 / c1 * v1.dot(r)), ti - v1 * (2.0 / c1 * v1.dot(ti)))
+            (
+                r - v1 * (2.0 / c1 * v1.dot(r)),
+                ti - v1 * (2.0 / c1 * v1.dot(ti)),
+            )
         } else {
             (r, ti)
         };
         let v2 = tn - t_l;
         let c2 = v2.dot(v2);
-        let mut rn = if c2 > 1e-18 { r_l - v2 * (2.0 / c2 * v2.dot(r_l)) } else { r_l };
+        let mut rn = if c2 > 1e-18 {
+            r_l - v2 * (2.0 / c2 * v2.dot(r_l))
+        } else {
+            r_l
+        };
         // Re-orthonormalise against round-off.
         rn = (rn - tn * rn.dot(tn)).normalize_or(r);
         r = rn;
@@ -87,7 +96,11 @@ pub fn resample_uniform(points: &[DVec3], spacing_mm: f64) -> Vec<DVec3> {
             seg += 1;
         }
         let l = (points[seg + 1] - points[seg]).length();
-        let t = if l > 0.0 { ((s - seg_start) / l).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if l > 0.0 {
+            ((s - seg_start) / l).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         out.push(points[seg].lerp(points[seg + 1], t));
     }
     out.push(points[points.len() - 1]);
@@ -147,10 +160,19 @@ pub struct SnakeResult {
 /// points back at the wall, so `−V` would push a node that crossed it ever
 /// farther out; a move that would leave the lumen is halved until it does
 /// not (or dropped).
-pub fn run(mut nodes: Vec<DVec3>, gvf: &GvfField, p: &SnakeParams, inside: &dyn Fn(DVec3) -> bool) -> SnakeResult {
+pub fn run(
+    mut nodes: Vec<DVec3>,
+    gvf: &GvfField,
+    p: &SnakeParams,
+    inside: &dyn Fn(DVec3) -> bool,
+) -> SnakeResult {
     // Scale so that the strongest force in the field moves a node by
     // `max_step_mm`: eq. (5) in voxel units, made spacing-independent.
-    let gain = if gvf.max_magnitude > 0.0 { p.max_step_mm / gvf.max_magnitude } else { 0.0 };
+    let gain = if gvf.max_magnitude > 0.0 {
+        p.max_step_mm / gvf.max_magnitude
+    } else {
+        0.0
+    };
     let mut converged = false;
     let mut it = 0;
     while it < p.iterations {
@@ -160,7 +182,11 @@ pub fn run(mut nodes: Vec<DVec3>, gvf: &GvfField, p: &SnakeParams, inside: &dyn 
         for (node, ti) in nodes.iter_mut().zip(&t) {
             let f = -gvf.external_force(*node) * gain;
             let f = f - *ti * f.dot(*ti);
-            let mut f = if f.length() > p.max_step_mm { f * (p.max_step_mm / f.length()) } else { f };
+            let mut f = if f.length() > p.max_step_mm {
+                f * (p.max_step_mm / f.length())
+            } else {
+                f
+            };
             let mut tries = 0;
             while !inside(*node + f) && tries < 4 {
                 f *= 0.5;
@@ -184,7 +210,11 @@ pub fn run(mut nodes: Vec<DVec3>, gvf: &GvfField, p: &SnakeParams, inside: &dyn 
         }
     }
     remove_folds(&mut nodes, MAX_TURN_RAD);
-    SnakeResult { nodes, iterations: it, converged }
+    SnakeResult {
+        nodes,
+        iterations: it,
+        converged,
+    }
 }
 
 /// Largest turn between consecutive centerline segments that a tube can
@@ -256,11 +286,15 @@ mod tests {
 
     #[test]
     fn frame_is_orthonormal_and_does_not_spin_on_a_straight_line() {
-        let pts: Vec<DVec3> = (0..50).map(|k| DVec3::new(0.3, 0.1, 1.0) * k as f64).collect();
+        let pts: Vec<DVec3> = (0..50)
+            .map(|k| DVec3::new(0.3, 0.1, 1.0) * k as f64)
+            .collect();
         let t = tangents(&pts, 2);
         let f = rotation_minimising_frame(&pts, &t);
         for ((e1, e2), ti) in f.iter().zip(&t) {
-            assert!(e1.dot(*ti).abs() < 1e-9 && e2.dot(*ti).abs() < 1e-9 && e1.dot(*e2).abs() < 1e-9);
+            assert!(
+                e1.dot(*ti).abs() < 1e-9 && e2.dot(*ti).abs() < 1e-9 && e1.dot(*e2).abs() < 1e-9
+            );
             assert!((e1.cross(*e2) - *ti).length() < 1e-9);
             assert!((*e1 - f[0].0).length() < 1e-9);
         }
@@ -302,7 +336,14 @@ mod tests {
         let n = bend.len();
         remove_folds(&mut bend, MAX_TURN_RAD);
         assert_eq!(bend.len(), n);
-        let mut zig = vec![DVec3::ZERO, DVec3::Z, DVec3::new(0.0, 0.0, 2.0), DVec3::new(0.0, 0.0, 1.5), DVec3::new(0.0, 0.0, 3.0), DVec3::new(0.0, 0.0, 4.0)];
+        let mut zig = vec![
+            DVec3::ZERO,
+            DVec3::Z,
+            DVec3::new(0.0, 0.0, 2.0),
+            DVec3::new(0.0, 0.0, 1.5),
+            DVec3::new(0.0, 0.0, 3.0),
+            DVec3::new(0.0, 0.0, 4.0),
+        ];
         remove_folds(&mut zig, MAX_TURN_RAD);
         for w in zig.windows(2) {
             assert!(w[1].z > w[0].z, "{zig:?}");

@@ -56,7 +56,11 @@ impl Field3 {
             let mut local = v[a] - self.origin[a] as f64;
             // Extrapolate only where the box edge is the study's edge.
             let lo = if self.origin[a] == 0 { -0.5 } else { 0.0 };
-            let hi = if self.origin[a] + dims[a] == self.study_dims[a] { top + 0.5 } else { top };
+            let hi = if self.origin[a] + dims[a] == self.study_dims[a] {
+                top + 0.5
+            } else {
+                top
+            };
             local = local.clamp(lo, hi);
             let i0 = (local.max(0.0).floor() as usize).min(dims[a].saturating_sub(2));
             idx[a] = i0;
@@ -191,7 +195,12 @@ mod tests {
         let data = Array3::from_shape_fn((5, 6, 7), |(k, j, i)| {
             (2.0 * i as f64 * sp.x - 1.0 * j as f64 * sp.y + 0.5 * k as f64 * sp.z) as f32
         });
-        let f = Field3 { data, spacing_mm: sp, origin: [0, 0, 0], study_dims: [7, 6, 5] };
+        let f = Field3 {
+            data,
+            spacing_mm: sp,
+            origin: [0, 0, 0],
+            study_dims: [7, 6, 5],
+        };
         let p = DVec3::new(1.23, 2.1, 3.3);
         let want = 2.0 * p.x - p.y + 0.5 * p.z;
         assert!((f.sample(p) - want).abs() < 1e-4);
@@ -203,10 +212,22 @@ mod tests {
     fn cubic_is_exact_on_quadratics_where_trilinear_is_not() {
         let sp = DVec3::new(0.7, 0.6, 1.5);
         let q = |p: DVec3| 0.3 * p.x * p.x - 0.2 * p.y * p.z + 0.1 * p.z * p.z;
-        let data = Array3::from_shape_fn((8, 8, 8), |(k, j, i)| q(DVec3::new(i as f64, j as f64, k as f64) * sp) as f32);
-        let f = Field3 { data, spacing_mm: sp, origin: [0, 0, 0], study_dims: [8, 8, 8] };
+        let data = Array3::from_shape_fn((8, 8, 8), |(k, j, i)| {
+            q(DVec3::new(i as f64, j as f64, k as f64) * sp) as f32
+        });
+        let f = Field3 {
+            data,
+            spacing_mm: sp,
+            origin: [0, 0, 0],
+            study_dims: [8, 8, 8],
+        };
         let p = DVec3::new(2.45, 2.05, 5.2);
-        assert!((f.sample_cubic(p) - q(p)).abs() < 1e-3, "{} vs {}", f.sample_cubic(p), q(p));
+        assert!(
+            (f.sample_cubic(p) - q(p)).abs() < 1e-3,
+            "{} vs {}",
+            f.sample_cubic(p),
+            q(p)
+        );
         assert!((f.sample(p) - q(p)).abs() > 1e-2);
     }
 
