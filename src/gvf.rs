@@ -77,6 +77,86 @@ fn gradient(f: &[f32], d: [usize; 3], h: DVec3) -> [Vec<f32>; 3] {
     g
 }
 
+/// Constants of one explicit GVF step.
+#[derive(Debug, Clone, Copy)]
+struct StepCoefficients {
+    /// μ·Δt
+    mu_dt: f32,
+    /// 1/h² per axis, mm⁻²
+    cx: f32,
+    cy: f32,
+    cz: f32,
+    /// Δt
+    dt: f32,
+}
+
+/// One explicit step for one component, `out = u + μΔt ∇²u − Δt b (u − g)`,
+/// with mirrored (Neumann) borders. Rows are processed as slices so the
+/// inner loop has no index clamping and vectorises; [`step_reference`] is
+/// the plain version a test holds it equal to.
+fn step(u: &[f32], g: &[f32], b: &[f32], d: [usize; 3], c: StepCoefficients, out: &mut [f32]) {
+    let nx = d[0];
+    for k in 0..d[2] {
+        let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
+        for j in 0..d[1] {
+            let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
+            let r = idx(d, 0, j, k);
+            let row = &u[r..r + nx];
+            let ym = &u[idx(d, 0, jm, k)..][..nx];
+            let yp = &u[idx(d, 0, jp, k)..][..nx];
+            let zm = &u[idx(d, 0, j, km)..][..nx];
+            let zp = &u[idx(d, 0, j, kp)..][..nx];
+            let gr = &g[r..r + nx];
+            let br = &b[r..r + nx];
+            let o = &mut out[r..r + nx];
+            let cell = |i: usize, left: f32, right: f32| {
+                let uc = row[i];
+                let lap = c.cx * (left + right - 2.0 * uc)
+                    + c.cy * (ym[i] + yp[i] - 2.0 * uc)
+                    + c.cz * (zm[i] + zp[i] - 2.0 * uc);
+                uc + c.mu_dt * lap - c.dt * br[i] * (uc - gr[i])
+            };
+            if nx == 1 {
+                o[0] = cell(0, row[0], row[0]);
+                continue;
+            }
+            o[0] = cell(0, row[0], row[1]);
+            o[nx - 1] = cell(nx - 1, row[nx - 2], row[nx - 1]);
+            for i in 1..nx - 1 {
+                o[i] = cell(i, row[i - 1], row[i + 1]);
+            }
+        }
+    }
+}
+
+/// The plain per-voxel form of [`step`], kept as its reference.
+#[cfg(test)]
+fn step_reference(
+    u: &[f32],
+    g: &[f32],
+    b: &[f32],
+    d: [usize; 3],
+    c: StepCoefficients,
+    out: &mut [f32],
+) {
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let at = |i: usize, j: usize, k: usize| u[idx(d, i, j, k)];
+                let (im, ip) = (i.saturating_sub(1), (i + 1).min(d[0] - 1));
+                let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
+                let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
+                let uc = at(i, j, k);
+                let lap = c.cx * (at(im, j, k) + at(ip, j, k) - 2.0 * uc)
+                    + c.cy * (at(i, jm, k) + at(i, jp, k) - 2.0 * uc)
+                    + c.cz * (at(i, j, km) + at(i, j, kp) - 2.0 * uc);
+                let n = idx(d, i, j, k);
+                out[n] = uc + c.mu_dt * lap - c.dt * b[n] * (uc - g[n]);
+            }
+        }
+    }
+}
+
 /// Computes the GVF of the smoothed lumen field `lumen` (values in [0, 1]).
 pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
     let d = lumen.dims();
@@ -113,31 +193,16 @@ pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
         inv_h2[2] as f32,
     );
     let dtf = dt as f32;
+    let coef = StepCoefficients {
+        mu_dt,
+        cx,
+        cy,
+        cz,
+        dt: dtf,
+    };
     for _ in 0..cfg.iterations {
         for comp in 0..3 {
-            let u = &cur[comp];
-            let out = &mut next[comp];
-            let g = &gf[comp];
-            for k in 0..d[2] {
-                let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
-                for j in 0..d[1] {
-                    let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
-                    let row = idx(d, 0, j, k);
-                    let row_ym = idx(d, 0, jm, k);
-                    let row_yp = idx(d, 0, jp, k);
-                    let row_zm = idx(d, 0, j, km);
-                    let row_zp = idx(d, 0, j, kp);
-                    for i in 0..d[0] {
-                        let (im, ip) = (i.saturating_sub(1), (i + 1).min(d[0] - 1));
-                        let c = row + i;
-                        let uc = u[c];
-                        let lap = cx * (u[row + im] + u[row + ip] - 2.0 * uc)
-                            + cy * (u[row_ym + i] + u[row_yp + i] - 2.0 * uc)
-                            + cz * (u[row_zm + i] + u[row_zp + i] - 2.0 * uc);
-                        out[c] = uc + mu_dt * lap - dtf * b[c] * (uc - g[c]);
-                    }
-                }
-            }
+            step(&cur[comp], &gf[comp], &b, d, coef, &mut next[comp]);
         }
         std::mem::swap(&mut cur, &mut next);
     }
@@ -171,6 +236,30 @@ mod tests {
 
     /// A cylinder along z: V must point away from the axis (radially out)
     /// inside the lumen, and vanish on the axis.
+    #[test]
+    fn fast_step_equals_reference() {
+        for d in [[7usize, 5, 4], [1, 3, 2], [2, 1, 1]] {
+            let n = d[0] * d[1] * d[2];
+            let f = |s: usize| {
+                (0..n)
+                    .map(|i| ((i * 37 + s) % 101) as f32 / 50.0 - 1.0)
+                    .collect::<Vec<_>>()
+            };
+            let (u, g, b) = (f(1), f(2), f(3).iter().map(|x| x.abs()).collect::<Vec<_>>());
+            let c = StepCoefficients {
+                mu_dt: 0.07,
+                cx: 2.0,
+                cy: 1.5,
+                cz: 0.4,
+                dt: 0.3,
+            };
+            let (mut fast, mut slow) = (vec![0f32; n], vec![0f32; n]);
+            step(&u, &g, &b, d, c, &mut fast);
+            step_reference(&u, &g, &b, d, c, &mut slow);
+            assert_eq!(fast, slow, "dims {d:?}");
+        }
+    }
+
     #[test]
     fn gvf_of_a_cylinder_points_from_axis_to_wall() {
         let sp = DVec3::new(0.5, 0.5, 1.0);

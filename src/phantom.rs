@@ -528,6 +528,57 @@ pub fn render_slice(spec: &PhantomSpec, truth: &TubeTruth, k: usize, out: &mut V
     }
 }
 
+/// The raw little-endian bytes of one rendered slice in the spec's dtype.
+fn encode(spec: &PhantomSpec, vals: &[f64], bytes: &mut Vec<u8>) {
+    bytes.clear();
+    for v in vals {
+        match spec.dtype {
+            Dtype::U8 => bytes.push(v.round().clamp(0.0, 255.0) as u8),
+            Dtype::I16 => {
+                bytes.extend_from_slice(&(v.round().clamp(-32768.0, 32767.0) as i16).to_le_bytes())
+            }
+            Dtype::U16 => bytes.extend_from_slice(
+                &((v + 1024.0).round().clamp(0.0, 65535.0) as u16).to_le_bytes(),
+            ),
+        }
+    }
+}
+
+/// The threshold a phantom's `series.toml` carries (CT dtypes only).
+pub fn threshold(spec: &PhantomSpec) -> Option<f64> {
+    match spec.dtype {
+        Dtype::I16 => Some(CT_THRESHOLD_HU),
+        Dtype::U16 => Some(CT_THRESHOLD_HU + 1024.0),
+        Dtype::U8 => None,
+    }
+}
+
+/// A phantom study in memory, decoded exactly as intake decodes the files
+/// (for benches and tests that need no folder).
+pub fn study(
+    spec: &PhantomSpec,
+    input: &crate::config::InputConfig,
+) -> (crate::mesher::Study, TubeTruth) {
+    let truth = TubeTruth::new(spec);
+    let mut mask = ndarray::Array3::<u8>::zeros((spec.slices, spec.height, spec.width));
+    let (mut vals, mut bytes) = (Vec::new(), Vec::new());
+    let thr = input.threshold.or(threshold(spec));
+    for k in 0..spec.slices {
+        render_slice(spec, &truth, k, &mut vals);
+        encode(spec, &vals, &mut bytes);
+        let mut slice = mask.index_axis_mut(ndarray::Axis(0), k);
+        if let Some(out) = slice.as_slice_mut() {
+            crate::series::decode_slice(&bytes, spec.dtype, thr, input.ramp_width, out);
+        }
+    }
+    let study = crate::mesher::Study {
+        mask,
+        spacing_mm: spec.spacing(),
+        arrival_ms: vec![0.0; spec.slices],
+    };
+    (study, truth)
+}
+
 /// Dense truth written beside a phantom series.
 #[derive(Debug, Serialize)]
 pub struct TruthFile<'a> {
@@ -570,10 +621,8 @@ pub fn write_series(
         spec.spacing_mm[2],
         spec.slices
     );
-    match spec.dtype {
-        Dtype::I16 => toml.push_str(&format!("threshold = {CT_THRESHOLD_HU}\n")),
-        Dtype::U16 => toml.push_str(&format!("threshold = {}\n", CT_THRESHOLD_HU + 1024.0)),
-        Dtype::U8 => {}
+    if let Some(t) = threshold(spec) {
+        toml.push_str(&format!("threshold = {t}\n"));
     }
     let p = dir.join("series.toml");
     std::fs::write(&p, toml).map_err(|e| Error::io(&p, e))?;
@@ -581,17 +630,7 @@ pub fn write_series(
     let mut bytes = Vec::with_capacity(spec.width * spec.height * 2);
     for k in 0..spec.slices {
         render_slice(spec, &truth, k, &mut vals);
-        bytes.clear();
-        for v in &vals {
-            match spec.dtype {
-                Dtype::U8 => bytes.push(v.round().clamp(0.0, 255.0) as u8),
-                Dtype::I16 => bytes
-                    .extend_from_slice(&(v.round().clamp(-32768.0, 32767.0) as i16).to_le_bytes()),
-                Dtype::U16 => bytes.extend_from_slice(
-                    &((v + 1024.0).round().clamp(0.0, 65535.0) as u16).to_le_bytes(),
-                ),
-            }
-        }
+        encode(spec, &vals, &mut bytes);
         let tmp = dir.join(format!("{}.tmp", slice_name(k)));
         let fin = dir.join(slice_name(k));
         let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;

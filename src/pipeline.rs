@@ -104,7 +104,11 @@ pub fn run_batch(
     progress("meshing");
     let mut log = sink::RingLog::create(&out_dir.join("rings.jsonl"))?;
     let clock = || t0.elapsed().as_secs_f64() * 1e3;
-    let result = mesher::mesh_study(&study, cfg, &clock, &mut |r| log.append(r))?;
+    let result =
+        mesher::mesh_study(&study, cfg, &clock, &mut |r| log.append(r)).map_err(|e| match e {
+            Error::Study(m) => Error::Study(format!("{}: {m}", series_dir.display())),
+            other => other,
+        })?;
     drop(log);
     let tw = Instant::now();
     sink::write_mesh_vtk(&out_dir.join("mesh.vtk"), &result.mesh)?;

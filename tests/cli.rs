@@ -1,0 +1,511 @@
+//! The `lumenmesh` binary end to end: a good phantom gives every output with
+//! the documented structure and the phantom's geometry; bad input gives a
+//! non-zero exit and a message naming the problem (and the file), never a
+//! panic.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+use tempfile::TempDir;
+
+const BIN: &str = env!("CARGO_BIN_EXE_lumenmesh");
+const NODES: usize = 100;
+
+fn lumenmesh(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .expect("run lumenmesh")
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().expect("temp paths are UTF-8")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Writes the small straight phantom (64 × 64 × 40) into `DIR/series` with
+/// the binary itself and returns the series folder.
+fn phantom(dir: &TempDir) -> PathBuf {
+    let series = dir.path().join("series");
+    let o = lumenmesh(&[
+        "phantom",
+        "straight",
+        "--out",
+        p(&series),
+        "--slices",
+        "40",
+        "--width",
+        "64",
+        "--height",
+        "64",
+    ]);
+    assert!(o.status.success(), "phantom failed: {}", stderr(&o));
+    assert!(series.join("series.toml").is_file());
+    assert!(series.join("truth.json").is_file());
+    series
+}
+
+fn series_toml(series: &Path) -> String {
+    fs::read_to_string(series.join("series.toml")).expect("read series.toml")
+}
+
+/// Replaces the line of `series.toml` that starts with `key =` by `line`.
+fn set_key(series: &Path, key: &str, line: &str) {
+    let text = series_toml(series);
+    let prefix = format!("{key} =");
+    assert!(
+        text.lines().any(|l| l.starts_with(&prefix)),
+        "series.toml has no {key}: {text}"
+    );
+    let new: String = text
+        .lines()
+        .map(|l| if l.starts_with(&prefix) { line } else { l })
+        .flat_map(|l| [l, "\n"])
+        .collect();
+    fs::write(series.join("series.toml"), new).expect("write series.toml");
+}
+
+/// Runs `lumenmesh mesh SERIES --out DIR/out [extra…]` and checks that it
+/// fails cleanly: non-zero exit, an error line, no panic, and every string
+/// of `mentions` on stderr. Returns stderr.
+fn mesh_fails(dir: &TempDir, series: &Path, extra: &[&str], mentions: &[&str]) -> String {
+    let out = dir.path().join("out");
+    let mut args = vec!["mesh", p(series), "--out", p(&out)];
+    args.extend_from_slice(extra);
+    let o = lumenmesh(&args);
+    let err = stderr(&o);
+    assert!(
+        !o.status.success(),
+        "expected failure, got success; stderr:\n{err}"
+    );
+    assert!(!err.contains("panicked"), "panic:\n{err}");
+    assert!(err.contains("error:"), "no error message:\n{err}");
+    for m in mentions {
+        assert!(err.contains(m), "stderr does not mention {m:?}:\n{err}");
+    }
+    err
+}
+
+// ---------------------------------------------------------------- good run
+
+fn num(v: &Value, what: &str) -> f64 {
+    v.as_f64()
+        .unwrap_or_else(|| panic!("{what} is not a number: {v}"))
+}
+
+fn point(v: &Value, what: &str) -> [f64; 3] {
+    let a = v
+        .as_array()
+        .unwrap_or_else(|| panic!("{what} is not an array: {v}"));
+    assert_eq!(a.len(), 3, "{what} is not 3 numbers: {v}");
+    [num(&a[0], what), num(&a[1], what), num(&a[2], what)]
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Distance from `q` to the polyline `line`, and the radius interpolated at
+/// the nearest point.
+fn nearest_on_polyline(q: [f64; 3], line: &[[f64; 3]], radius: &[f64]) -> (f64, f64) {
+    let mut best = (f64::INFINITY, f64::NAN);
+    for i in 0..line.len() - 1 {
+        let (a, b) = (line[i], line[i + 1]);
+        let ab = sub(b, a);
+        let t = (dot(sub(q, a), ab) / dot(ab, ab).max(1e-300)).clamp(0.0, 1.0);
+        let c = [a[0] + t * ab[0], a[1] + t * ab[1], a[2] + t * ab[2]];
+        let d = dot(sub(q, c), sub(q, c)).sqrt();
+        if d < best.0 {
+            best = (d, radius[i] + t * (radius[i + 1] - radius[i]));
+        }
+    }
+    best
+}
+
+/// The number after `keyword` on the first line of `text` that starts with it.
+fn header_numbers(text: &str, keyword: &str) -> Vec<String> {
+    let line = text
+        .lines()
+        .find(|l| l.starts_with(keyword))
+        .unwrap_or_else(|| panic!("mesh.vtk has no {keyword} line"));
+    line.split_whitespace()
+        .skip(1)
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn straight_phantom_meshes_with_every_output() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let out = dir.path().join("out");
+    let o = lumenmesh(&["mesh", p(&series), "--out", p(&out)]);
+    assert!(o.status.success(), "mesh failed:\n{}", stderr(&o));
+    for f in [
+        "mesh.vtk",
+        "mesh.stl",
+        "centerline.vtk",
+        "report.json",
+        "rings.jsonl",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+
+    // report.json
+    let report: Value =
+        serde_json::from_str(&fs::read_to_string(out.join("report.json")).expect("report.json"))
+            .expect("report.json is JSON");
+    assert_eq!(report["nodes_per_ring"].as_u64(), Some(NODES as u64));
+    let rings = report["rings"].as_array().expect("rings is an array");
+    assert!(!rings.is_empty(), "no rings");
+    for (k, r) in rings.iter().enumerate() {
+        let what = format!("ring {k}");
+        assert!(r["index"].is_u64(), "{what}: index {}", r["index"]);
+        point(&r["center"], &format!("{what} center"));
+        point(&r["normal"], &format!("{what} normal"));
+        assert!(num(&r["area_mm2"], "area_mm2") > 0.0, "{what}");
+        assert!(num(&r["perimeter_mm"], "perimeter_mm") > 0.0, "{what}");
+        assert!(
+            r["finalized_by_slice"].is_u64(),
+            "{what}: finalized_by_slice"
+        );
+        num(&r["emitted_ms"], "emitted_ms");
+    }
+    for q in ["p50", "p99", "max"] {
+        num(&report["latency_ms"][q], &format!("latency_ms.{q}"));
+    }
+    assert!(report.get("lag_slices").is_some(), "lag_slices missing");
+    assert!(report["discarded"].is_array(), "discarded is not an array");
+    let centerline = report["centerline"]
+        .as_array()
+        .expect("centerline is an array");
+    assert!(!centerline.is_empty());
+    for c in centerline {
+        point(c, "centerline point");
+    }
+
+    // rings.jsonl
+    let log = fs::read_to_string(out.join("rings.jsonl")).expect("rings.jsonl");
+    let lines: Vec<&str> = log.lines().collect();
+    assert_eq!(
+        lines.len(),
+        rings.len(),
+        "rings.jsonl lines vs report rings"
+    );
+    for (k, line) in lines.iter().enumerate() {
+        let v: Value = serde_json::from_str(line)
+            .unwrap_or_else(|e| panic!("rings.jsonl line {}: {e}", k + 1));
+        let nodes = v["nodes"].as_array().expect("nodes is an array");
+        assert_eq!(nodes.len(), NODES, "line {}", k + 1);
+        for n in nodes {
+            point(n, "node");
+        }
+        assert_eq!(v["index"], rings[k]["index"], "line {}", k + 1);
+    }
+
+    // mesh.vtk header
+    let vtk = fs::read_to_string(out.join("mesh.vtk")).expect("mesh.vtk");
+    let pts = header_numbers(&vtk, "POINTS");
+    assert_eq!(pts.len(), 2);
+    assert_eq!(pts[1], "double");
+    let n: usize = pts[0].parse().expect("POINTS count");
+    let polys = header_numbers(&vtk, "POLYGONS");
+    assert_eq!(polys.len(), 2);
+    let q: usize = polys[0].parse().expect("POLYGONS count");
+    let size: usize = polys[1].parse().expect("POLYGONS size");
+    assert_eq!(size, 5 * q);
+    assert_eq!(n, rings.len() * NODES);
+    assert_eq!(q, (rings.len() - 1) * NODES);
+
+    // mesh.stl (binary)
+    let stl = fs::read(out.join("mesh.stl")).expect("mesh.stl");
+    assert!(stl.len() >= 84);
+    let tris = u32::from_le_bytes([stl[80], stl[81], stl[82], stl[83]]) as usize;
+    assert_eq!(tris, 2 * q);
+    assert_eq!(stl.len(), 84 + 50 * tris);
+
+    // geometry against the phantom's truth
+    let truth: Value =
+        serde_json::from_str(&fs::read_to_string(series.join("truth.json")).expect("truth.json"))
+            .expect("truth.json is JSON");
+    let line: Vec<[f64; 3]> = truth["centerline"]
+        .as_array()
+        .expect("truth centerline")
+        .iter()
+        .map(|c| point(c, "truth centerline"))
+        .collect();
+    let radius: Vec<f64> = truth["radius"]
+        .as_array()
+        .expect("truth radius")
+        .iter()
+        .map(|r| num(r, "truth radius"))
+        .collect();
+    assert_eq!(line.len(), radius.len());
+    assert!(line.len() >= 2);
+    assert!(radius.iter().all(|r| (r - 3.0).abs() < 1e-9), "r = 3 mm");
+    for (k, r) in rings.iter().enumerate() {
+        let c = point(&r["center"], "center");
+        let (d, rad) = nearest_on_polyline(c, &line, &radius);
+        assert!(
+            d <= 0.3,
+            "ring {k}: center {c:?} is {d:.3} mm off the truth"
+        );
+        let eq = num(&r["equivalent_diameter_mm"], "equivalent_diameter_mm");
+        let rel = (eq - 2.0 * rad).abs() / (2.0 * rad);
+        assert!(
+            rel <= 0.05,
+            "ring {k}: equivalent diameter {eq:.3} mm vs {:.3} mm ({:.1} %)",
+            2.0 * rad,
+            100.0 * rel
+        );
+    }
+}
+
+#[test]
+fn help_of_every_subcommand_exits_zero() {
+    for sub in [
+        &["--help"][..],
+        &["mesh", "--help"],
+        &["phantom", "--help"],
+        &["demo", "--help"],
+    ] {
+        let o = lumenmesh(sub);
+        assert!(o.status.success(), "{sub:?}: {}", stderr(&o));
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(text.contains("Usage"), "{sub:?}: {text}");
+    }
+}
+
+// ---------------------------------------------------------------- series.toml
+
+#[test]
+fn missing_series_toml() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    fs::remove_file(series.join("series.toml")).expect("remove");
+    mesh_fails(&dir, &series, &[], &["series.toml"]);
+}
+
+#[test]
+fn series_toml_not_toml() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    fs::write(series.join("series.toml"), "width = = 64\n[[[\n").expect("write");
+    mesh_fails(&dir, &series, &[], &["series.toml"]);
+}
+
+#[test]
+fn series_toml_not_utf8() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let mut bytes = series_toml(&series).into_bytes();
+    bytes.extend_from_slice(b"# \xff\xfe\xc3\x28\n");
+    fs::write(series.join("series.toml"), bytes).expect("write");
+    mesh_fails(&dir, &series, &[], &["series.toml", "UTF-8"]);
+}
+
+#[test]
+fn series_toml_unknown_key() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let text = series_toml(&series) + "colour = \"red\"\n";
+    fs::write(series.join("series.toml"), text).expect("write");
+    mesh_fails(&dir, &series, &[], &["series.toml", "colour"]);
+}
+
+#[test]
+fn series_width_zero() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    set_key(&series, "width", "width = 0");
+    mesh_fails(&dir, &series, &[], &["series.toml", "width"]);
+}
+
+#[test]
+fn series_too_large_is_refused_before_allocating() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    set_key(&series, "width", "width = 100000");
+    set_key(&series, "height", "height = 100000");
+    let err = mesh_fails(&dir, &series, &[], &["series.toml", "limit"]);
+    assert!(!err.contains("reading slices"), "slices were read:\n{err}");
+}
+
+#[test]
+fn series_spacing_zero() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    set_key(&series, "spacing", "spacing = [0.6, 0.0, 1.0]");
+    mesh_fails(&dir, &series, &[], &["series.toml", "spacing"]);
+}
+
+#[test]
+fn series_spacing_negative() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    set_key(&series, "spacing", "spacing = [-0.6, 0.6, 1.0]");
+    mesh_fails(&dir, &series, &[], &["series.toml", "spacing"]);
+}
+
+#[test]
+fn series_spacing_nan() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    set_key(&series, "spacing", "spacing = [0.6, 0.6, nan]");
+    mesh_fails(&dir, &series, &[], &["series.toml", "spacing"]);
+}
+
+#[test]
+fn series_unknown_dtype() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    set_key(&series, "dtype", "dtype = \"f32\"");
+    mesh_fails(&dir, &series, &[], &["series.toml", "f32"]);
+}
+
+// ---------------------------------------------------------------- slices
+
+#[test]
+fn slice_truncated() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let f = series.join("slice_00003.raw");
+    let bytes = fs::read(&f).expect("read slice");
+    fs::write(&f, &bytes[..bytes.len() / 2]).expect("write");
+    mesh_fails(&dir, &series, &[], &["slice_00003.raw", "bytes"]);
+}
+
+#[test]
+fn slice_empty() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    fs::write(series.join("slice_00003.raw"), b"").expect("write");
+    mesh_fails(&dir, &series, &[], &["slice_00003.raw", "bytes"]);
+}
+
+#[test]
+fn slice_too_long() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let f = series.join("slice_00003.raw");
+    let mut bytes = fs::read(&f).expect("read slice");
+    bytes.extend_from_slice(&[0, 0, 0]);
+    fs::write(&f, bytes).expect("write");
+    mesh_fails(&dir, &series, &[], &["slice_00003.raw", "bytes"]);
+}
+
+#[test]
+fn slice_missing_in_the_middle() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    assert!(series_toml(&series).contains("slices = 40"));
+    fs::remove_file(series.join("slice_00017.raw")).expect("remove");
+    mesh_fails(&dir, &series, &[], &["slice_00017.raw", "missing"]);
+}
+
+#[test]
+fn fewer_slices_than_promised() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    for k in 35..40 {
+        fs::remove_file(series.join(format!("slice_{k:05}.raw"))).expect("remove");
+    }
+    mesh_fails(&dir, &series, &[], &["slice_00035.raw", "40"]);
+}
+
+#[test]
+fn study_without_lumen() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let slice_len = 64 * 64;
+    for k in 0..40 {
+        fs::write(
+            series.join(format!("slice_{k:05}.raw")),
+            vec![0u8; slice_len],
+        )
+        .expect("write");
+    }
+    let err = mesh_fails(&dir, &series, &[], &["lumen"]);
+    assert!(
+        err.contains("no lumen") || err.contains("nothing to mesh"),
+        "does not say there is no lumen:\n{err}"
+    );
+}
+
+// ---------------------------------------------------------------- --out
+
+#[test]
+fn out_is_a_regular_file() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let file = dir.path().join("not_a_folder");
+    fs::write(&file, "x").expect("write");
+    let o = lumenmesh(&["mesh", p(&series), "--out", p(&file)]);
+    let err = stderr(&o);
+    assert!(!o.status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.contains("not_a_folder"), "{err}");
+    assert!(err.contains("not a folder"), "{err}");
+    assert_eq!(
+        fs::read_to_string(&file).expect("read"),
+        "x",
+        "file changed"
+    );
+}
+
+// ---------------------------------------------------------------- --config
+
+fn config_fails(name: &str, text: Option<&str>, mentions: &[&str]) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let cfg = dir.path().join(name);
+    if let Some(t) = text {
+        fs::write(&cfg, t).expect("write config");
+    }
+    let mut want = vec![name];
+    want.extend_from_slice(mentions);
+    let err = mesh_fails(&dir, &series, &["--config", p(&cfg)], &want);
+    assert!(!err.contains("reading slices"), "work started:\n{err}");
+}
+
+#[test]
+fn config_unknown_key() {
+    config_fails(
+        "unknown_key.toml",
+        Some("[contour]\nbogus_key = 2.5\n"),
+        &["bogus_key"],
+    );
+}
+
+#[test]
+fn config_negative_alpha() {
+    config_fails(
+        "negative_alpha.toml",
+        Some("[contour]\nalpha_px = -1.0\n"),
+        &["alpha_px"],
+    );
+}
+
+#[test]
+fn config_zero_nodes_per_ring() {
+    config_fails(
+        "zero_nodes.toml",
+        Some("[ring]\nnodes_per_ring = 0\n"),
+        &["nodes_per_ring"],
+    );
+}
+
+#[test]
+fn config_missing() {
+    config_fails("does_not_exist.toml", None, &[]);
+}
