@@ -262,11 +262,26 @@ impl TubeTruth {
             radii.push((a, b));
         }
         let _ = total;
-        let tangents = snake::tangents(&pts, 1);
-        let frames = snake::rotation_minimising_frame(&pts, &tangents);
+        Self::from_path(spec, &pts, &radii)
+    }
+
+    /// The tube along any dense path (points ≈ 0.05 mm apart, in mm) with
+    /// semi-axes `(a, b)` per point, in the volume of `spec` (its preset is
+    /// ignored). For phantoms beyond the presets.
+    pub fn from_path(spec: &PhantomSpec, pts: &[DVec3], radii: &[(f64, f64)]) -> Self {
+        let e = spec.extent_mm();
+        let r = radii.iter().map(|x| x.0.max(x.1)).fold(0.0, f64::max);
+        let s_at: Vec<f64> = std::iter::once(0.0)
+            .chain(pts.windows(2).scan(0.0, |acc, w| {
+                *acc += (w[1] - w[0]).length();
+                Some(*acc)
+            }))
+            .collect();
+        let tangents = snake::tangents(pts, 1);
+        let frames = snake::rotation_minimising_frame(pts, &tangents);
         let samples: Vec<TubeSample> = (0..pts.len())
             .map(|i| TubeSample {
-                s_mm: i as f64 * ds,
+                s_mm: s_at[i],
                 pos: pts[i],
                 tangent: tangents[i],
                 n1: frames[i].0,
@@ -605,8 +620,20 @@ pub fn write_series(
     dir: &Path,
     progress: &mut dyn FnMut(usize),
 ) -> Result<TubeTruth> {
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let truth = TubeTruth::new(spec);
+    write_series_of(spec, &truth, dir, progress)?;
+    Ok(truth)
+}
+
+/// Writes the series folder and `truth.json` of a given tube (see
+/// [`TubeTruth::from_path`]) in the volume of `spec`.
+pub fn write_series_of(
+    spec: &PhantomSpec,
+    truth: &TubeTruth,
+    dir: &Path,
+    progress: &mut dyn FnMut(usize),
+) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let dtype = match spec.dtype {
         Dtype::U8 => "u8",
         Dtype::U16 => "u16",
@@ -629,7 +656,7 @@ pub fn write_series(
     let mut vals = Vec::new();
     let mut bytes = Vec::with_capacity(spec.width * spec.height * 2);
     for k in 0..spec.slices {
-        render_slice(spec, &truth, k, &mut vals);
+        render_slice(spec, truth, k, &mut vals);
         encode(spec, &vals, &mut bytes);
         let tmp = dir.join(format!("{}.tmp", slice_name(k)));
         let fin = dir.join(slice_name(k));
@@ -668,7 +695,7 @@ pub fn write_series(
     let text =
         serde_json::to_string_pretty(&file).map_err(|e| Error::bad_file(&p, e.to_string()))?;
     std::fs::write(&p, text).map_err(|e| Error::io(&p, e))?;
-    Ok(truth)
+    Ok(())
 }
 
 #[cfg(test)]
