@@ -15,6 +15,7 @@ pub mod report;
 pub mod ring;
 pub mod section;
 pub mod series;
+pub mod simulate;
 pub mod sink;
 pub mod snake;
 pub mod volume;

@@ -84,6 +84,32 @@ enum Cmd {
         #[command(flatten)]
         args: PhantomArgs,
     },
+    /// Simulated scanner: write a series folder slice by slice at a steady
+    /// pace (atomically: *.tmp then rename), from a phantom or a series.
+    Simulate {
+        /// Phantom preset to render (or use --from).
+        #[arg(value_enum, required_unless_present = "from")]
+        preset: Option<Preset>,
+        /// Copy the slices of this series folder instead of a phantom.
+        #[arg(long, conflicts_with = "preset")]
+        from: Option<PathBuf>,
+        /// Series folder to write.
+        #[arg(long)]
+        to: PathBuf,
+        /// Slices per second.
+        #[arg(long, default_value_t = 50.0)]
+        rate: f64,
+        /// Random offset (±) of each slice's write time, ms.
+        #[arg(long, default_value_t = 0.0)]
+        jitter_ms: f64,
+        /// Number of slices (default: all of the source; for a phantom, the
+        /// study's length). Rendering a 512 × 512 CT phantom takes ~10 ms a
+        /// slice: for faster paces, write it once with `phantom` and use --from.
+        #[arg(long)]
+        count: Option<usize>,
+        #[command(flatten)]
+        args: PhantomArgs,
+    },
     /// The built-in example: a urethra-like phantom of the paper's size
     /// (286 × 286 × 151), meshed and checked against its truth.
     Demo {
@@ -181,6 +207,54 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             eprintln!(
                 "phantom: wrote {} (series.toml, slices, truth.json)",
                 out.display()
+            );
+            Ok(())
+        }
+        Cmd::Simulate {
+            preset,
+            from,
+            to,
+            rate,
+            jitter_ms,
+            count,
+            args,
+        } => {
+            let source = match (preset, from) {
+                (_, Some(dir)) => lumenmesh::simulate::Source::Series(
+                    lumenmesh::series::SeriesInfo::open(&dir, &Config::default().input)?,
+                ),
+                (Some(p), None) => {
+                    let mut spec = spec_from(p, &args);
+                    // For a phantom, --count is the length of the study.
+                    if let Some(n) = count {
+                        spec.slices = n;
+                    }
+                    lumenmesh::simulate::Source::Phantom(spec)
+                }
+                (None, None) => {
+                    return Err(lumenmesh::Error::Config(
+                        "give a phantom preset or --from SERIES_DIR".into(),
+                    ));
+                }
+            };
+            let pace = lumenmesh::simulate::Pace {
+                slices_per_s: rate,
+                jitter_ms,
+                count,
+                seed: args.seed,
+            };
+            let w = lumenmesh::simulate::run(&source, &to, pace, &mut |k| {
+                if (k + 1) % 50 == 0 {
+                    eprintln!("simulate: {} slices written", k + 1);
+                }
+            })?;
+            eprintln!(
+                "simulate: {} slices in {:.0} ms ({:.1} slices/s), at most {:.1} ms behind schedule → {}",
+                w.slices,
+                w.elapsed_ms,
+                w.slices as f64 / (w.elapsed_ms / 1e3).max(1e-9),
+                w.max_behind_ms,
+                to.display()
             );
             Ok(())
         }

@@ -544,7 +544,7 @@ pub fn render_slice(spec: &PhantomSpec, truth: &TubeTruth, k: usize, out: &mut V
 }
 
 /// The raw little-endian bytes of one rendered slice in the spec's dtype.
-fn encode(spec: &PhantomSpec, vals: &[f64], bytes: &mut Vec<u8>) {
+pub fn encode(spec: &PhantomSpec, vals: &[f64], bytes: &mut Vec<u8>) {
     bytes.clear();
     for v in vals {
         match spec.dtype {
@@ -557,6 +557,28 @@ fn encode(spec: &PhantomSpec, vals: &[f64], bytes: &mut Vec<u8>) {
             ),
         }
     }
+}
+
+/// The `series.toml` text of a phantom series.
+pub fn series_toml(spec: &PhantomSpec) -> String {
+    let dtype = match spec.dtype {
+        Dtype::U8 => "u8",
+        Dtype::U16 => "u16",
+        Dtype::I16 => "i16",
+    };
+    let mut toml = format!(
+        "width = {}\nheight = {}\nspacing = [{}, {}, {}]\ndtype = \"{dtype}\"\nslices = {}\n",
+        spec.width,
+        spec.height,
+        spec.spacing_mm[0],
+        spec.spacing_mm[1],
+        spec.spacing_mm[2],
+        spec.slices
+    );
+    if let Some(t) = threshold(spec) {
+        toml.push_str(&format!("threshold = {t}\n"));
+    }
+    toml
 }
 
 /// The threshold a phantom's `series.toml` carries (CT dtypes only).
@@ -634,23 +656,7 @@ pub fn write_series_of(
     progress: &mut dyn FnMut(usize),
 ) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let dtype = match spec.dtype {
-        Dtype::U8 => "u8",
-        Dtype::U16 => "u16",
-        Dtype::I16 => "i16",
-    };
-    let mut toml = format!(
-        "width = {}\nheight = {}\nspacing = [{}, {}, {}]\ndtype = \"{dtype}\"\nslices = {}\n",
-        spec.width,
-        spec.height,
-        spec.spacing_mm[0],
-        spec.spacing_mm[1],
-        spec.spacing_mm[2],
-        spec.slices
-    );
-    if let Some(t) = threshold(spec) {
-        toml.push_str(&format!("threshold = {t}\n"));
-    }
+    let toml = series_toml(spec);
     let p = dir.join("series.toml");
     std::fs::write(&p, toml).map_err(|e| Error::io(&p, e))?;
     let mut vals = Vec::new();

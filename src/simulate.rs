@@ -1,0 +1,154 @@
+//! The simulated scanner: writes a series folder slice by slice at a steady
+//! pace, atomically (`*.tmp`, then rename), as a scanner workstation does.
+//! The source is a phantom (rendered ahead on a second thread) or an
+//! existing series folder (copied).
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use crate::error::{Error, Result};
+use crate::phantom::{self, PhantomSpec, TubeTruth};
+use crate::series::{SeriesInfo, slice_name};
+
+/// Where the slices come from.
+pub enum Source {
+    Phantom(PhantomSpec),
+    Series(SeriesInfo),
+}
+
+/// The pace of the simulated acquisition.
+#[derive(Debug, Clone, Copy)]
+pub struct Pace {
+    pub slices_per_s: f64,
+    /// Uniform random offset (±) of each slice's write time, ms.
+    pub jitter_ms: f64,
+    /// Slices to write (default: all the source has).
+    pub count: Option<usize>,
+    pub seed: u64,
+}
+
+/// What the simulator did.
+#[derive(Debug, Clone)]
+pub struct Written {
+    pub slices: usize,
+    pub elapsed_ms: f64,
+    /// Largest delay of a write behind its schedule, ms.
+    pub max_behind_ms: f64,
+}
+
+fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<()> {
+    let tmp = dir.join(format!("{name}.tmp"));
+    let fin = dir.join(name);
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, &fin).map_err(|e| Error::io(&fin, e))
+}
+
+/// Runs the acquisition into `to` (created if needed). `progress(k)` after
+/// each slice written.
+pub fn run(
+    source: &Source,
+    to: &Path,
+    pace: Pace,
+    progress: &mut dyn FnMut(usize),
+) -> Result<Written> {
+    if !(pace.slices_per_s.is_finite() && pace.slices_per_s > 0.0) {
+        return Err(Error::Config(format!(
+            "rate must be > 0 slices/s (got {})",
+            pace.slices_per_s
+        )));
+    }
+    if !(pace.jitter_ms.is_finite() && pace.jitter_ms >= 0.0) {
+        return Err(Error::Config(format!(
+            "jitter must be ≥ 0 ms (got {})",
+            pace.jitter_ms
+        )));
+    }
+    std::fs::create_dir_all(to).map_err(|e| Error::io(to, e))?;
+    let available = match source {
+        Source::Phantom(spec) => spec.slices,
+        Source::Series(info) => info.slices.unwrap_or_else(|| info.count_present()),
+    };
+    let n = pace.count.unwrap_or(available).min(available);
+    // The series description first, as a scanner announces the study.
+    let toml = match source {
+        Source::Phantom(spec) => {
+            let mut s = spec.clone();
+            s.slices = n;
+            phantom::series_toml(&s)
+        }
+        Source::Series(info) => {
+            let src = info.dir.join("series.toml");
+            let text = std::fs::read_to_string(&src).map_err(|e| Error::io(&src, e))?;
+            let mut lines: Vec<String> = text
+                .lines()
+                .filter(|l| !l.trim_start().starts_with("slices"))
+                .map(String::from)
+                .collect();
+            lines.push(format!("slices = {n}"));
+            lines.join("\n") + "\n"
+        }
+    };
+    write_atomic(to, "series.toml", toml.as_bytes())?;
+    let (tx, rx) = crossbeam_channel::bounded::<Result<Vec<u8>>>(32);
+    let period = 1.0 / pace.slices_per_s;
+    let mut rng = pace.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut jitter = move || {
+        // xorshift64*: uniform in [-1, 1)
+        rng ^= rng >> 12;
+        rng ^= rng << 25;
+        rng ^= rng >> 27;
+        let u = (rng.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64;
+        2.0 * u - 1.0
+    };
+    std::thread::scope(|scope| -> Result<Written> {
+        scope.spawn(move || {
+            let truth = match source {
+                Source::Phantom(spec) => Some(TubeTruth::new(spec)),
+                Source::Series(_) => None,
+            };
+            let (mut vals, mut bytes) = (Vec::new(), Vec::new());
+            for k in 0..n {
+                let item = match source {
+                    Source::Phantom(spec) => {
+                        if let Some(t) = &truth {
+                            phantom::render_slice(spec, t, k, &mut vals);
+                        }
+                        phantom::encode(spec, &vals, &mut bytes);
+                        Ok(bytes.clone())
+                    }
+                    Source::Series(info) => {
+                        let p = info.slice_path(k);
+                        std::fs::read(&p).map_err(|e| Error::io(&p, e))
+                    }
+                };
+                if tx.send(item).is_err() {
+                    return;
+                }
+            }
+        });
+        let t0 = Instant::now();
+        let mut max_behind = 0f64;
+        let mut last_due = 0f64;
+        for k in 0..n {
+            let bytes = rx
+                .recv()
+                .map_err(|_| Error::Study("slice source stopped early".into()))??;
+            let due = (k as f64 * period + jitter() * pace.jitter_ms * 1e-3).max(last_due);
+            last_due = due;
+            let now = t0.elapsed().as_secs_f64();
+            if due > now {
+                std::thread::sleep(Duration::from_secs_f64(due - now));
+            } else {
+                max_behind = max_behind.max((now - due) * 1e3);
+            }
+            write_atomic(to, &slice_name(k), &bytes)?;
+            progress(k);
+        }
+        write_atomic(to, "END", b"")?;
+        Ok(Written {
+            slices: n,
+            elapsed_ms: t0.elapsed().as_secs_f64() * 1e3,
+            max_behind_ms: max_behind,
+        })
+    })
+}
