@@ -1,29 +1,30 @@
-//! One cross-section: plane sampling, region growing, alpha shape,
-//! resampling and bias correction, at nodes along the urethra phantom.
+//! One cross-section at nodes along the urethra phantom: the full contour
+//! (region growing, alpha shape, resampling, bias correction) and the cheap
+//! centroid used to centre nodes.
 use criterion::{Criterion, criterion_group, criterion_main};
-use glam::DVec3;
-use lumenmesh::lumen;
 use lumenmesh::mesher::Sectioner;
 use lumenmesh::section::Plane;
 use lumenmesh::snake;
+use lumenmesh::window::SliceWindow;
 
 mod common;
 
 fn bench(c: &mut Criterion) {
     let (study, cfg) = common::paper_size_urethra();
-    let comps = lumen::components(&study.mask, 10);
-    let tube = lumen::find_tube(comps, study.spacing_mm, cfg.snake.spacing_mm, 4).expect("tube");
-    let field = lumen::lumen_field(
-        &tube.component,
-        &study.mask,
-        study.spacing_mm,
-        cfg.field.margin_mm,
-        cfg.field.sigma_mm,
-    );
-    let nodes = snake::resample_uniform(
-        &tube.guess_mm[2..tube.guess_mm.len() - 2],
-        cfg.snake.spacing_mm,
-    );
+    let [nx, ny, nz] = study.dims();
+    let mut w = SliceWindow::new(nx, ny, study.spacing_mm, cfg.field.sigma_mm, 400);
+    for k in 0..nz {
+        w.push(
+            study
+                .mask
+                .index_axis(ndarray::Axis(0), k)
+                .as_slice()
+                .expect("contiguous"),
+        );
+    }
+    w.finish();
+    let res = lumenmesh::mesher::mesh_study(&study, &cfg).expect("mesh");
+    let nodes = res.centerline;
     let t = snake::tangents(&nodes, 2);
     let frames = snake::rotation_minimising_frame(&nodes, &t);
     let planes: Vec<Plane> = (0..nodes.len())
@@ -39,12 +40,17 @@ fn bench(c: &mut Criterion) {
     c.bench_function("section_contour", |b| {
         b.iter(|| {
             k = (k + 1) % planes.len();
-            sect.contour(&field, &planes[k])
+            sect.contour(&w, &planes[k])
                 .map(|c| c.area_mm2)
                 .unwrap_or(0.0)
         })
     });
-    let _ = DVec3::ZERO;
+    c.bench_function("section_centroid", |b| {
+        b.iter(|| {
+            k = (k + 1) % planes.len();
+            sect.centroid(&w, &planes[k]).map(|c| c.1).unwrap_or(0.0)
+        })
+    });
 }
 
 criterion_group!(benches, bench);

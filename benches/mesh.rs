@@ -10,7 +10,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("mesh");
     g.sample_size(10);
     g.bench_function("urethra_286x286x151", |b| {
-        b.iter(|| mesher::mesh_study(&study, &cfg, &|| 0.0, &mut |_| Ok(())).expect("mesh"))
+        b.iter(|| mesher::mesh_study(&study, &cfg).expect("mesh"))
     });
     g.finish();
 }

@@ -1,26 +1,35 @@
-//! The GVF snake from the band-centroid guess to convergence.
+//! One node of the growing GVF snake settling from 1 mm off the axis.
 use criterion::{Criterion, criterion_group, criterion_main};
+use lumenmesh::gvf;
 use lumenmesh::snake::{self, SnakeParams};
-use lumenmesh::{gvf, lumen};
+use lumenmesh::volume::{LumenField, NotReady};
+use lumenmesh::window::SliceWindow;
 
 mod common;
 
 fn bench(c: &mut Criterion) {
     let (study, cfg) = common::paper_size_urethra();
-    let comps = lumen::components(&study.mask, 10);
-    let tube = lumen::find_tube(comps, study.spacing_mm, cfg.snake.spacing_mm, 4).expect("tube");
-    let field = lumen::lumen_field(
-        &tube.component,
-        &study.mask,
-        study.spacing_mm,
-        cfg.field.margin_mm,
-        cfg.field.sigma_mm,
+    let [nx, ny, nz] = study.dims();
+    let mut w = SliceWindow::new(nx, ny, study.spacing_mm, cfg.field.sigma_mm, 400);
+    for k in 0..nz {
+        w.push(
+            study
+                .mask
+                .index_axis(ndarray::Axis(0), k)
+                .as_slice()
+                .expect("contiguous"),
+        );
+    }
+    w.finish();
+    let res = lumenmesh::mesher::mesh_study(&study, &cfg).expect("mesh");
+    let (p, t) = (
+        res.centerline[20],
+        (res.centerline[21] - res.centerline[19]).normalize(),
     );
-    let g = gvf::compute(&field, &cfg.gvf);
-    let start = snake::resample_uniform(
-        &tube.guess_mm[2..tube.guess_mm.len() - 2],
-        cfg.snake.spacing_mm,
-    );
+    let half = 6.0;
+    let lo = [0, 1, 2].map(|a| ((p[a] - half) / study.spacing_mm[a]).floor().max(0.0) as usize);
+    let hi = [0, 1, 2].map(|a| ((p[a] + half) / study.spacing_mm[a]).ceil() as usize);
+    let g = gvf::compute(&w.extract_box(lo, hi).expect("final"), &cfg.gvf);
     let params = SnakeParams {
         l_des_mm: cfg.snake.spacing_mm,
         iterations: cfg.snake.iterations,
@@ -28,8 +37,13 @@ fn bench(c: &mut Criterion) {
         max_step_mm: cfg.snake.step_fraction * study.spacing_mm.min_element(),
         tangent_half_width: cfg.snake.tangent_half_width,
     };
-    c.bench_function("snake_to_convergence", |b| {
-        b.iter(|| snake::run(start.clone(), &g, &params, &|q| field.sample(q) >= 0.5))
+    let start = p + snake::any_perpendicular(t);
+    c.bench_function("settle_one_node", |b| {
+        b.iter(|| {
+            let mut inside =
+                |q: glam::DVec3| -> Result<bool, NotReady> { w.value(q).map(|v| v >= 0.5) };
+            snake::settle(start, t, &g, &params, &mut inside)
+        })
     });
 }
 

@@ -30,18 +30,13 @@ fn main() {
         / sp[2]) as usize;
     let dir = std::path::Path::new("/tmp/lumenmesh-probe");
     let truth = write_series(&spec, &dir.join("series"), &mut |_| {}).unwrap();
-    let o = run_batch(
-        &dir.join("series"),
-        &dir.join("out"),
-        &Config::default(),
-        &mut |_| {},
-    )
-    .unwrap();
+    let o = run_batch(&dir.join("series"), &dir.join("out"), &Config::default()).unwrap();
     println!(
-        "centerline nodes {} snake it {} discarded {}",
+        "centerline nodes {} snake it {} discarded {} ended: {}",
         o.result.centerline.len(),
-        o.result.snake_iterations,
-        o.result.discarded.len()
+        o.result.stats.snake_iterations,
+        o.result.discarded.len(),
+        o.result.ended
     );
     for d in o.result.discarded.iter().take(10) {
         println!("discard {:?} {}", d.center, d.reason);

@@ -60,12 +60,7 @@ fn main() {
                 spec.slices = (90.0 / sp[2]) as usize;
                 let dir = std::path::Path::new(&out).join(format!("{p:?}-{}-{:?}", sp[2], dt));
                 let truth = write_series(&spec, &dir.join("series"), &mut |_| {}).expect("phantom");
-                match run_batch(
-                    &dir.join("series"),
-                    &dir.join("out"),
-                    &Config::default(),
-                    &mut |_| {},
-                ) {
+                match run_batch(&dir.join("series"), &dir.join("out"), &Config::default()) {
                     Ok(o) => {
                         let a = evaluate(&o.result, &truth);
                         println!(

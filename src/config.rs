@@ -20,6 +20,34 @@ pub struct Config {
     pub section: SectionConfig,
     pub contour: ContourConfig,
     pub ring: RingConfig,
+    pub stream: StreamConfig,
+}
+
+/// The streaming pipeline (both `mesh` and `watch` run it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StreamConfig {
+    /// Smoothed slices kept in the window. A section that needs an older
+    /// slice is discarded; memory is bounded by this, not by the study.
+    pub window_slices: usize,
+    /// Capacity of each bounded channel between stages, in messages. When
+    /// full, the sender blocks (back-pressure): no slice is ever dropped.
+    pub channel_capacity: usize,
+    /// `watch`: give up when no new slice has appeared for this long, ms.
+    pub slice_timeout_ms: u64,
+    /// `watch`: how often the folder is looked at for a new slice, ms.
+    pub poll_ms: u64,
+}
+
+impl Default for StreamConfig {
+    fn default() -> Self {
+        StreamConfig {
+            window_slices: 160,
+            channel_capacity: 16,
+            slice_timeout_ms: 10_000,
+            poll_ms: 1,
+        }
+    }
 }
 
 /// Intake limits and interpretation of the slice values.
@@ -63,8 +91,11 @@ pub struct FieldConfig {
 pub struct GvfConfig {
     /// Regularisation weight μ of the GVF energy, in mm² per unit time.
     pub mu: f64,
-    /// Number of explicit iterations.
+    /// Explicit iterations for the first box of the region of interest.
     pub iterations: u32,
+    /// Iterations for each later box, warm-started from the previous one
+    /// where they overlap (the incremental update as the tracking moves).
+    pub warm_iterations: u32,
     /// Fraction (0, 1] of the explicit stability bound used as the time step.
     pub time_step_fraction: f64,
 }
@@ -147,6 +178,7 @@ impl Default for GvfConfig {
         GvfConfig {
             mu: 0.2,
             iterations: 60,
+            warm_iterations: 12,
             time_step_fraction: 0.9,
         }
     }
@@ -287,6 +319,22 @@ impl Config {
         check(
             (8..=10_000).contains(&self.ring.nodes_per_ring),
             "ring.nodes_per_ring must be in 8..=10000",
+        )?;
+        check(
+            (8..=100_000).contains(&self.stream.window_slices),
+            "stream.window_slices must be in 8..=100000",
+        )?;
+        check(
+            (1..=4096).contains(&self.stream.channel_capacity),
+            "stream.channel_capacity must be in 1..=4096",
+        )?;
+        check(
+            self.stream.slice_timeout_ms > 0,
+            "stream.slice_timeout_ms must be > 0",
+        )?;
+        check(
+            (1..=1000).contains(&self.stream.poll_ms),
+            "stream.poll_ms must be in 1..=1000",
         )?;
         Ok(())
     }

@@ -159,6 +159,21 @@ fn step_reference(
 
 /// Computes the GVF of the smoothed lumen field `lumen` (values in [0, 1]).
 pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
+    compute_from(lumen, cfg, cfg.iterations, None, None)
+}
+
+/// The GVF with `iterations` steps, warm-started from `warm` (a field over
+/// another box of the same study) where the boxes overlap, and from ∇f
+/// elsewhere: the incremental update as the region of interest moves.
+/// `sigma_mm`, the smoothing of the field, fixes the edge map's scale (one
+/// for every box of a study); `None` scales each box by its own maximum.
+pub fn compute_from(
+    lumen: &Field3,
+    cfg: &GvfConfig,
+    iterations: u32,
+    warm: Option<&GvfField>,
+    sigma_mm: Option<f64>,
+) -> GvfField {
     let d = lumen.dims();
     let h = lumen.spacing_mm;
     let s: Vec<f32> = lumen.data.iter().copied().collect();
@@ -167,9 +182,14 @@ pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
     let mut f: Vec<f32> = (0..s.len())
         .map(|c| gs[0][c] * gs[0][c] + gs[1][c] * gs[1][c] + gs[2][c] * gs[2][c])
         .collect();
-    let fmax = f.iter().cloned().fold(0f32, f32::max);
+    // Normalise by the largest |∇S|² a smoothed unit step can have, so
+    // that boxes of one study share one scale (the warm start needs it).
+    let fmax = match sigma_mm.filter(|s| *s > 0.0) {
+        Some(sigma) => (1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt())).powi(2) as f32,
+        None => f.iter().cloned().fold(0f32, f32::max),
+    };
     if fmax > 0.0 {
-        f.iter_mut().for_each(|x| *x /= fmax);
+        f.iter_mut().for_each(|x| *x = (*x / fmax).min(1.0));
     }
     let gf = gradient(&f, d, h);
     let b: Vec<f32> = (0..f.len())
@@ -185,7 +205,34 @@ pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
     };
     let dt = cfg.time_step_fraction * diffusion_bound.min(reaction_bound);
     let mut cur = gf.clone();
-    let mut next = gf.clone();
+    if let Some(w) = warm {
+        let wd = w.u.dims();
+        let (wo, o) = (w.u.origin, lumen.origin);
+        for k in 0..d[2] {
+            let gk = (o[2] + k) as i64 - wo[2] as i64;
+            if gk < 0 || gk >= wd[2] as i64 {
+                continue;
+            }
+            for j in 0..d[1] {
+                let gj = (o[1] + j) as i64 - wo[1] as i64;
+                if gj < 0 || gj >= wd[1] as i64 {
+                    continue;
+                }
+                for i in 0..d[0] {
+                    let gi = (o[0] + i) as i64 - wo[0] as i64;
+                    if gi < 0 || gi >= wd[0] as i64 {
+                        continue;
+                    }
+                    let (gi, gj, gk) = (gi as usize, gj as usize, gk as usize);
+                    let c = idx(d, i, j, k);
+                    cur[0][c] = w.u.data[[gk, gj, gi]];
+                    cur[1][c] = w.v.data[[gk, gj, gi]];
+                    cur[2][c] = w.w.data[[gk, gj, gi]];
+                }
+            }
+        }
+    }
+    let mut next = cur.clone();
     let (mu_dt, cx, cy, cz) = (
         (cfg.mu * dt) as f32,
         inv_h2[0] as f32,
@@ -200,7 +247,7 @@ pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
         cz,
         dt: dtf,
     };
-    for _ in 0..cfg.iterations {
+    for _ in 0..iterations {
         for comp in 0..3 {
             step(&cur[comp], &gf[comp], &b, d, coef, &mut next[comp]);
         }
@@ -285,6 +332,7 @@ mod tests {
             &GvfConfig {
                 mu: 0.2,
                 iterations: 80,
+                warm_iterations: 12,
                 time_step_fraction: 0.9,
             },
         );
@@ -299,5 +347,43 @@ mod tests {
         let on_axis = g.external_force(c + DVec3::Z * 3.0).length();
         let off_axis = g.external_force(c + DVec3::new(2.0, 0.0, 3.0)).length();
         assert!(on_axis < 0.1 * off_axis, "{on_axis} vs {off_axis}");
+    }
+
+    /// A box shifted along the tube, warm-started from the previous box,
+    /// agrees with a cold computation after a few iterations.
+    #[test]
+    fn warm_start_from_a_shifted_box_matches_a_cold_start() {
+        let sp = DVec3::new(0.5, 0.5, 1.0);
+        let (nx, ny, nz) = (28, 28, 14);
+        let c = DVec3::new(6.75, 6.75, 0.0);
+        let mut full = Array3::<f32>::zeros((nz, ny, nx));
+        for ((k, j, i), v) in full.indexed_iter_mut() {
+            let p = DVec3::new(i as f64, j as f64, k as f64) * sp;
+            *v = (((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt() <= 4.0) as u8 as f32;
+        }
+        gaussian_blur(&mut full, sp, 0.5);
+        let boxed = |k0: usize| Field3 {
+            data: full.slice(ndarray::s![k0..k0 + 8, .., ..]).to_owned(),
+            spacing_mm: sp,
+            origin: [0, 0, k0],
+            study_dims: [nx, ny, nz],
+        };
+        let cfg = GvfConfig {
+            mu: 0.2,
+            iterations: 80,
+            warm_iterations: 12,
+            time_step_fraction: 0.9,
+        };
+        let a = compute_from(&boxed(0), &cfg, 80, None, Some(0.5));
+        let cold = compute_from(&boxed(3), &cfg, 80, None, Some(0.5));
+        let warm = compute_from(&boxed(3), &cfg, 12, Some(&a), Some(0.5));
+        for r in [1.0, 2.0, 3.0] {
+            let p = c + DVec3::new(r, 0.0, 6.0);
+            let (vc, vw) = (cold.external_force(p), warm.external_force(p));
+            assert!(
+                (vc - vw).length() < 0.1 * vc.length(),
+                "r {r}: cold {vc} warm {vw}"
+            );
+        }
     }
 }

@@ -6,7 +6,6 @@ pub mod contour;
 pub mod error;
 pub mod evaluate;
 pub mod gvf;
-pub mod lumen;
 pub mod mesh;
 pub mod mesher;
 pub mod phantom;
@@ -18,7 +17,9 @@ pub mod series;
 pub mod simulate;
 pub mod sink;
 pub mod snake;
+pub mod track;
 pub mod volume;
+pub mod window;
 
 pub use config::Config;
 pub use error::{Error, Result};

@@ -6,8 +6,10 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use lumenmesh::config::Config;
 use lumenmesh::phantom::{self, PhantomSpec, Preset};
-use lumenmesh::pipeline;
+use lumenmesh::pipeline::{self, Mode};
 use lumenmesh::series::Dtype;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
 #[derive(Parser)]
 #[command(
@@ -72,6 +74,16 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
         /// TOML config overriding config/default.toml's values.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Mesh a series folder while a scanner writes it: rings are appended to
+    /// OUT/rings.jsonl as they become final; at the end (the promised slice
+    /// count, an END file, or Ctrl-C) the same outputs as `mesh`.
+    Watch {
+        series: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
         #[arg(long)]
         config: Option<PathBuf>,
     },
@@ -169,20 +181,44 @@ fn write_phantom(spec: &PhantomSpec, dir: &Path) -> lumenmesh::Result<phantom::T
     })
 }
 
+fn stop_flag() -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&stop)) {
+            eprintln!("lumenmesh: warning: cannot catch signal {sig}: {e}");
+        }
+    }
+    stop
+}
+
 fn mesh(
     series: &Path,
     out: &Path,
     config: Option<&Path>,
+    mode: Mode,
 ) -> lumenmesh::Result<pipeline::RunOutcome> {
     let cfg = load_config(config)?;
-    let o = pipeline::run_batch(series, out, &cfg, &mut |m| eprintln!("lumenmesh: {m}"))?;
+    if mode == Mode::Batch {
+        eprintln!("lumenmesh: meshing {}", series.display());
+    } else {
+        eprintln!(
+            "lumenmesh: watching {} (Ctrl-C ends the acquisition)",
+            series.display()
+        );
+    }
+    let o = pipeline::run(series, out, &cfg, mode, stop_flag(), mode == Mode::Live)?;
     let r = &o.report;
     eprintln!(
-        "lumenmesh: {} rings ({} discarded), {} vertices, {:.0} ms → {}",
+        "lumenmesh: {} slices, {} rings ({} discarded), {} vertices, {:.0} ms, latency p50 {:.1} / p99 {:.1} / max {:.1} ms, lag {} slices → {}",
+        r.slices,
         r.rings.len(),
         r.discarded.len(),
         o.result.mesh.vertices.len(),
         r.total_ms,
+        r.latency_ms.p50,
+        r.latency_ms.p99,
+        r.latency_ms.max,
+        r.lag_slices,
         out.display()
     );
     if let Some(m) = &r.minimum_area {
@@ -190,6 +226,9 @@ fn mesh(
             "lumenmesh: minimum area {:.2} mm² (equivalent diameter {:.2} mm) at ring {}, {:.1} mm along the centerline",
             m.area_mm2, m.equivalent_diameter_mm, m.ring, m.arc_length_mm
         );
+    }
+    if let Some(e) = o.intake_error {
+        return Err(e);
     }
     Ok(o)
 }
@@ -200,7 +239,12 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             series,
             out,
             config,
-        } => mesh(&series, &out, config.as_deref()).map(|_| ()),
+        } => mesh(&series, &out, config.as_deref(), Mode::Batch).map(|_| ()),
+        Cmd::Watch {
+            series,
+            out,
+            config,
+        } => mesh(&series, &out, config.as_deref(), Mode::Live).map(|_| ()),
         Cmd::Phantom { preset, out, args } => {
             let spec = spec_from(preset, &args);
             write_phantom(&spec, &out)?;
@@ -269,7 +313,7 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             spec.slices = 151;
             let series = out.join("series");
             let truth = write_phantom(&spec, &series)?;
-            let o = mesh(&series, &out.join("mesh"), config.as_deref())?;
+            let o = mesh(&series, &out.join("mesh"), config.as_deref(), Mode::Batch)?;
             let acc = lumenmesh::evaluate::evaluate(&o.result, &truth);
             let text = serde_json::to_string_pretty(&acc).unwrap_or_default();
             println!("accuracy against the phantom's analytic truth:\n{text}");

@@ -11,13 +11,12 @@ use ndarray::Array3;
 use crate::config::Config;
 use crate::contour::{self, ContourError};
 use crate::error::{Error, Result};
-use crate::gvf;
-use crate::lumen;
 use crate::mesh::QuadMesh;
-use crate::ring::{self, Ring};
+use crate::ring::Ring;
 use crate::section::{Plane, Region, SectionMiss, SectionSampler};
-use crate::snake::{self, SnakeParams};
-use crate::volume::Field3;
+use crate::track::{Output, TrackStats, Tracker};
+use crate::volume::LumenField;
+use crate::window::SliceWindow;
 
 /// A study in memory: lumen membership (0..=255, see [`crate::series::FULL`])
 /// indexed `[[k, j, i]]`.
@@ -45,14 +44,13 @@ pub struct Discard {
     pub reason: String,
 }
 
-/// Wall-clock time spent in each stage, ms.
+/// Time spent in each stage of the mesher, ms (totals over the run).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct StageTimes {
-    pub lumen_ms: f64,
-    pub gvf_ms: f64,
-    pub snake_ms: f64,
-    pub refine_ms: f64,
-    pub rings_ms: f64,
+    /// Smoothing slices into the window.
+    pub window_ms: f64,
+    /// Tracking: GVF boxes, snake, sections, contours, rings.
+    pub track_ms: f64,
 }
 
 /// Everything the method produced for a study.
@@ -60,13 +58,13 @@ pub struct StageTimes {
 pub struct MeshResult {
     pub rings: Vec<Ring>,
     pub discarded: Vec<Discard>,
-    /// The final centerline nodes (one per section tried), mm.
+    /// The centerline nodes (one per section tried), mm.
     pub centerline: Vec<DVec3>,
     pub mesh: QuadMesh,
-    pub snake_iterations: u32,
-    pub snake_converged: bool,
-    pub tube_length_mm: f64,
-    pub roi_voxels: [usize; 3],
+    pub stats: TrackStats,
+    /// Why the tracking stopped.
+    pub ended: String,
+    pub slices: usize,
     pub times: StageTimes,
 }
 
@@ -83,6 +81,8 @@ pub struct PlaneContour {
 #[derive(Debug, Clone, PartialEq)]
 pub enum SectionFault {
     NoLumen,
+    /// The data has not arrived yet (streaming): try again later.
+    NotReady,
     Truncated,
     TooWide,
     Contour(ContourError),
@@ -92,6 +92,7 @@ impl SectionFault {
     pub fn reason(&self) -> String {
         match self {
             SectionFault::NoLumen => "no lumen at the centerline node".into(),
+            SectionFault::NotReady => "the slices this section needs have not arrived".into(),
             SectionFault::Truncated => "section leaves the scanned volume".into(),
             SectionFault::TooWide => {
                 "lumen reaches the edge of the section (section.half_extent_mm)".into()
@@ -137,17 +138,56 @@ impl Sectioner {
         self.sampler.pixel_mm()
     }
 
-    /// The contour of the lumen component at the plane origin.
-    pub fn contour(&mut self, field: &Field3, plane: &Plane) -> Result<PlaneContour, SectionFault> {
+    fn region<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+    ) -> Result<(), SectionFault> {
         self.sampler
             .grow(field, plane, self.iso, &mut self.region)
-            .map_err(|SectionMiss::NoLumen| SectionFault::NoLumen)?;
+            .map_err(|m| match m {
+                SectionMiss::NoLumen => SectionFault::NoLumen,
+                SectionMiss::NotReady => SectionFault::NotReady,
+            })?;
         if self.region.truncated {
             return Err(SectionFault::Truncated);
         }
         if self.region.at_extent {
             return Err(SectionFault::TooWide);
         }
+        Ok(())
+    }
+
+    /// Centroid and largest width of the lumen region at the plane origin
+    /// (plane coordinates, mm): the region's pixels, no contour. Cheap, for
+    /// centering nodes; rings use [`Sectioner::contour`].
+    pub fn centroid<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+    ) -> Result<([f64; 2], f64), SectionFault> {
+        self.region(field, plane)?;
+        let px = &self.region.pixels_mm;
+        let n = px.len() as f64;
+        let c = px
+            .iter()
+            .fold([0.0, 0.0], |s, p| [s[0] + p[0] / n, s[1] + p[1] / n]);
+        let reach = self
+            .region
+            .wall_mm
+            .iter()
+            .map(|w| ((w[0] - c[0]).powi(2) + (w[1] - c[1]).powi(2)).sqrt())
+            .fold(0.0, f64::max);
+        Ok((c, 2.0 * reach))
+    }
+
+    /// The contour of the lumen component at the plane origin.
+    pub fn contour<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+    ) -> Result<PlaneContour, SectionFault> {
+        self.region(field, plane)?;
         self.points.clear();
         self.points.extend_from_slice(&self.region.pixels_mm);
         self.points.extend_from_slice(&self.region.wall_mm);
@@ -168,328 +208,164 @@ impl Sectioner {
     }
 }
 
-fn plane_at(origin: DVec3, normal: DVec3, frame: (DVec3, DVec3)) -> Plane {
-    Plane {
-        origin,
-        normal,
-        e1: frame.0,
-        e2: frame.1,
-    }
+/// The method over a stream of slices: the slice window and the tracker,
+/// fed one slice at a time. Batch and live runs both drive it.
+pub struct Mesher {
+    window: SliceWindow,
+    tracker: Tracker,
+    rings: Vec<Ring>,
+    discarded: Vec<Discard>,
+    mesh: QuadMesh,
+    slice_len: usize,
+    times: StageTimes,
+    scratch: Vec<Output>,
 }
 
-fn any_frame(t: DVec3) -> (DVec3, DVec3) {
-    let helper = if t.x.abs() < 0.9 { DVec3::X } else { DVec3::Y };
-    let e1 = (helper - t * helper.dot(t)).normalize();
-    (e1, t.cross(e1))
-}
-
-/// Min and max caliper width of a closed polygon (mm), over 90 directions.
-fn caliper(nodes: &[[f64; 2]]) -> (f64, f64) {
-    let mut lo = f64::INFINITY;
-    let mut hi = 0f64;
-    for k in 0..90 {
-        let a = std::f64::consts::PI * k as f64 / 90.0;
-        let (c, s) = (a.cos(), a.sin());
-        let (mut mn, mut mx) = (f64::INFINITY, f64::NEG_INFINITY);
-        for p in nodes {
-            let d = p[0] * c + p[1] * s;
-            mn = mn.min(d);
-            mx = mx.max(d);
-        }
-        lo = lo.min(mx - mn);
-        hi = hi.max(mx - mn);
-    }
-    (lo, hi)
-}
-
-/// Moves every node to the centroid of its section (within its plane).
-fn refine(nodes: &mut [DVec3], field: &Field3, sect: &mut Sectioner, half_width: usize) {
-    let t = snake::tangents(nodes, half_width);
-    for (node, ti) in nodes.iter_mut().zip(&t) {
-        let plane = plane_at(*node, *ti, any_frame(*ti));
-        if let Ok(c) = sect.contour(field, &plane) {
-            *node = plane.to_world(c.centroid[0], c.centroid[1]);
+impl Mesher {
+    /// A mesher for `width × height` slices of the given spacing.
+    pub fn new(width: usize, height: usize, spacing_mm: DVec3, cfg: &Config) -> Self {
+        Mesher {
+            window: SliceWindow::new(
+                width,
+                height,
+                spacing_mm,
+                cfg.field.sigma_mm,
+                cfg.stream.window_slices,
+            ),
+            tracker: Tracker::new(cfg, spacing_mm),
+            rings: Vec::new(),
+            discarded: Vec::new(),
+            mesh: QuadMesh {
+                nodes_per_ring: cfg.ring.nodes_per_ring,
+                ..Default::default()
+            },
+            slice_len: width * height,
+            times: StageTimes::default(),
+            scratch: Vec::new(),
         }
     }
-}
 
-/// Extends the centerline past its last node by tracking: step one l_des
-/// along the tangent, re-centre on the section's centroid, until the lumen
-/// ends, leaves the volume, or `max_steps`.
-fn extend(
-    nodes: &mut Vec<DVec3>,
-    field: &Field3,
-    sect: &mut Sectioner,
-    l_mm: f64,
-    half_width: usize,
-    max_steps: usize,
-) {
-    for _ in 0..max_steps {
-        let n = nodes.len();
-        if n < 2 {
-            return;
-        }
-        let k = (2 * half_width).min(n - 1);
-        let t = (nodes[n - 1] - nodes[n - 1 - k]).normalize_or_zero();
-        if t == DVec3::ZERO {
-            return;
-        }
-        let q = nodes[n - 1] + t * l_mm;
-        let plane = plane_at(q, t, any_frame(t));
-        match sect.contour(field, &plane) {
-            Ok(c) => {
-                let p = plane.to_world(c.centroid[0], c.centroid[1]);
-                if (p - nodes[n - 1]).dot(t) < 0.25 * l_mm {
-                    return;
+    pub fn times(&self) -> &StageTimes {
+        &self.times
+    }
+
+    pub fn slices_in(&self) -> usize {
+        self.window.arrived()
+    }
+
+    pub fn rings_out(&self) -> usize {
+        self.rings.len()
+    }
+
+    fn collect(&mut self, out: &mut Vec<Output>) {
+        for o in self.scratch.drain(..) {
+            match &o {
+                Output::Ring(r) => {
+                    self.mesh.push_ring(&r.nodes);
+                    self.rings.push(r.clone());
                 }
-                nodes.push(p);
+                Output::Discard(d) => self.discarded.push(d.clone()),
             }
-            Err(_) => return,
+            out.push(o);
         }
+    }
+
+    /// Adds the next slice (membership, `width × height`) and appends to
+    /// `out` every ring or discard that it makes final.
+    pub fn push_slice(
+        &mut self,
+        membership: &[u8],
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+    ) -> Result<()> {
+        if membership.len() != self.slice_len {
+            return Err(Error::Study(format!(
+                "slice {} has {} values, expected {}",
+                self.window.arrived(),
+                membership.len(),
+                self.slice_len
+            )));
+        }
+        let t0 = Instant::now();
+        self.window.push(membership);
+        let t1 = Instant::now();
+        self.tracker
+            .advance(&self.window, now_ms, &mut self.scratch);
+        self.times.window_ms += (t1 - t0).as_secs_f64() * 1e3;
+        self.times.track_ms += t1.elapsed().as_secs_f64() * 1e3;
+        self.collect(out);
+        Ok(())
+    }
+
+    /// The acquisition has ended: flushes every remaining ring.
+    pub fn finish(&mut self, now_ms: &dyn Fn() -> f64, out: &mut Vec<Output>) {
+        let t0 = Instant::now();
+        self.window.finish();
+        let t1 = Instant::now();
+        self.tracker
+            .advance(&self.window, now_ms, &mut self.scratch);
+        self.times.window_ms += (t1 - t0).as_secs_f64() * 1e3;
+        self.times.track_ms += t1.elapsed().as_secs_f64() * 1e3;
+        self.collect(out);
+    }
+
+    /// The result, after [`Mesher::finish`].
+    ///
+    /// # Errors
+    /// No lumen was found, or fewer than two sections gave a ring.
+    pub fn into_result(self) -> Result<MeshResult> {
+        let nodes = self.tracker.nodes().to_vec();
+        if nodes.is_empty() {
+            return Err(Error::Study(format!(
+                "no slice holds a lumen region of at least {:.1} mm²: nothing to mesh",
+                std::f64::consts::PI
+            )));
+        }
+        if self.rings.len() < 2 {
+            return Err(Error::Study(format!(
+                "only {} of {} sections gave a contour: no mesh (first reason: {})",
+                self.rings.len(),
+                nodes.len(),
+                self.discarded.first().map_or("none", |d| d.reason.as_str())
+            )));
+        }
+        Ok(MeshResult {
+            rings: self.rings,
+            discarded: self.discarded,
+            centerline: nodes,
+            mesh: self.mesh,
+            stats: self.tracker.stats,
+            ended: self
+                .tracker
+                .why_ended()
+                .unwrap_or("the acquisition ended")
+                .to_string(),
+            slices: self.window.arrived(),
+            times: self.times,
+        })
     }
 }
 
-/// Where the first node(s) give no section (it leaves the volume), moves
-/// the end node to the farthest point, between the last failing and the
-/// first good node, whose section is still whole (bisection), so that the
-/// mesh reaches as close to the volume's edge as the data allows.
-fn reach_valid_ends(
-    nodes: &mut Vec<DVec3>,
-    field: &Field3,
-    sect: &mut Sectioner,
-    half_width: usize,
-) {
-    for _ in 0..2 {
-        let t = snake::tangents(nodes, half_width);
-        let ok = |sect: &mut Sectioner, p: DVec3, t: DVec3| {
-            sect.contour(field, &plane_at(p, t, any_frame(t))).is_ok()
-        };
-        let first = (0..nodes.len().min(8)).find(|&i| ok(sect, nodes[i], t[i]));
-        if let Some(i) = first.filter(|&i| i > 0) {
-            let (bad, good) = (nodes[i - 1], nodes[i]);
-            let (mut lo, mut hi) = (0.0, 1.0); // fraction from good towards bad
-            for _ in 0..6 {
-                let mid = 0.5 * (lo + hi);
-                if ok(sect, good.lerp(bad, mid), t[i]) {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-            let end = good.lerp(bad, lo);
-            nodes.drain(..i);
-            // Keep the new end only if it adds length worth a ring.
-            if lo > 0.1 {
-                nodes.insert(0, end);
-            }
-        }
-        nodes.reverse();
-    }
-}
-
-/// Index of the study slice past which no data changes a ring with these
-/// nodes: trilinear support plus the smoothing kernel.
-fn last_slice(nodes: &[DVec3], spacing_mm: DVec3, sigma_mm: f64, nz: usize) -> usize {
-    let zmax = nodes.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
-    let k = (zmax / spacing_mm.z).floor().max(0.0) as usize
-        + 1
-        + (3.0 * sigma_mm / spacing_mm.z).ceil() as usize;
-    k.min(nz - 1)
-}
-
-/// Runs the method on a study. `clock` gives the milliseconds since the run
-/// started; `on_ring` receives each accepted ring as soon as it is final.
-///
-/// # Errors
-/// The study holds no lumen component large enough to be a tube, or no
-/// section of it gave a ring.
-pub fn mesh_study(
-    study: &Study,
-    cfg: &Config,
-    clock: &dyn Fn() -> f64,
-    on_ring: &mut dyn FnMut(&Ring) -> Result<()>,
-) -> Result<MeshResult> {
-    let sp = study.spacing_mm;
-    let dims = study.dims();
-    let mut times = StageTimes::default();
-    let l = cfg.snake.spacing_mm;
-    let hw = cfg.snake.tangent_half_width;
-
-    // 1. The tube among the lumen components.
-    let t0 = Instant::now();
-    let voxel_mm3 = sp.x * sp.y * sp.z;
-    let min_voxels = (cfg.input.min_component_mm3 / voxel_mm3).ceil() as usize;
-    let comps = lumen::components(&study.mask, min_voxels);
-    let tube = lumen::find_tube(comps, sp, l, 4).ok_or_else(|| {
-        Error::Study(format!(
-            "no slice holds a lumen component of at least {} mm³: nothing to mesh",
-            cfg.input.min_component_mm3
-        ))
-    })?;
-    let field = lumen::lumen_field(
-        &tube.component,
-        &study.mask,
-        sp,
-        cfg.field.margin_mm,
-        cfg.field.sigma_mm,
-    );
-    times.lumen_ms = ms(t0);
-
-    // 2. GVF over the region of interest.
-    let t0 = Instant::now();
-    let gvf_field = gvf::compute(&field, &cfg.gvf);
-    times.gvf_ms = ms(t0);
-
-    // 3. The snake, from the band centroids (their two end bands dropped:
-    //    near an end the bands are caps, not slabs).
-    let t0 = Instant::now();
-    let trim = 2usize;
-    let guess: Vec<DVec3> = if tube.guess_mm.len() > 2 * trim + 2 {
-        tube.guess_mm[trim..tube.guess_mm.len() - trim].to_vec()
-    } else {
-        tube.guess_mm.clone()
-    };
-    let start = snake::resample_uniform(&guess, l);
-    let params = SnakeParams {
-        l_des_mm: l,
-        iterations: cfg.snake.iterations,
-        tolerance_mm: cfg.snake.tolerance_mm,
-        max_step_mm: cfg.snake.step_fraction * sp.min_element(),
-        tangent_half_width: hw,
-    };
-    let iso = cfg.contour.iso_level;
-    let dbg = std::env::var("LM_DEBUG").is_ok();
-    if dbg {
-        eprintln!(
-            "start z: {:?}",
-            start
-                .iter()
-                .map(|p| (p.z * 10.0).round() / 10.0)
-                .collect::<Vec<_>>()
-        );
-    }
-    let snake_out = snake::run(start, &gvf_field, &params, &|q| field.sample(q) >= iso);
-    if dbg {
-        eprintln!(
-            "snake z: {:?}",
-            snake_out
-                .nodes
-                .iter()
-                .map(|p| (p.z * 10.0).round() / 10.0)
-                .collect::<Vec<_>>()
-        );
-    }
-    times.snake_ms = ms(t0);
-
-    // 4. Sub-voxel centering: centroid passes, and tracking to the ends.
-    let t0 = Instant::now();
-    let mut sect = Sectioner::new(cfg, sp);
-    let mut nodes = snake_out.nodes.clone();
-    let max_steps = (tube.length_mm / l).ceil() as usize + 10;
-    for pass in 0..cfg.snake.refine_passes.max(1) {
-        if cfg.snake.refine_passes > 0 {
-            refine(&mut nodes, &field, &mut sect, hw);
-        }
-        if pass == 0 {
-            extend(&mut nodes, &field, &mut sect, l, hw, max_steps);
-            nodes.reverse();
-            extend(&mut nodes, &field, &mut sect, l, hw, max_steps);
-            nodes.reverse();
-        }
-        snake::remove_folds(&mut nodes, snake::MAX_TURN_RAD);
-        snake::smooth(&mut nodes);
-        nodes = snake::resample_uniform(&nodes, l);
-        if dbg {
-            eprintln!(
-                "pass {pass} z: {:?}",
-                nodes
-                    .iter()
-                    .map(|p| (p.z * 10.0).round() / 10.0)
-                    .collect::<Vec<_>>()
-            );
-        }
-    }
-    reach_valid_ends(&mut nodes, &field, &mut sect, hw);
-    times.refine_ms = ms(t0);
-
-    // 5–10. Sections, contours, orientation, discards, alignment, mesh.
-    let t0 = Instant::now();
-    let tangents = snake::tangents(&nodes, hw);
-    let frames = snake::rotation_minimising_frame(&nodes, &tangents);
-    let mut rings: Vec<Ring> = Vec::new();
-    let mut discarded = Vec::new();
-    let mut arc = 0.0;
-    let mut mesh = QuadMesh {
-        nodes_per_ring: cfg.ring.nodes_per_ring,
-        ..Default::default()
-    };
-    for (i, node) in nodes.iter().enumerate() {
-        if i > 0 {
-            arc += (*node - nodes[i - 1]).length();
-        }
-        let plane = plane_at(*node, tangents[i], frames[i]);
-        let c = match sect.contour(&field, &plane) {
-            Ok(c) => c,
-            Err(f) => {
-                discarded.push(Discard {
-                    center: *node,
-                    reason: f.reason(),
-                });
-                continue;
+/// Runs the method on a study in memory, slice by slice (no threads).
+pub fn mesh_study(study: &Study, cfg: &Config) -> Result<MeshResult> {
+    cfg.validate()?;
+    let [nx, ny, nz] = study.dims();
+    let mut m = Mesher::new(nx, ny, study.spacing_mm, cfg);
+    let mut out = Vec::new();
+    let clock = || 0.0;
+    for k in 0..nz {
+        let slice = study.mask.index_axis(ndarray::Axis(0), k);
+        let owned;
+        let data = match slice.as_slice() {
+            Some(d) => d,
+            None => {
+                owned = slice.iter().copied().collect::<Vec<u8>>();
+                &owned
             }
         };
-        let mut world: Vec<DVec3> = c.nodes.iter().map(|p| plane.to_world(p[0], p[1])).collect();
-        let center = plane.to_world(c.centroid[0], c.centroid[1]);
-        if let Some(prev) = rings.last() {
-            if let Some(x) = ring::check_crossing(&prev.plane, &prev.nodes, &plane, &world) {
-                discarded.push(Discard {
-                    center,
-                    reason: x.reason().into(),
-                });
-                continue;
-            }
-            ring::align(&prev.nodes, &mut world);
-        }
-        let (dmin, dmax) = caliper(&c.nodes);
-        let r = Ring {
-            index: rings.len(),
-            plane,
-            finalized_by_slice: last_slice(&world, sp, cfg.field.sigma_mm, dims[2]),
-            nodes: world,
-            center,
-            area_mm2: c.area_mm2,
-            perimeter_mm: c.perimeter_mm,
-            min_diameter_mm: dmin,
-            max_diameter_mm: dmax,
-            arc_length_mm: arc,
-            emitted_ms: clock(),
-        };
-        mesh.push_ring(&r.nodes);
-        on_ring(&r)?;
-        rings.push(r);
+        m.push_slice(data, &clock, &mut out)?;
+        out.clear();
     }
-    times.rings_ms = ms(t0);
-    if rings.len() < 2 {
-        return Err(Error::Study(format!(
-            "only {} of {} sections gave a contour: no mesh (first reason: {})",
-            rings.len(),
-            nodes.len(),
-            discarded.first().map_or("none", |d| d.reason.as_str())
-        )));
-    }
-    Ok(MeshResult {
-        rings,
-        discarded,
-        centerline: nodes,
-        mesh,
-        snake_iterations: snake_out.iterations,
-        snake_converged: snake_out.converged,
-        tube_length_mm: tube.length_mm,
-        roi_voxels: field.dims(),
-        times,
-    })
-}
-
-fn ms(t0: Instant) -> f64 {
-    t0.elapsed().as_secs_f64() * 1e3
+    m.finish(&clock, &mut out);
+    m.into_result()
 }

@@ -1,130 +1,438 @@
-//! Running the method on a series folder: intake, the mesher, the sinks.
-//! Batch mode reads every slice, then meshes; each ring goes to the ring log
-//! the moment the mesher emits it.
+//! The pipeline: intake → mesher → sink, each on its own thread, joined by
+//! bounded channels (a full channel blocks its sender: back-pressure, never
+//! a dropped slice). `lumenmesh mesh` (batch: every slice is already there)
+//! and `lumenmesh watch` (live: slices appear as the scanner writes them)
+//! run this same code; only the intake's wait for a slice differs.
+//!
+//! Shutdown is by disconnection: intake alone holds the stop signal; when
+//! it stops (last slice, `END`, Ctrl-C, an error) it drops its sender, the
+//! mesher finishes what it has and drops its own, the sink flushes.
 
 use std::path::Path;
-use std::time::Instant;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
+use crossbeam_channel::{Receiver, Sender, bounded};
 use glam::DVec3;
-use ndarray::Array3;
 
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::mesher::{self, MeshResult, Study};
-use crate::report::Report;
-use crate::series::SeriesInfo;
+use crate::mesher::{Discard, MeshResult, Mesher};
+use crate::report::{self, DiscardEntry, Report, RingEntry, StageTotals};
+use crate::ring::Ring;
+use crate::series::{SeriesInfo, slice_name};
 use crate::sink;
+use crate::track::Output;
 
-/// Reads every slice of a series into a study. `progress(done, total)`
-/// is called after each slice.
-///
-/// # Errors
-/// A slice is missing, unreadable or of the wrong size; the series promises
-/// more slices than there are; there are none.
-pub fn load_study(
-    info: &SeriesInfo,
-    t0: Instant,
-    progress: &mut dyn FnMut(usize, usize),
-) -> Result<Study> {
-    let present = info.count_present();
-    let n = match info.slices {
-        Some(want) if present < want => {
-            return Err(Error::bad_file(
-                info.slice_path(present),
-                format!(
-                    "missing: the series promises {want} slices but only {present} are present from slice 0"
-                ),
-            ));
-        }
-        Some(want) => want,
-        None => present,
-    };
-    if n == 0 {
-        return Err(Error::bad_file(
-            info.slice_path(0),
-            "missing: the series holds no slice",
-        ));
-    }
-    // A slice past a gap in the numbering means one is missing.
-    if info.slices.is_none() {
-        for k in n + 1..n + 64 {
-            if info.slice_path(k).is_file() {
-                return Err(Error::bad_file(
-                    info.slice_path(n),
-                    format!("missing, but {} exists", crate::series::slice_name(k)),
-                ));
-            }
+/// How intake finds slices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Every slice is in the folder already (`lumenmesh mesh`).
+    Batch,
+    /// Slices appear while we run (`lumenmesh watch`).
+    Live,
+}
+
+impl Mode {
+    fn name(self) -> &'static str {
+        match self {
+            Mode::Batch => "batch",
+            Mode::Live => "live",
         }
     }
-    let (w, h) = (info.width, info.height);
-    let mut mask = Array3::<u8>::zeros((n, h, w));
-    let mut arrival_ms = Vec::with_capacity(n);
-    for k in 0..n {
-        let mut slice = mask.index_axis_mut(ndarray::Axis(0), k);
-        let buf = slice
-            .as_slice_mut()
-            .ok_or_else(|| Error::Study("slice buffer is not contiguous".into()))?;
-        info.read_slice(k, buf)?;
-        arrival_ms.push(t0.elapsed().as_secs_f64() * 1e3);
-        progress(k + 1, n);
-    }
-    Ok(Study {
-        mask,
-        spacing_mm: DVec3::from_array(info.spacing_mm),
-        arrival_ms,
-    })
+}
+
+/// One slice from intake: its membership and when it arrived.
+struct SliceMsg {
+    k: usize,
+    membership: Vec<u8>,
+    arrival_ms: f64,
+}
+
+/// From the mesher to the sink.
+enum SinkMsg {
+    Arrived { k: usize, arrival_ms: f64 },
+    Out(Output),
 }
 
 /// What a run produced.
 pub struct RunOutcome {
     pub result: MeshResult,
     pub report: Report,
+    /// An input problem that stopped intake early (the outputs hold
+    /// everything up to it).
+    pub intake_error: Option<Error>,
 }
 
-/// `lumenmesh mesh`: reads the series, meshes it, writes every output.
-pub fn run_batch(
+/// Ends the intake loop: the slice count, or why it stopped early.
+enum IntakeEnd {
+    Complete,
+    Stopped,
+}
+
+fn intake(
+    info: &SeriesInfo,
+    cfg: &Config,
+    mode: Mode,
+    stop: &AtomicBool,
+    t0: Instant,
+    tx: Sender<SliceMsg>,
+    busy_ms: &mut f64,
+) -> Result<IntakeEnd> {
+    // Batch: the folder must hold every promised slice, with no gap.
+    let expected = match mode {
+        Mode::Batch => {
+            let present = info.count_present();
+            match info.slices {
+                Some(want) if present < want => {
+                    return Err(Error::bad_file(
+                        info.slice_path(present),
+                        format!(
+                            "missing: the series promises {want} slices but only {present} are present from slice 0"
+                        ),
+                    ));
+                }
+                Some(want) => Some(want),
+                None => {
+                    if present == 0 {
+                        return Err(Error::bad_file(
+                            info.slice_path(0),
+                            "missing: the series holds no slice",
+                        ));
+                    }
+                    for k in present + 1..present + 64 {
+                        if info.slice_path(k).is_file() {
+                            return Err(Error::bad_file(
+                                info.slice_path(present),
+                                format!("missing, but {} exists", slice_name(k)),
+                            ));
+                        }
+                    }
+                    Some(present)
+                }
+            }
+        }
+        Mode::Live => info.slices,
+    };
+    let end_file = info.dir.join("END");
+    let timeout = Duration::from_millis(cfg.stream.slice_timeout_ms);
+    let poll = Duration::from_millis(cfg.stream.poll_ms);
+    let mut k = 0usize;
+    loop {
+        if expected.is_some_and(|n| k >= n) {
+            return Ok(IntakeEnd::Complete);
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(IntakeEnd::Stopped);
+        }
+        let path = info.slice_path(k);
+        if mode == Mode::Live {
+            let wait_start = Instant::now();
+            while !path.is_file() {
+                if end_file.exists() && !path.is_file() {
+                    return Ok(IntakeEnd::Complete);
+                }
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(IntakeEnd::Stopped);
+                }
+                if wait_start.elapsed() > timeout {
+                    return Err(Error::bad_file(
+                        &path,
+                        format!(
+                            "no new slice for {} ms (stream.slice_timeout_ms)",
+                            cfg.stream.slice_timeout_ms
+                        ),
+                    ));
+                }
+                std::thread::sleep(poll);
+            }
+        }
+        let ts = Instant::now();
+        let mut membership = vec![0u8; info.width * info.height];
+        info.read_slice(k, &mut membership)?;
+        let arrival_ms = t0.elapsed().as_secs_f64() * 1e3;
+        *busy_ms += ts.elapsed().as_secs_f64() * 1e3;
+        if tx
+            .send(SliceMsg {
+                k,
+                membership,
+                arrival_ms,
+            })
+            .is_err()
+        {
+            // The mesher stopped (it failed): nothing more to do.
+            return Ok(IntakeEnd::Stopped);
+        }
+        k += 1;
+    }
+}
+
+/// The sink's record of the run.
+struct SinkState {
+    rings: Vec<Ring>,
+    discarded: Vec<Discard>,
+    arrival_ms: Vec<f64>,
+    busy_ms: f64,
+}
+
+fn run_sink(
+    rx: Receiver<SinkMsg>,
+    log: &mut sink::RingLog,
+    t0: Instant,
+    status: bool,
+) -> Result<SinkState> {
+    let mut st = SinkState {
+        rings: Vec::new(),
+        discarded: Vec::new(),
+        arrival_ms: Vec::new(),
+        busy_ms: 0.0,
+    };
+    let mut last_status = Instant::now();
+    let mut lat_window: Vec<f64> = Vec::new();
+    let mut last_emit: Vec<f64> = Vec::new();
+    for msg in rx {
+        match msg {
+            SinkMsg::Arrived { k, arrival_ms } => {
+                if st.arrival_ms.len() <= k {
+                    st.arrival_ms.resize(k + 1, f64::NAN);
+                    last_emit.resize(k + 1, f64::NAN);
+                }
+                st.arrival_ms[k] = arrival_ms;
+            }
+            SinkMsg::Out(Output::Ring(mut r)) => {
+                let ts = Instant::now();
+                r.emitted_ms = t0.elapsed().as_secs_f64() * 1e3;
+                log.append(&r)?;
+                st.busy_ms += ts.elapsed().as_secs_f64() * 1e3;
+                if let Some(a) = st.arrival_ms.get(r.finalized_by_slice) {
+                    lat_window.push(r.emitted_ms - a);
+                }
+                if let Some(e) = last_emit.get_mut(r.finalized_by_slice) {
+                    *e = r.emitted_ms;
+                }
+                st.rings.push(r);
+            }
+            SinkMsg::Out(Output::Discard(d)) => st.discarded.push(d),
+        }
+        if status && last_status.elapsed() > Duration::from_millis(250) {
+            last_status = Instant::now();
+            let lat = report::latency_of(lat_window.clone());
+            let lag = st
+                .arrival_ms
+                .len()
+                .saturating_sub(st.rings.last().map_or(0, |r| r.finalized_by_slice + 1));
+            eprint!(
+                "\rlumenmesh: slices in {:5}  rings out {:5}  lag {:3} slices  latency p50 {:6.1} ms  p99 {:6.1} ms ",
+                st.arrival_ms.len(),
+                st.rings.len(),
+                lag,
+                lat.p50,
+                lat.p99
+            );
+        }
+    }
+    if status {
+        eprintln!();
+    }
+    Ok(st)
+}
+
+/// Runs the pipeline on a series folder and writes every output into
+/// `out_dir`. `stop` (set by Ctrl-C) ends intake early; what arrived is
+/// still meshed and written.
+///
+/// # Errors
+/// The series or the output folder is unusable, or no mesh could be made.
+/// A bad slice met midway stops intake; everything before it is meshed and
+/// written, and the problem is returned in [`RunOutcome::intake_error`].
+pub fn run(
     series_dir: &Path,
     out_dir: &Path,
     cfg: &Config,
-    progress: &mut dyn FnMut(&str),
+    mode: Mode,
+    stop: Arc<AtomicBool>,
+    status: bool,
 ) -> Result<RunOutcome> {
     cfg.validate()?;
     let t0 = Instant::now();
-    let info = SeriesInfo::open(series_dir, &cfg.input)?;
+    let info = match mode {
+        Mode::Batch => SeriesInfo::open(series_dir, &cfg.input)?,
+        Mode::Live => wait_for_series(series_dir, cfg, &stop)?,
+    };
     sink::prepare_out_dir(out_dir)?;
-    let mut last_pct = usize::MAX;
-    let study = load_study(&info, t0, &mut |done, total| {
-        let pct = done * 100 / total;
-        if pct / 10 != last_pct / 10 || done == total {
-            last_pct = pct;
-            progress(&format!("reading slices: {done}/{total}"));
-        }
-    })?;
-    let read_ms = t0.elapsed().as_secs_f64() * 1e3;
-    progress("meshing");
     let mut log = sink::RingLog::create(&out_dir.join("rings.jsonl"))?;
-    let clock = || t0.elapsed().as_secs_f64() * 1e3;
-    let result =
-        mesher::mesh_study(&study, cfg, &clock, &mut |r| log.append(r)).map_err(|e| match e {
-            Error::Study(m) => Error::Study(format!("{}: {m}", series_dir.display())),
-            other => other,
-        })?;
-    drop(log);
+    let spacing = DVec3::from_array(info.spacing_mm);
+    let cap = cfg.stream.channel_capacity;
+    let (slice_tx, slice_rx) = bounded::<SliceMsg>(cap);
+    let (sink_tx, sink_rx) = bounded::<SinkMsg>(cap * 8);
+    let (intake_res, mesher_res, sink_res) = std::thread::scope(|s| {
+        let info_ref = &info;
+        let stop_ref = &stop;
+        let intake_h = std::thread::Builder::new()
+            .name("intake".into())
+            .spawn_scoped(s, move || {
+                let _span = tracing::info_span!("intake").entered();
+                let mut busy = 0.0;
+                let r = intake(info_ref, cfg, mode, stop_ref, t0, slice_tx, &mut busy);
+                (r, busy)
+            });
+        let mesher_h = std::thread::Builder::new()
+            .name("mesher".into())
+            .spawn_scoped(s, move || {
+                let mut m = Mesher::new(info_ref.width, info_ref.height, spacing, cfg);
+                let clock = || t0.elapsed().as_secs_f64() * 1e3;
+                let mut out = Vec::new();
+                for msg in slice_rx {
+                    let _span = tracing::debug_span!("mesh_slice", k = msg.k).entered();
+                    if sink_tx
+                        .send(SinkMsg::Arrived {
+                            k: msg.k,
+                            arrival_ms: msg.arrival_ms,
+                        })
+                        .is_err()
+                    {
+                        break;
+                    }
+                    if let Err(e) = m.push_slice(&msg.membership, &clock, &mut out) {
+                        return (Err(e), m);
+                    }
+                    for o in out.drain(..) {
+                        if sink_tx.send(SinkMsg::Out(o)).is_err() {
+                            break;
+                        }
+                    }
+                }
+                m.finish(&clock, &mut out);
+                for o in out.drain(..) {
+                    let _ = sink_tx.send(SinkMsg::Out(o));
+                }
+                (Ok(()), m)
+            });
+        let log_ref = &mut log;
+        let sink_h = std::thread::Builder::new()
+            .name("sink".into())
+            .spawn_scoped(s, move || run_sink(sink_rx, log_ref, t0, status));
+        let join = |e: &str| Error::Study(format!("the {e} thread failed"));
+        let i = intake_h
+            .map_err(|_| join("intake"))
+            .and_then(|h| h.join().map_err(|_| join("intake")));
+        let m = mesher_h
+            .map_err(|_| join("mesher"))
+            .and_then(|h| h.join().map_err(|_| join("mesher")));
+        let k = sink_h
+            .map_err(|_| join("sink"))
+            .and_then(|h| h.join().map_err(|_| join("sink")));
+        (i, m, k)
+    });
+    let (intake_r, intake_ms) = intake_res?;
+    let (mesher_r, mesher) = mesher_res?;
+    let st = sink_res??;
+    mesher_r?;
+    let intake_error = intake_r.err();
+    let times = {
+        let r = &mesher;
+        (r.times().window_ms, r.times().track_ms)
+    };
+    let result = match mesher.into_result() {
+        Ok(r) => r,
+        Err(e) => {
+            // A bad slice explains an empty result better than "no lumen".
+            return Err(intake_error.unwrap_or(match e {
+                Error::Study(m) => Error::Study(format!("{}: {m}", series_dir.display())),
+                other => other,
+            }));
+        }
+    };
     let tw = Instant::now();
     sink::write_mesh_vtk(&out_dir.join("mesh.vtk"), &result.mesh)?;
     sink::write_mesh_stl(&out_dir.join("mesh.stl"), &result.mesh)?;
-    sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &result.rings)?;
+    sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &st.rings)?;
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
-    let report = Report::new(
-        series_dir.display().to_string(),
-        info.spacing_mm,
-        &study.arrival_ms,
-        cfg.snake.spacing_mm,
-        &result,
-        read_ms,
-        write_ms,
-        clock(),
-    );
+    let arrival: Vec<f64> = st.arrival_ms.clone();
+    let lat = report::latency_of(report::latency_samples(&st.rings, &arrival));
+    let last_arrival = arrival.iter().cloned().fold(0.0, f64::max);
+    let mut report = Report {
+        version: env!("CARGO_PKG_VERSION"),
+        series: series_dir.display().to_string(),
+        mode: mode.name(),
+        frame: "voxel frame: (i*sx, j*sy, k*sz) mm",
+        slices: arrival.len(),
+        spacing_mm: info.spacing_mm,
+        nodes_per_ring: result.mesh.nodes_per_ring,
+        ring_spacing_mm: cfg.snake.spacing_mm,
+        rings: st.rings.iter().map(RingEntry::new).collect(),
+        discarded: st
+            .discarded
+            .iter()
+            .map(|d| DiscardEntry {
+                center: d.center.to_array(),
+                reason: d.reason.clone(),
+            })
+            .collect(),
+        centerline: result.centerline.iter().map(|p| p.to_array()).collect(),
+        minimum_area: report::minimum_area(&st.rings),
+        centerline_length_mm: crate::snake::length(&result.centerline),
+        ended: result.ended.clone(),
+        latency_ms: lat,
+        lag_slices: report::lag_slices(&st.rings, info.spacing_mm[2]),
+        tracking: result.stats,
+        stage_ms: StageTotals {
+            intake_ms,
+            window_ms: times.0,
+            track_ms: times.1,
+            sink_ms: st.busy_ms,
+            write_ms,
+        },
+        cpu_ms: report::cpu_time_ms(),
+        total_ms: 0.0,
+        tail_ms: 0.0,
+    };
+    report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+    report.tail_ms = report.total_ms - last_arrival;
     sink::write_json(&out_dir.join("report.json"), &report)?;
-    Ok(RunOutcome { result, report })
+    // The final geometry, with the sink's emission times.
+    let result = MeshResult {
+        rings: st.rings,
+        ..result
+    };
+    Ok(RunOutcome {
+        result,
+        report,
+        intake_error,
+    })
+}
+
+/// Live: waits for `series.toml` to appear (the scanner writes it first).
+fn wait_for_series(dir: &Path, cfg: &Config, stop: &AtomicBool) -> Result<SeriesInfo> {
+    let t = Instant::now();
+    let path = dir.join("series.toml");
+    while !path.is_file() {
+        if stop.load(Ordering::Relaxed)
+            || t.elapsed() > Duration::from_millis(cfg.stream.slice_timeout_ms)
+        {
+            return Err(Error::bad_file(
+                &path,
+                "missing: no series description appeared",
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(cfg.stream.poll_ms));
+    }
+    SeriesInfo::open(dir, &cfg.input)
+}
+
+/// `lumenmesh mesh`: the pipeline on a complete series folder.
+pub fn run_batch(series_dir: &Path, out_dir: &Path, cfg: &Config) -> Result<RunOutcome> {
+    let o = run(
+        series_dir,
+        out_dir,
+        cfg,
+        Mode::Batch,
+        Arc::new(AtomicBool::new(false)),
+        false,
+    )?;
+    match o.intake_error {
+        Some(e) => Err(e),
+        None => Ok(o),
+    }
 }

@@ -3,8 +3,8 @@
 use glam::DVec3;
 use serde::Serialize;
 
-use crate::mesher::{MeshResult, StageTimes};
 use crate::ring::Ring;
+use crate::track::TrackStats;
 
 fn arr(v: DVec3) -> [f64; 3] {
     v.to_array()
@@ -84,10 +84,28 @@ pub struct MinimumArea {
     pub equivalent_diameter_mm: f64,
 }
 
+/// Time spent per pipeline stage, ms (totals over the run).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct StageTotals {
+    /// Intake: waiting for, mapping and decoding slices (waiting included
+    /// in live runs).
+    pub intake_ms: f64,
+    /// Smoothing slices into the window.
+    pub window_ms: f64,
+    /// GVF boxes, snake, sections, contours, alignment.
+    pub track_ms: f64,
+    /// Writing the ring log.
+    pub sink_ms: f64,
+    /// Writing mesh.vtk, mesh.stl, centerline.vtk.
+    pub write_ms: f64,
+}
+
 #[derive(Debug, Serialize)]
 pub struct Report {
     pub version: &'static str,
     pub series: String,
+    /// `batch` (lumenmesh mesh) or `live` (lumenmesh watch): one pipeline.
+    pub mode: &'static str,
     /// Coordinate frame of every point: DESIGN §1's voxel frame, mm.
     pub frame: &'static str,
     pub slices: usize,
@@ -99,15 +117,20 @@ pub struct Report {
     pub centerline: Vec<[f64; 3]>,
     pub minimum_area: Option<MinimumArea>,
     pub centerline_length_mm: f64,
+    /// Why the tracking of the lumen stopped.
+    pub ended: String,
+    /// Per slice: its arrival to the emission of the last ring it finalises.
     pub latency_ms: Latency,
+    /// Largest number of slices between a ring's centre slice and the slice
+    /// whose arrival made it final.
     pub lag_slices: usize,
-    pub snake_iterations: u32,
-    pub snake_converged: bool,
-    pub roi_voxels: [usize; 3],
-    pub stage_ms: StageTimes,
-    pub read_ms: f64,
-    pub write_ms: f64,
+    pub tracking: TrackStats,
+    pub stage_ms: StageTotals,
+    /// CPU time of the whole process (user + system), ms, where known.
+    pub cpu_ms: Option<f64>,
     pub total_ms: f64,
+    /// From the last slice's arrival to every output written, ms.
+    pub tail_ms: f64,
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -117,9 +140,19 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-/// Per-slice latency: from a slice's arrival to the emission of the last
-/// ring it finalises (slices that finalise no ring have no sample).
-pub fn latency(rings: &[Ring], arrival_ms: &[f64]) -> Latency {
+/// Latency percentiles of a set of samples (ms).
+pub fn latency_of(mut samples: Vec<f64>) -> Latency {
+    samples.sort_by(|a, b| a.total_cmp(b));
+    Latency {
+        p50: percentile(&samples, 0.5),
+        p99: percentile(&samples, 0.99),
+        max: samples.last().copied().unwrap_or(0.0),
+    }
+}
+
+/// Per-slice latency samples: for each slice that finalises a ring, the
+/// emission of the last such ring minus the slice's arrival.
+pub fn latency_samples(rings: &[Ring], arrival_ms: &[f64]) -> Vec<f64> {
     let mut last_emit = vec![f64::NAN; arrival_ms.len()];
     for r in rings {
         if let Some(e) = last_emit.get_mut(r.finalized_by_slice) {
@@ -130,80 +163,47 @@ pub fn latency(rings: &[Ring], arrival_ms: &[f64]) -> Latency {
             };
         }
     }
-    let mut lat: Vec<f64> = last_emit
+    last_emit
         .iter()
         .zip(arrival_ms)
         .filter(|(e, _)| !e.is_nan())
         .map(|(e, a)| e - a)
-        .collect();
-    lat.sort_by(|a, b| a.total_cmp(b));
-    Latency {
-        p50: percentile(&lat, 0.5),
-        p99: percentile(&lat, 0.99),
-        max: lat.last().copied().unwrap_or(0.0),
-    }
+        .collect()
 }
 
-impl Report {
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        series: String,
-        spacing_mm: [f64; 3],
-        arrival_ms: &[f64],
-        ring_spacing_mm: f64,
-        res: &MeshResult,
-        read_ms: f64,
-        write_ms: f64,
-        total_ms: f64,
-    ) -> Self {
-        let min = res
-            .rings
-            .iter()
-            .min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2));
-        let lag = res
-            .rings
-            .iter()
-            .map(|r| {
-                r.finalized_by_slice
-                    .saturating_sub((r.center.z / spacing_mm[2]).round().max(0.0) as usize)
-            })
-            .max()
-            .unwrap_or(0);
-        Report {
-            version: env!("CARGO_PKG_VERSION"),
-            series,
-            frame: "voxel frame: (i*sx, j*sy, k*sz) mm",
-            slices: arrival_ms.len(),
-            spacing_mm,
-            nodes_per_ring: res.mesh.nodes_per_ring,
-            ring_spacing_mm,
-            rings: res.rings.iter().map(RingEntry::new).collect(),
-            discarded: res
-                .discarded
-                .iter()
-                .map(|d| DiscardEntry {
-                    center: arr(d.center),
-                    reason: d.reason.clone(),
-                })
-                .collect(),
-            centerline: res.centerline.iter().map(|p| arr(*p)).collect(),
-            minimum_area: min.map(|r| MinimumArea {
-                ring: r.index,
-                center: arr(r.center),
-                arc_length_mm: r.arc_length_mm,
-                area_mm2: r.area_mm2,
-                equivalent_diameter_mm: r.equivalent_diameter_mm(),
-            }),
-            centerline_length_mm: crate::snake::length(&res.centerline),
-            latency_ms: latency(&res.rings, arrival_ms),
-            lag_slices: lag,
-            snake_iterations: res.snake_iterations,
-            snake_converged: res.snake_converged,
-            roi_voxels: res.roi_voxels,
-            stage_ms: res.times.clone(),
-            read_ms,
-            write_ms,
-            total_ms,
-        }
-    }
+/// CPU time (user + system) of this process so far, ms (Linux).
+pub fn cpu_time_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name, which is in parentheses.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    // USER_HZ is 100 on Linux.
+    Some((utime + stime) * 10.0)
+}
+
+/// Largest slice lag over the rings.
+pub fn lag_slices(rings: &[Ring], sz_mm: f64) -> usize {
+    rings
+        .iter()
+        .map(|r| {
+            r.finalized_by_slice
+                .saturating_sub((r.center.z / sz_mm).round().max(0.0) as usize)
+        })
+        .max()
+        .unwrap_or(0)
+}
+
+pub fn minimum_area(rings: &[Ring]) -> Option<MinimumArea> {
+    rings
+        .iter()
+        .min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2))
+        .map(|r| MinimumArea {
+            ring: r.index,
+            center: arr(r.center),
+            arc_length_mm: r.arc_length_mm,
+            area_mm2: r.area_mm2,
+            equivalent_diameter_mm: r.equivalent_diameter_mm(),
+        })
 }

@@ -5,7 +5,7 @@
 
 use glam::DVec3;
 
-use crate::volume::Field3;
+use crate::volume::{LumenField, NotReady};
 
 /// A cross-section plane with an orthonormal in-plane frame; `e1 × e2 =
 /// normal`, and `normal` is the centerline tangent.
@@ -55,6 +55,8 @@ pub struct Region {
 pub enum SectionMiss {
     /// No lumen pixel near the node.
     NoLumen,
+    /// A slice the section needs has not arrived yet.
+    NotReady,
 }
 
 /// Reusable lazily-sampled plane grid (scratch buffers made once).
@@ -99,15 +101,21 @@ impl SectionSampler {
         ]
     }
 
-    fn value(&mut self, field: &Field3, plane: &Plane, a: usize, b: usize) -> f32 {
+    fn value<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+        a: usize,
+        b: usize,
+    ) -> Result<f32, NotReady> {
         let n = b * self.side + a;
         if !self.sampled[n] {
             let [x, y] = self.coords(a, b);
-            self.values[n] = field.sample_cubic(plane.to_world(x, y)) as f32;
+            self.values[n] = field.value(plane.to_world(x, y))? as f32;
             self.sampled[n] = true;
             self.touched.push(n);
         }
-        self.values[n]
+        Ok(self.values[n])
     }
 
     fn reset(&mut self) {
@@ -120,9 +128,9 @@ impl SectionSampler {
 
     /// Grows the lumen region (field ≥ `iso`, 4-connected) from the pixel at
     /// the plane origin, or from the nearest lumen pixel within 3 pixels.
-    pub fn grow(
+    pub fn grow<F: LumenField + ?Sized>(
         &mut self,
-        field: &Field3,
+        field: &F,
         plane: &Plane,
         iso: f64,
         out: &mut Region,
@@ -142,7 +150,9 @@ impl SectionSampler {
                         continue;
                     }
                     let (a, b) = ((c as isize + da) as usize, (c as isize + db) as usize);
-                    let v = self.value(field, plane, a, b);
+                    let v = self
+                        .value(field, plane, a, b)
+                        .map_err(|NotReady| SectionMiss::NotReady)?;
                     if v >= iso {
                         seed = Some((a, b));
                         break 'search;
@@ -177,7 +187,9 @@ impl SectionSampler {
                 if self.in_region[m] {
                     continue;
                 }
-                let v = self.value(field, plane, na, nb);
+                let v = self
+                    .value(field, plane, na, nb)
+                    .map_err(|NotReady| SectionMiss::NotReady)?;
                 if v.is_nan() {
                     out.truncated = true;
                 } else if v >= iso {
@@ -215,7 +227,7 @@ mod tests {
             let blob = ((p.x - 17.0).powi(2) + (p.y - 17.0).powi(2)).sqrt();
             *v = (r <= 3.0 || blob <= 1.5) as u8 as f32;
         }
-        let f = Field3 {
+        let f = crate::volume::Field3 {
             data,
             spacing_mm: sp,
             origin: [0, 0, 0],

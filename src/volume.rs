@@ -101,17 +101,11 @@ impl Field3 {
             base[a] = f as i64;
             frac[a] = local - f;
         }
-        let w = |t: f64| -> [f64; 4] {
-            let t2 = t * t;
-            let t3 = t2 * t;
-            [
-                0.5 * (-t3 + 2.0 * t2 - t),
-                0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
-                0.5 * (-3.0 * t3 + 4.0 * t2 + t),
-                0.5 * (t3 - t2),
-            ]
-        };
-        let (wx, wy, wz) = (w(frac[0]), w(frac[1]), w(frac[2]));
+        let (wx, wy, wz) = (
+            catmull_rom(frac[0]),
+            catmull_rom(frac[1]),
+            catmull_rom(frac[2]),
+        );
         // Indices outside the box repeat the edge; at the study's edge that
         // extrapolates the last layers, elsewhere the field is constant.
         let clampi = |i: i64, n: usize| i.clamp(0, n as i64 - 1) as usize;
@@ -139,6 +133,37 @@ impl Field3 {
             (j + self.origin[1]) as f64,
             (k + self.origin[2]) as f64,
         ) * self.spacing_mm
+    }
+}
+
+/// Catmull-Rom weights of the four samples around a point at fraction `t`
+/// past the second one.
+pub fn catmull_rom(t: f64) -> [f64; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [
+        0.5 * (-t3 + 2.0 * t2 - t),
+        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
+        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
+        0.5 * (t3 - t2),
+    ]
+}
+
+/// The data a sample needs has not arrived (yet).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NotReady;
+
+/// A smoothed lumen field that can be sampled in mm: a whole box
+/// ([`Field3`]) or the streaming window of slices.
+pub trait LumenField {
+    /// Tricubic value at `p_mm`; `NaN` outside the scanned volume;
+    /// `Err(NotReady)` while a slice it needs is not final.
+    fn value(&self, p_mm: DVec3) -> Result<f64, NotReady>;
+}
+
+impl LumenField for Field3 {
+    fn value(&self, p_mm: DVec3) -> Result<f64, NotReady> {
+        Ok(self.sample_cubic(p_mm))
     }
 }
 

@@ -28,7 +28,6 @@ fn run(
         &dir.path().join("series"),
         &dir.path().join("out"),
         &Config::default(),
-        &mut |_| {},
     )
     .unwrap_or_else(|e| panic!("{preset:?} {spacing:?} {dtype:?}: {e}"));
     for f in [

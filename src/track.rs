@@ -1,0 +1,492 @@
+//! The streaming method: the GVF snake grown node by node along the lumen
+//! as slices arrive, and each node's ring emitted as soon as it is final.
+//!
+//! A [`Tracker`] is a deterministic state machine over the slice window:
+//! [`Tracker::advance`] does every step the data that has arrived allows
+//! and stops at the first that needs a slice not yet final, to be retried
+//! (from the same state, so with the same result) after the next slice.
+//! Batch and live runs feed it the same slices in the same order, so they
+//! give the same mesh whatever the timing.
+//!
+//! Per node: start at the lumen's first appearance; predict one `l_des`
+//! along the tangent; settle by the GVF snake (eq. 5) in the normal plane,
+//! on a GVF field computed over a small box around the node; move to the
+//! centroid of the node's cross-section (a few passes). Per ring (once the
+//! nodes `hw` ahead exist): centred tangent, rotation-minimising frame,
+//! section, alpha-shape contour, orientation, intersection prevention,
+//! alignment to the previous ring.
+
+use glam::DVec3;
+
+use crate::config::Config;
+use crate::gvf;
+use crate::mesher::{Discard, SectionFault, Sectioner};
+use crate::ring::{self, Ring};
+use crate::section::Plane;
+use crate::snake::{self, SnakeParams};
+use crate::volume::{LumenField, NotReady};
+use crate::window::SliceWindow;
+
+/// What the tracker emits.
+#[derive(Debug, Clone)]
+pub enum Output {
+    Ring(Ring),
+    Discard(Discard),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum State {
+    /// Looking for the lumen's first appearance, from this slice on.
+    Searching {
+        next_slice: usize,
+    },
+    Tracking,
+    /// The tube has ended (or left the volume); rings still to flush.
+    Ended,
+    Done,
+}
+
+/// Counters for the report.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct TrackStats {
+    pub nodes: usize,
+    pub snake_iterations: u64,
+    pub gvf_boxes: usize,
+    pub gvf_voxels: u64,
+}
+
+/// The growing snake and its rings.
+pub struct Tracker {
+    cfg: Config,
+    state: State,
+    sect: Sectioner,
+    /// Placed centerline nodes and their tangent estimate at placement.
+    nodes: Vec<DVec3>,
+    placed_tangents: Vec<DVec3>,
+    /// Next node whose ring is to be made.
+    next_ring: usize,
+    /// Frame at the last ring node (e1, tangent, position).
+    frame: Option<(DVec3, DVec3, DVec3)>,
+    prev: Option<Ring>,
+    arc_mm: f64,
+    /// Largest section radius seen lately (mm): sizes the GVF box.
+    radius_mm: f64,
+    rings: usize,
+    /// The last GVF box: the warm start of the next.
+    gvf: Option<gvf::GvfField>,
+    pub stats: TrackStats,
+    why_ended: Option<String>,
+}
+
+/// Smallest first-appearance area that starts tracking, mm² (r = 1 mm).
+const MIN_START_AREA_MM2: f64 = std::f64::consts::PI;
+/// An elongated first appearance (tube along the slices) starts in-plane.
+const ELONGATED: f64 = 2.5;
+
+impl Tracker {
+    pub fn new(cfg: &Config, spacing_mm: DVec3) -> Self {
+        Tracker {
+            cfg: cfg.clone(),
+            state: State::Searching { next_slice: 0 },
+            sect: Sectioner::new(cfg, spacing_mm),
+            nodes: Vec::new(),
+            placed_tangents: Vec::new(),
+            next_ring: 0,
+            frame: None,
+            prev: None,
+            arc_mm: 0.0,
+            radius_mm: 3.0,
+            rings: 0,
+            gvf: None,
+            stats: TrackStats::default(),
+            why_ended: None,
+        }
+    }
+
+    /// The centerline nodes placed so far.
+    pub fn nodes(&self) -> &[DVec3] {
+        &self.nodes
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.state == State::Done
+    }
+
+    /// Why the tracking stopped, once it has.
+    pub fn why_ended(&self) -> Option<&str> {
+        self.why_ended.as_deref()
+    }
+
+    /// Does every step the arrived data allows; `now_ms()` stamps rings.
+    pub fn advance(&mut self, win: &SliceWindow, now_ms: &dyn Fn() -> f64, out: &mut Vec<Output>) {
+        loop {
+            let progressed = match self.state {
+                State::Searching { next_slice } => self.search(win, next_slice),
+                State::Tracking => {
+                    let placed = self.place_next(win);
+                    let emitted = self.emit_rings(win, now_ms, out);
+                    placed || emitted
+                }
+                State::Ended => {
+                    let emitted = self.emit_rings(win, now_ms, out);
+                    if self.next_ring >= self.nodes.len() {
+                        self.state = State::Done;
+                    }
+                    emitted
+                }
+                State::Done => false,
+            };
+            if !progressed {
+                if win.total().is_some()
+                    && self.state != State::Done
+                    && !matches!(self.state, State::Tracking)
+                {
+                    // acquisition over and nothing left to find
+                    if let State::Searching { .. } = self.state {
+                        self.state = State::Done;
+                    }
+                }
+                return;
+            }
+        }
+    }
+
+    fn search(&mut self, win: &SliceWindow, next_slice: usize) -> bool {
+        if next_slice >= win.finalized() {
+            return false;
+        }
+        let iso = self.cfg.contour.iso_level;
+        let blobs = win.blobs(next_slice, iso);
+        let Some(b) = blobs.into_iter().find(|b| b.area_mm2 >= MIN_START_AREA_MM2) else {
+            self.state = State::Searching {
+                next_slice: next_slice + 1,
+            };
+            return true;
+        };
+        self.radius_mm = (b.area_mm2 / std::f64::consts::PI).sqrt();
+        let (start, dir) = if b.sd_major_mm > ELONGATED * b.sd_minor_mm.max(1e-9) {
+            // The tube lies along the slices: start at one end of the blob,
+            // half a width in, heading along it.
+            let inward = b.sd_minor_mm * 2.0;
+            (b.ends_mm.0 + b.major * inward, b.major)
+        } else {
+            (b.centroid_mm, DVec3::Z)
+        };
+        self.nodes.push(start);
+        self.placed_tangents.push(dir);
+        self.stats.nodes = 1;
+        self.state = State::Tracking;
+        true
+    }
+
+    fn snake_params(&self, win: &SliceWindow) -> SnakeParams {
+        SnakeParams {
+            l_des_mm: self.cfg.snake.spacing_mm,
+            iterations: self.cfg.snake.iterations,
+            tolerance_mm: self.cfg.snake.tolerance_mm,
+            max_step_mm: self.cfg.snake.step_fraction * win.spacing_mm().min_element(),
+            tangent_half_width: self.cfg.snake.tangent_half_width,
+        }
+    }
+
+    fn end(&mut self, why: String) {
+        self.why_ended = Some(why);
+        self.state = State::Ended;
+    }
+
+    /// Places the next node if the data allows. Returns whether it did (or
+    /// ended the tracking).
+    fn place_next(&mut self, win: &SliceWindow) -> bool {
+        let n = self.nodes.len();
+        if n >= 100_000 {
+            self.end("node limit reached".into());
+            return true;
+        }
+        match self.try_place(win) {
+            Ok(Some((q, t))) => {
+                self.nodes.push(q);
+                self.placed_tangents.push(t);
+                self.stats.nodes = self.nodes.len();
+                true
+            }
+            Ok(None) => true,
+            Err(NotReady) => false,
+        }
+    }
+
+    fn in_volume(win: &SliceWindow, q: DVec3) -> Result<bool, NotReady> {
+        let v = q / win.spacing_mm();
+        let d = win.dims();
+        if v.x < -0.5
+            || v.y < -0.5
+            || v.z < -0.5
+            || v.x > d[0] as f64 - 0.5
+            || v.y > d[1] as f64 - 0.5
+        {
+            return Ok(false);
+        }
+        match win.total() {
+            Some(n) => Ok(v.z <= n as f64 - 0.5),
+            None if v.z > win.finalized() as f64 - 1.0 => Err(NotReady),
+            None => Ok(true),
+        }
+    }
+
+    /// `Ok(Some)`: the new node; `Ok(None)`: the tube ended here.
+    fn try_place(&mut self, win: &SliceWindow) -> Result<Option<(DVec3, DVec3)>, NotReady> {
+        let n = self.nodes.len();
+        let l = self.cfg.snake.spacing_mm;
+        let last = self.nodes[n - 1];
+        let t_last = self.placed_tangents[n - 1];
+        let mut q = last + t_last * l;
+        if !Self::in_volume(win, q)? {
+            self.end("the lumen leaves the scanned volume".into());
+            return Ok(None);
+        }
+        // The GVF snake (eq. 5), on a box around the predicted node.
+        let sp = win.spacing_mm();
+        // The box holds the walls and the edge map's support around them:
+        // the field diffuses inward from there to the axis.
+        let half = 1.2 * self.radius_mm + 2.0 * self.cfg.field.sigma_mm + sp.max_element();
+        let d = win.dims();
+        let mut lo = [0usize; 3];
+        let mut hi = [0usize; 3];
+        for a in 0..3 {
+            let top = d[a].saturating_sub(1) as f64;
+            lo[a] = ((q[a] - half) / sp[a]).floor().clamp(0.0, top) as usize;
+            hi[a] = ((q[a] + half) / sp[a]).ceil().clamp(0.0, top) as usize;
+        }
+        if win.total().is_none() && hi[2] + 1 >= win.finalized() {
+            return Err(NotReady);
+        }
+        let field_box = win.extract_box(lo, hi)?;
+        let its = if self.gvf.is_some() {
+            self.cfg.gvf.warm_iterations
+        } else {
+            self.cfg.gvf.iterations
+        };
+        let g = gvf::compute_from(
+            &field_box,
+            &self.cfg.gvf,
+            its,
+            self.gvf.as_ref(),
+            Some(self.cfg.field.sigma_mm),
+        );
+        self.stats.gvf_boxes += 1;
+        self.stats.gvf_voxels += field_box.data.len() as u64;
+        let iso = self.cfg.contour.iso_level;
+        let params = self.snake_params(win);
+        let mut inside = |p: DVec3| win.value(p).map(|v| v >= iso);
+        let (settled, its) = snake::settle(q, t_last, &g, &params, &mut inside)?;
+        self.stats.snake_iterations += its as u64;
+        q = settled;
+        // Sub-voxel centering on the section centroid, in the plane normal
+        // to the predicted direction.
+        let t = t_last;
+        let mut radius = self.radius_mm;
+        for _ in 0..self.cfg.snake.refine_passes.max(1) {
+            let plane = Plane {
+                origin: q,
+                normal: t,
+                e1: snake::any_perpendicular(t),
+                e2: t.cross(snake::any_perpendicular(t)),
+            };
+            match self.sect.centroid(win, &plane) {
+                Ok((c, width)) => {
+                    q = plane.to_world(c[0], c[1]);
+                    radius = 0.5 * width;
+                }
+                Err(SectionFault::NotReady) => return Err(NotReady),
+                Err(SectionFault::NoLumen) => {
+                    self.end("the lumen ends (no lumen ahead of the last node)".into());
+                    return Ok(None);
+                }
+                Err(SectionFault::TooWide) => {
+                    self.end("the lumen widens past section.half_extent_mm".into());
+                    return Ok(None);
+                }
+                // A section cut by the volume's edge: keep the snake's node.
+                Err(SectionFault::Truncated) | Err(SectionFault::Contour(_)) => break,
+            }
+        }
+        if (q - last).dot(t_last) < 0.25 * l {
+            self.end("the lumen turns back on itself".into());
+            return Ok(None);
+        }
+        if !Self::in_volume(win, q)? {
+            self.end("the lumen leaves the scanned volume".into());
+            return Ok(None);
+        }
+        // Only now, with the node final, does the tracker's state change.
+        self.radius_mm = radius;
+        self.gvf = Some(g);
+        let mut recent: Vec<DVec3> = self.nodes[n.saturating_sub(TANGENT_FIT_NODES - 1)..].to_vec();
+        recent.push(q);
+        Ok(Some((q, end_tangent(&recent).unwrap_or(t))))
+    }
+
+    /// Makes the rings of every node whose neighbours `hw` ahead exist.
+    fn emit_rings(
+        &mut self,
+        win: &SliceWindow,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+    ) -> bool {
+        let hw = self.cfg.snake.tangent_half_width;
+        let ended = self.state == State::Ended;
+        let mut any = false;
+        while self.next_ring < self.nodes.len() && (ended || self.next_ring + hw < self.nodes.len())
+        {
+            let i = self.next_ring;
+            let a = i.saturating_sub(hw);
+            let b = (i + hw).min(self.nodes.len() - 1);
+            let t = snake::tangents(&self.nodes[a..=b], hw)[i - a];
+            let p = self.nodes[i];
+            let e1 = match self.frame {
+                None => snake::any_perpendicular(t),
+                Some((r, ti, pi)) => snake::reflect_frame(pi, ti, r, p, t),
+            };
+            let plane = Plane {
+                origin: p,
+                normal: t,
+                e1,
+                e2: t.cross(e1),
+            };
+            let c = match self.sect.contour(win, &plane) {
+                Err(SectionFault::NotReady) => return any,
+                other => other,
+            };
+            if i > 0 {
+                self.arc_mm += (p - self.nodes[i - 1]).length();
+            }
+            self.frame = Some((e1, t, p));
+            self.next_ring += 1;
+            any = true;
+            let c = match c {
+                Ok(c) => c,
+                Err(f) => {
+                    out.push(Output::Discard(Discard {
+                        center: p,
+                        reason: f.reason(),
+                    }));
+                    continue;
+                }
+            };
+            let mut world: Vec<DVec3> =
+                c.nodes.iter().map(|q| plane.to_world(q[0], q[1])).collect();
+            let center = plane.to_world(c.centroid[0], c.centroid[1]);
+            if let Some(prev) = &self.prev {
+                if let Some(x) = ring::check_crossing(&prev.plane, &prev.nodes, &plane, &world) {
+                    out.push(Output::Discard(Discard {
+                        center,
+                        reason: x.reason().into(),
+                    }));
+                    continue;
+                }
+                ring::align(&prev.nodes, &mut world);
+            }
+            let (dmin, dmax) = caliper_of(&c.nodes);
+            let r = Ring {
+                index: self.rings,
+                plane,
+                nodes: world,
+                center,
+                area_mm2: c.area_mm2,
+                perimeter_mm: c.perimeter_mm,
+                min_diameter_mm: dmin,
+                max_diameter_mm: dmax,
+                arc_length_mm: self.arc_mm,
+                finalized_by_slice: win.arrived().saturating_sub(1),
+                emitted_ms: now_ms(),
+            };
+            self.rings += 1;
+            self.prev = Some(r.clone());
+            out.push(Output::Ring(r));
+        }
+        any
+    }
+}
+
+/// Nodes in the fit that predicts the direction ahead of the last node.
+const TANGENT_FIT_NODES: usize = 6;
+
+/// The tangent at the last of `pts` from a least-squares quadratic through
+/// them (node index as parameter): second-order, so it follows a bend, and
+/// a fit, so one node's noise does not swing it. `None` for fewer than 2.
+pub fn end_tangent(pts: &[DVec3]) -> Option<DVec3> {
+    let m = pts.len();
+    if m < 2 {
+        return None;
+    }
+    if m == 2 {
+        return (pts[1] - pts[0]).try_normalize();
+    }
+    // Parameter u = i - (m-1) ≤ 0; fit p(u) = a + b u + c u²; tangent ∝ b.
+    let us: Vec<f64> = (0..m).map(|i| i as f64 - (m - 1) as f64).collect();
+    let (mut s0, mut s1, mut s2, mut s3, mut s4) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for u in &us {
+        s0 += 1.0;
+        s1 += u;
+        s2 += u * u;
+        s3 += u * u * u;
+        s4 += u * u * u * u;
+    }
+    let mut t = DVec3::ZERO;
+    for a in 0..3 {
+        let (mut y0, mut y1, mut y2) = (0.0, 0.0, 0.0);
+        for (u, p) in us.iter().zip(pts) {
+            y0 += p[a];
+            y1 += u * p[a];
+            y2 += u * u * p[a];
+        }
+        // Cramer's rule on [[s0 s1 s2][s1 s2 s3][s2 s3 s4]] (a b c) = (y0 y1 y2), for b.
+        let det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2);
+        let db = s0 * (y1 * s4 - s3 * y2) - y0 * (s1 * s4 - s3 * s2) + s2 * (s1 * y2 - y1 * s2);
+        if det.abs() < 1e-12 {
+            return (pts[m - 1] - pts[m - 2]).try_normalize();
+        }
+        t[a] = db / det;
+    }
+    t.try_normalize()
+}
+
+/// Min and max caliper width of a closed polygon (mm), over 90 directions.
+pub fn caliper_of(nodes: &[[f64; 2]]) -> (f64, f64) {
+    let mut lo = f64::INFINITY;
+    let mut hi = 0f64;
+    for k in 0..90 {
+        let a = std::f64::consts::PI * k as f64 / 90.0;
+        let (c, s) = (a.cos(), a.sin());
+        let (mut mn, mut mx) = (f64::INFINITY, f64::NEG_INFINITY);
+        for p in nodes {
+            let d = p[0] * c + p[1] * s;
+            mn = mn.min(d);
+            mx = mx.max(d);
+        }
+        lo = lo.min(mx - mn);
+        hi = hi.max(mx - mn);
+    }
+    (lo, hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn end_tangent_follows_a_circle() {
+        let r = 15.0;
+        let pts: Vec<DVec3> = (0..6)
+            .map(|k| {
+                let a = k as f64 / r;
+                DVec3::new(r * a.cos(), r * a.sin(), 0.0)
+            })
+            .collect();
+        let t = end_tangent(&pts).unwrap();
+        let a = 5.0 / r;
+        let want = DVec3::new(-a.sin(), a.cos(), 0.0);
+        assert!(t.angle_between(want).to_degrees() < 0.5, "{t} vs {want}");
+        let line: Vec<DVec3> = (0..4).map(|k| DVec3::new(0.0, 0.0, k as f64)).collect();
+        assert!((end_tangent(&line).unwrap() - DVec3::Z).length() < 1e-12);
+    }
+}
