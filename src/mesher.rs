@@ -51,6 +51,9 @@ pub struct StageTimes {
     pub window_ms: f64,
     /// Tracking: GVF boxes, snake, sections, contours, rings.
     pub track_ms: f64,
+    /// Per slice: time in the window and in the tracker after it arrived.
+    #[serde(skip)]
+    pub per_slice_ms: Vec<(f32, f32)>,
 }
 
 /// Everything the method produced for a study.
@@ -291,8 +294,13 @@ impl Mesher {
         let t1 = Instant::now();
         self.tracker
             .advance(&self.window, now_ms, &mut self.scratch);
-        self.times.window_ms += (t1 - t0).as_secs_f64() * 1e3;
-        self.times.track_ms += t1.elapsed().as_secs_f64() * 1e3;
+        let (dw, dt) = (
+            (t1 - t0).as_secs_f64() * 1e3,
+            t1.elapsed().as_secs_f64() * 1e3,
+        );
+        self.times.window_ms += dw;
+        self.times.track_ms += dt;
+        self.times.per_slice_ms.push((dw as f32, dt as f32));
         self.collect(out);
         Ok(())
     }

@@ -330,10 +330,7 @@ pub fn run(
     let st = sink_res??;
     mesher_r?;
     let intake_error = intake_r.err();
-    let times = {
-        let r = &mesher;
-        (r.times().window_ms, r.times().track_ms)
-    };
+    let times = mesher.times().clone();
     let result = match mesher.into_result() {
         Ok(r) => r,
         Err(e) => {
@@ -350,7 +347,12 @@ pub fn run(
     sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &st.rings)?;
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
     let arrival: Vec<f64> = st.arrival_ms.clone();
-    let lat = report::latency_of(report::latency_samples(&st.rings, &arrival));
+    let slice_latency = report::slice_latency(&st.rings, &arrival);
+    let lat = report::latency_of(slice_latency.iter().flatten().copied().collect());
+    let per_slice = report::StagePerSlice {
+        window: report::latency_of(times.per_slice_ms.iter().map(|p| p.0 as f64).collect()),
+        track: report::latency_of(times.per_slice_ms.iter().map(|p| p.1 as f64).collect()),
+    };
     let last_arrival = arrival.iter().cloned().fold(0.0, f64::max);
     let mut report = Report {
         version: env!("CARGO_PKG_VERSION"),
@@ -379,12 +381,16 @@ pub fn run(
         tracking: result.stats,
         stage_ms: StageTotals {
             intake_ms,
-            window_ms: times.0,
-            track_ms: times.1,
+            window_ms: times.window_ms,
+            track_ms: times.track_ms,
             sink_ms: st.busy_ms,
             write_ms,
         },
+        stage_per_slice_ms: per_slice,
+        slice_latency_ms: slice_latency,
+        slice_arrival_ms: arrival.clone(),
         cpu_ms: report::cpu_time_ms(),
+        peak_rss_mib: report::peak_rss_mib(),
         total_ms: 0.0,
         tail_ms: 0.0,
     };

@@ -67,7 +67,7 @@ pub struct DiscardEntry {
     pub reason: String,
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct Latency {
     pub p50: f64,
     pub p99: f64,
@@ -126,8 +126,16 @@ pub struct Report {
     pub lag_slices: usize,
     pub tracking: TrackStats,
     pub stage_ms: StageTotals,
+    /// Per-slice time in each mesher stage, ms.
+    pub stage_per_slice_ms: StagePerSlice,
+    /// Per slice (by index): its latency, ms, or null if it finalised no ring.
+    pub slice_latency_ms: Vec<Option<f64>>,
+    /// Arrival of each slice since the run started, ms.
+    pub slice_arrival_ms: Vec<f64>,
     /// CPU time of the whole process (user + system), ms, where known.
     pub cpu_ms: Option<f64>,
+    /// Peak resident memory of the process, MiB, where known.
+    pub peak_rss_mib: Option<f64>,
     pub total_ms: f64,
     /// From the last slice's arrival to every output written, ms.
     pub tail_ms: f64,
@@ -140,6 +148,21 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
+/// Distribution of the per-slice time of each mesher stage.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct StagePerSlice {
+    pub window: Latency,
+    pub track: Latency,
+}
+
+/// Peak resident set of this process, MiB (Linux).
+pub fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
 /// Latency percentiles of a set of samples (ms).
 pub fn latency_of(mut samples: Vec<f64>) -> Latency {
     samples.sort_by(|a, b| a.total_cmp(b));
@@ -150,24 +173,19 @@ pub fn latency_of(mut samples: Vec<f64>) -> Latency {
     }
 }
 
-/// Per-slice latency samples: for each slice that finalises a ring, the
-/// emission of the last such ring minus the slice's arrival.
-pub fn latency_samples(rings: &[Ring], arrival_ms: &[f64]) -> Vec<f64> {
-    let mut last_emit = vec![f64::NAN; arrival_ms.len()];
+/// Per-slice latency: for each slice that finalises a ring, the emission
+/// of the last such ring minus the slice's arrival; `None` for the others.
+pub fn slice_latency(rings: &[Ring], arrival_ms: &[f64]) -> Vec<Option<f64>> {
+    let mut last_emit: Vec<Option<f64>> = vec![None; arrival_ms.len()];
     for r in rings {
         if let Some(e) = last_emit.get_mut(r.finalized_by_slice) {
-            *e = if e.is_nan() {
-                r.emitted_ms
-            } else {
-                e.max(r.emitted_ms)
-            };
+            *e = Some(e.map_or(r.emitted_ms, |x| x.max(r.emitted_ms)));
         }
     }
     last_emit
         .iter()
         .zip(arrival_ms)
-        .filter(|(e, _)| !e.is_nan())
-        .map(|(e, a)| e - a)
+        .map(|(e, a)| e.map(|e| e - a))
         .collect()
 }
 

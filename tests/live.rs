@@ -1,0 +1,243 @@
+//! Simulated acquisition at real pace: `lumenmesh simulate` writes a series
+//! while `lumenmesh watch` meshes it. Correctness only (never a timing):
+//! every slice consumed, the ring log complete, rings in the log before the
+//! acquisition ended, and the live mesh equal to the batch mesh of the same
+//! slices, vertex by vertex.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_lumenmesh"))
+}
+
+fn run_ok(cmd: &mut Command) {
+    let out = cmd.output().expect("run lumenmesh");
+    assert!(
+        out.status.success(),
+        "{:?} failed: {}",
+        cmd,
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// The POINTS of a legacy VTK file.
+fn vtk_points(path: &Path) -> Vec<[f64; 3]> {
+    let text = std::fs::read_to_string(path).expect("mesh.vtk");
+    let mut lines = text.lines();
+    let header = lines
+        .by_ref()
+        .find(|l| l.starts_with("POINTS"))
+        .expect("POINTS");
+    let n: usize = header.split_whitespace().nth(1).unwrap().parse().unwrap();
+    lines
+        .take(n)
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect()
+}
+
+fn report(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("report.json")).expect("json")
+}
+
+fn live_equals_batch(preset: &str, extra: &[&str], rate: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("source");
+    let live = dir.path().join("live");
+    run_ok(
+        bin()
+            .args(["phantom", preset, "--out"])
+            .arg(&src)
+            .args(extra),
+    );
+    // The watcher starts first and waits for the scanner.
+    let watcher = bin()
+        .arg("watch")
+        .arg(&live)
+        .arg("--out")
+        .arg(dir.path().join("out_live"))
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn watch");
+    run_ok(
+        bin()
+            .args(["simulate", "--from"])
+            .arg(&src)
+            .arg("--to")
+            .arg(&live)
+            .args(["--rate", rate, "--jitter-ms", "3"]),
+    );
+    let out = watcher.wait_with_output().expect("watch");
+    assert!(
+        out.status.success(),
+        "watch failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    run_ok(
+        bin()
+            .arg("mesh")
+            .arg(&src)
+            .arg("--out")
+            .arg(dir.path().join("out_batch")),
+    );
+
+    let (rl, rb) = (
+        report(&dir.path().join("out_live/report.json")),
+        report(&dir.path().join("out_batch/report.json")),
+    );
+    let n_slices = std::fs::read_dir(&src)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .ends_with(".raw")
+        })
+        .count();
+    assert_eq!(
+        rl["slices"].as_u64().unwrap() as usize,
+        n_slices,
+        "every slice consumed"
+    );
+    assert_eq!(rl["mode"], "live");
+    assert_eq!(rb["mode"], "batch");
+
+    // The ring log is complete: one valid line per ring, in order.
+    let log = std::fs::read_to_string(dir.path().join("out_live/rings.jsonl")).unwrap();
+    let lines: Vec<serde_json::Value> = log
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("ring line"))
+        .collect();
+    let rings = rl["rings"].as_array().unwrap();
+    assert_eq!(lines.len(), rings.len());
+    for (i, l) in lines.iter().enumerate() {
+        assert_eq!(l["index"].as_u64().unwrap() as usize, i);
+    }
+    // Rings were in the log before the acquisition ended.
+    let last_arrival = rl["slice_arrival_ms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .fold(0.0, f64::max);
+    let early = rings
+        .iter()
+        .filter(|r| r["emitted_ms"].as_f64().unwrap() < last_arrival)
+        .count();
+    assert!(
+        early * 2 > rings.len(),
+        "only {early} of {} rings emitted before the last slice arrived",
+        rings.len()
+    );
+
+    // The live mesh is the batch mesh.
+    let (pl, pb) = (
+        vtk_points(&dir.path().join("out_live/mesh.vtk")),
+        vtk_points(&dir.path().join("out_batch/mesh.vtk")),
+    );
+    assert_eq!(pl.len(), pb.len(), "vertex count");
+    assert!(!pl.is_empty());
+    for (a, b) in pl.iter().zip(&pb) {
+        for k in 0..3 {
+            assert!((a[k] - b[k]).abs() <= 1e-6, "vertex {a:?} vs {b:?}");
+        }
+    }
+}
+
+#[test]
+fn live_urethra_at_50_slices_per_s_equals_batch() {
+    live_equals_batch(
+        "urethra",
+        &[
+            "--width",
+            "64",
+            "--height",
+            "64",
+            "--slices",
+            "40",
+            "--spacing",
+            "0.7,0.7,1.5",
+        ],
+        "50",
+    );
+}
+
+#[test]
+fn live_ct_curved_tube_equals_batch() {
+    live_equals_batch(
+        "curved",
+        &[
+            "--width", "72", "--height", "72", "--slices", "45", "--dtype", "i16",
+        ],
+        "80",
+    );
+}
+
+/// Ctrl-C (SIGINT) mid-acquisition: watch finishes what is in flight and
+/// writes every output for the slices that arrived.
+#[test]
+fn sigint_during_acquisition_writes_every_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("source");
+    let live = dir.path().join("live");
+    let out = dir.path().join("out");
+    run_ok(
+        bin()
+            .args([
+                "phantom", "straight", "--width", "64", "--height", "64", "--slices", "80", "--out",
+            ])
+            .arg(&src),
+    );
+    let watcher = bin()
+        .arg("watch")
+        .arg(&live)
+        .arg("--out")
+        .arg(&out)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn watch");
+    let mut sim = bin()
+        .args(["simulate", "--from"])
+        .arg(&src)
+        .arg("--to")
+        .arg(&live)
+        .args(["--rate", "40"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until about half the slices are written, then interrupt.
+    let t = std::time::Instant::now();
+    while !live.join("slice_00040.raw").exists() && t.elapsed().as_secs() < 20 {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let kill = Command::new("kill")
+        .args(["-INT", &watcher.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(kill.success());
+    let res = watcher.wait_with_output().unwrap();
+    let _ = sim.kill();
+    let _ = sim.wait();
+    assert!(
+        res.status.success(),
+        "watch after SIGINT: {}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    for f in [
+        "mesh.vtk",
+        "mesh.stl",
+        "centerline.vtk",
+        "report.json",
+        "rings.jsonl",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing after SIGINT");
+    }
+    let r = report(&out.join("report.json"));
+    let slices = r["slices"].as_u64().unwrap();
+    assert!((30..80).contains(&slices), "{slices} slices consumed");
+    assert!(r["rings"].as_array().unwrap().len() > 10);
+}
