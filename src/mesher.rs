@@ -16,7 +16,7 @@ use crate::ring::Ring;
 use crate::section::{Plane, Region, SectionMiss, SectionSampler};
 use crate::track::{Output, TrackStats, Tracker};
 use crate::volume::LumenField;
-use crate::window::SliceWindow;
+use crate::window::{Layer, SliceWindow};
 
 /// A study in memory: lumen membership (0..=255, see [`crate::series::FULL`])
 /// indexed `[[k, j, i]]`.
@@ -303,6 +303,57 @@ impl Mesher {
         self.times.per_slice_ms.push((dw as f32, dt as f32));
         self.collect(out);
         Ok(())
+    }
+
+    /// A mesher whose slices are smoothed elsewhere (a [`crate::window::Smoother`]
+    /// on another thread) and handed over with [`Mesher::push_layers`].
+    pub fn receiving(width: usize, height: usize, spacing_mm: DVec3, cfg: &Config) -> Self {
+        let mut m = Self::new(width, height, spacing_mm, cfg);
+        m.window = SliceWindow::receiving(width, height, spacing_mm, cfg.stream.window_slices);
+        m
+    }
+
+    /// Slice `arrived − 1` has arrived, making `layers` final; appends to
+    /// `out` every ring or discard this makes final.
+    pub fn push_layers(
+        &mut self,
+        arrived: usize,
+        layers: Vec<Layer>,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+    ) {
+        let t1 = Instant::now();
+        self.window.accept(arrived, layers);
+        self.tracker
+            .advance(&self.window, now_ms, &mut self.scratch);
+        let dt = t1.elapsed().as_secs_f64() * 1e3;
+        self.times.track_ms += dt;
+        self.times.per_slice_ms.push((0.0, dt as f32));
+        self.collect(out);
+    }
+
+    /// The acquisition ended with `total` slices, `layers` the last final.
+    pub fn finish_layers(
+        &mut self,
+        total: usize,
+        layers: Vec<Layer>,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+    ) {
+        let t1 = Instant::now();
+        self.window.accept_end(total, layers);
+        self.tracker
+            .advance(&self.window, now_ms, &mut self.scratch);
+        self.times.track_ms += t1.elapsed().as_secs_f64() * 1e3;
+        self.collect(out);
+    }
+
+    /// Adds time spent smoothing elsewhere to this mesher's record.
+    pub fn add_window_time(&mut self, per_slice_ms: &[f32]) {
+        for (slot, ms) in self.times.per_slice_ms.iter_mut().zip(per_slice_ms) {
+            slot.0 = *ms;
+        }
+        self.times.window_ms += per_slice_ms.iter().map(|x| *x as f64).sum::<f64>();
     }
 
     /// The acquisition has ended: flushes every remaining ring.

@@ -50,6 +50,19 @@ struct SliceMsg {
     arrival_ms: f64,
 }
 
+/// From the smoothing stage to the mesher.
+enum FieldMsg {
+    Slice {
+        k: usize,
+        arrival_ms: f64,
+        layers: Vec<crate::window::Layer>,
+    },
+    End {
+        total: usize,
+        layers: Vec<crate::window::Layer>,
+    },
+}
+
 /// From the mesher to the sink.
 enum SinkMsg {
     Arrived { k: usize, arrival_ms: f64 },
@@ -71,7 +84,9 @@ enum IntakeEnd {
     Stopped,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn intake(
+    t0_wall: std::time::SystemTime,
     info: &SeriesInfo,
     cfg: &Config,
     mode: Mode,
@@ -151,7 +166,15 @@ fn intake(
         let ts = Instant::now();
         let mut membership = vec![0u8; info.width * info.height];
         info.read_slice(k, &mut membership)?;
-        let arrival_ms = t0.elapsed().as_secs_f64() * 1e3;
+        // Arrival: when the file was complete (its modification time, the
+        // writer renames it into place), so that a slice waiting behind a
+        // busy mesher counts its wait; never before the run started.
+        let seen_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let arrival_ms = std::fs::metadata(&path)
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|m| m.duration_since(t0_wall).ok())
+            .map_or(seen_ms, |d| (d.as_secs_f64() * 1e3).min(seen_ms));
         *busy_ms += ts.elapsed().as_secs_f64() * 1e3;
         if tx
             .send(SliceMsg {
@@ -256,6 +279,7 @@ pub fn run(
 ) -> Result<RunOutcome> {
     cfg.validate()?;
     let t0 = Instant::now();
+    let t0_wall = std::time::SystemTime::now();
     let info = match mode {
         Mode::Batch => SeriesInfo::open(series_dir, &cfg.input)?,
         Mode::Live => wait_for_series(series_dir, cfg, &stop)?,
@@ -274,28 +298,67 @@ pub fn run(
             .spawn_scoped(s, move || {
                 let _span = tracing::info_span!("intake").entered();
                 let mut busy = 0.0;
-                let r = intake(info_ref, cfg, mode, stop_ref, t0, slice_tx, &mut busy);
+                let r = intake(
+                    t0_wall, info_ref, cfg, mode, stop_ref, t0, slice_tx, &mut busy,
+                );
                 (r, busy)
             });
-        let mesher_h = std::thread::Builder::new()
-            .name("mesher".into())
+        let (field_tx, field_rx) = bounded::<FieldMsg>(cap);
+        let field_h = std::thread::Builder::new()
+            .name("field".into())
             .spawn_scoped(s, move || {
-                let mut m = Mesher::new(info_ref.width, info_ref.height, spacing, cfg);
-                let clock = || t0.elapsed().as_secs_f64() * 1e3;
-                let mut out = Vec::new();
+                let mut sm = crate::window::Smoother::new(
+                    info_ref.width,
+                    info_ref.height,
+                    spacing,
+                    cfg.field.sigma_mm,
+                );
+                let mut per_slice = Vec::new();
                 for msg in slice_rx {
-                    let _span = tracing::debug_span!("mesh_slice", k = msg.k).entered();
-                    if sink_tx
-                        .send(SinkMsg::Arrived {
+                    let _span = tracing::debug_span!("smooth", k = msg.k).entered();
+                    let ts = Instant::now();
+                    let layers = sm.push(&msg.membership);
+                    per_slice.push((ts.elapsed().as_secs_f64() * 1e3) as f32);
+                    if field_tx
+                        .send(FieldMsg::Slice {
                             k: msg.k,
                             arrival_ms: msg.arrival_ms,
+                            layers,
                         })
                         .is_err()
                     {
                         break;
                     }
-                    if let Err(e) = m.push_slice(&msg.membership, &clock, &mut out) {
-                        return (Err(e), m);
+                }
+                let total = sm.arrived();
+                let _ = field_tx.send(FieldMsg::End {
+                    total,
+                    layers: sm.finish(),
+                });
+                per_slice
+            });
+        let mesher_h = std::thread::Builder::new()
+            .name("mesher".into())
+            .spawn_scoped(s, move || {
+                let mut m = Mesher::receiving(info_ref.width, info_ref.height, spacing, cfg);
+                let clock = || t0.elapsed().as_secs_f64() * 1e3;
+                let mut out = Vec::new();
+                for msg in field_rx {
+                    match msg {
+                        FieldMsg::Slice {
+                            k,
+                            arrival_ms,
+                            layers,
+                        } => {
+                            let _span = tracing::debug_span!("track", k).entered();
+                            if sink_tx.send(SinkMsg::Arrived { k, arrival_ms }).is_err() {
+                                break;
+                            }
+                            m.push_layers(k + 1, layers, &clock, &mut out);
+                        }
+                        FieldMsg::End { total, layers } => {
+                            m.finish_layers(total, layers, &clock, &mut out)
+                        }
                     }
                     for o in out.drain(..) {
                         if sink_tx.send(SinkMsg::Out(o)).is_err() {
@@ -303,11 +366,7 @@ pub fn run(
                         }
                     }
                 }
-                m.finish(&clock, &mut out);
-                for o in out.drain(..) {
-                    let _ = sink_tx.send(SinkMsg::Out(o));
-                }
-                (Ok(()), m)
+                (Ok::<(), Error>(()), m)
             });
         let log_ref = &mut log;
         let sink_h = std::thread::Builder::new()
@@ -317,9 +376,19 @@ pub fn run(
         let i = intake_h
             .map_err(|_| join("intake"))
             .and_then(|h| h.join().map_err(|_| join("intake")));
+        let f = field_h
+            .map_err(|_| join("field"))
+            .and_then(|h| h.join().map_err(|_| join("field")));
         let m = mesher_h
             .map_err(|_| join("mesher"))
             .and_then(|h| h.join().map_err(|_| join("mesher")));
+        let m = match (m, f) {
+            (Ok((r, mut mesher)), Ok(per_slice)) => {
+                mesher.add_window_time(&per_slice);
+                Ok((r, mesher))
+            }
+            (Err(e), _) | (_, Err(e)) => Err(e),
+        };
         let k = sink_h
             .map_err(|_| join("sink"))
             .and_then(|h| h.join().map_err(|_| join("sink")));
@@ -387,6 +456,7 @@ pub fn run(
             write_ms,
         },
         stage_per_slice_ms: per_slice,
+        slice_stage_ms: times.per_slice_ms.iter().map(|p| [p.0, p.1]).collect(),
         slice_latency_ms: slice_latency,
         slice_arrival_ms: arrival.clone(),
         cpu_ms: report::cpu_time_ms(),

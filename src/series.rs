@@ -54,6 +54,7 @@ pub struct SeriesInfo {
     pub threshold: Option<f64>,
     /// Partial-volume ramp width around the threshold (0 = hard).
     pub ramp_width: f64,
+    decoder: Decoder,
 }
 
 /// Name of slice `k` inside a series folder.
@@ -110,6 +111,11 @@ impl SeriesInfo {
             slices: raw.slices.map(|s| s as usize),
             threshold: input.threshold.or(raw.threshold),
             ramp_width: input.ramp_width,
+            decoder: Decoder::new(
+                raw.dtype,
+                input.threshold.or(raw.threshold),
+                input.ramp_width,
+            ),
         })
     }
 
@@ -155,7 +161,7 @@ impl SeriesInfo {
         // exists (writers write `*.tmp` and rename) and is never modified
         // afterwards, so the mapping is not changed under us.
         let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(&path, e))?;
-        decode_slice(&map, self.dtype, self.threshold, self.ramp_width, out);
+        self.decoder.decode(&map, out);
         Ok(())
     }
 }
@@ -176,47 +182,68 @@ pub fn decode_slice(
     ramp_width: f64,
     out: &mut [u8],
 ) {
-    let member = |v: f64| -> u8 {
-        match threshold {
-            None => {
-                if v != 0.0 {
-                    FULL
-                } else {
-                    0
+    Decoder::new(dtype, threshold, ramp_width).decode(bytes, out);
+}
+
+/// Membership of every possible stored value, looked up per pixel (built
+/// once per series: 256 or 65,536 entries).
+#[derive(Debug, Clone)]
+pub struct Decoder {
+    dtype: Dtype,
+    lut: Vec<u8>,
+}
+
+impl Decoder {
+    pub fn new(dtype: Dtype, threshold: Option<f64>, ramp_width: f64) -> Self {
+        let member = |v: f64| -> u8 {
+            match threshold {
+                None => {
+                    if v != 0.0 {
+                        FULL
+                    } else {
+                        0
+                    }
+                }
+                Some(t) if ramp_width > 0.0 => {
+                    let m = (0.5 + (v - t) / ramp_width).clamp(0.0, 1.0);
+                    // at the threshold itself membership is exactly HALF
+                    if v >= t {
+                        ((m * 254.0).round() as u8 + 1).max(HALF)
+                    } else {
+                        ((m * 254.0).round() as u8).min(HALF - 1)
+                    }
+                }
+                Some(t) => {
+                    if v >= t {
+                        FULL
+                    } else {
+                        0
+                    }
                 }
             }
-            Some(t) if ramp_width > 0.0 => {
-                let m = (0.5 + (v - t) / ramp_width).clamp(0.0, 1.0);
-                // at the threshold itself membership is exactly HALF
-                if v >= t {
-                    ((m * 254.0).round() as u8 + 1).max(HALF)
-                } else {
-                    ((m * 254.0).round() as u8).min(HALF - 1)
+        };
+        let lut = match dtype {
+            Dtype::U8 => (0..=255u32).map(|v| member(v as f64)).collect(),
+            Dtype::U16 => (0..=65535u32).map(|v| member(v as f64)).collect(),
+            // index by the raw bits: i16::from_le_bytes of the two bytes
+            Dtype::I16 => (0..=65535u32)
+                .map(|v| member(v as u16 as i16 as f64))
+                .collect(),
+        };
+        Decoder { dtype, lut }
+    }
+
+    pub fn decode(&self, bytes: &[u8], out: &mut [u8]) {
+        match self.dtype {
+            Dtype::U8 => {
+                for (o, &b) in out.iter_mut().zip(bytes) {
+                    *o = self.lut[b as usize];
                 }
             }
-            Some(t) => {
-                if v >= t {
-                    FULL
-                } else {
-                    0
+            Dtype::U16 | Dtype::I16 => {
+                for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+                    *o = self.lut[u16::from_le_bytes([c[0], c[1]]) as usize];
                 }
-            }
-        }
-    };
-    match dtype {
-        Dtype::U8 => {
-            for (o, &b) in out.iter_mut().zip(bytes) {
-                *o = member(b as f64);
-            }
-        }
-        Dtype::U16 => {
-            for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
-                *o = member(u16::from_le_bytes([c[0], c[1]]) as f64);
-            }
-        }
-        Dtype::I16 => {
-            for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
-                *o = member(i16::from_le_bytes([c[0], c[1]]) as f64);
             }
         }
     }

@@ -17,29 +17,69 @@ use ringbuf::HeapRb;
 use crate::series::FULL;
 use crate::volume::{Field3, LumenField, NotReady};
 
-/// A rectangle of one smoothed slice; values outside it are 0.
+/// Side of the square tiles a smoothed slice is stored in, pixels. Only
+/// tiles with lumen (and their neighbours) are smoothed and kept: a few
+/// isolated noise pixels cost a few tiles, not the whole slice.
+const TILE: usize = 16;
+const TILE_PX: usize = TILE * TILE;
+
+/// One smoothed slice, as tiles; values in absent tiles are 0.
 #[derive(Debug, Clone, Default)]
-struct Rect {
-    x0: usize,
-    y0: usize,
-    w: usize,
-    h: usize,
+struct Tiles {
+    /// Tiles per row and per column.
+    nx: usize,
+    ny: usize,
+    /// Per tile: 0 = absent, else 1 + its slot in `data`.
+    slot: Vec<u32>,
     data: Vec<f32>,
 }
 
-impl Rect {
+impl Tiles {
+    fn empty(width: usize, height: usize) -> Self {
+        let (nx, ny) = (width.div_ceil(TILE), height.div_ceil(TILE));
+        Tiles {
+            nx,
+            ny,
+            slot: vec![0; nx * ny],
+            data: Vec::new(),
+        }
+    }
+
     #[inline]
     fn get(&self, i: usize, j: usize) -> f32 {
-        if i < self.x0 || j < self.y0 || i >= self.x0 + self.w || j >= self.y0 + self.h {
+        let (ti, tj) = (i / TILE, j / TILE);
+        if ti >= self.nx || tj >= self.ny {
             return 0.0;
         }
-        self.data[(j - self.y0) * self.w + (i - self.x0)]
+        match self.slot[tj * self.nx + ti] {
+            0 => 0.0,
+            s => self.data[(s as usize - 1) * TILE_PX + (j % TILE) * TILE + i % TILE],
+        }
+    }
+
+    fn tile(&self, t: usize) -> Option<&[f32]> {
+        match self.slot.get(t).copied().unwrap_or(0) {
+            0 => None,
+            s => Some(&self.data[(s as usize - 1) * TILE_PX..s as usize * TILE_PX]),
+        }
+    }
+
+    /// Adds a zeroed tile `t` and returns it.
+    fn add(&mut self, t: usize) -> &mut [f32] {
+        let s = self.data.len() / TILE_PX;
+        self.data.resize(self.data.len() + TILE_PX, 0.0);
+        self.slot[t] = s as u32 + 1;
+        &mut self.data[s * TILE_PX..(s + 1) * TILE_PX]
+    }
+
+    fn is_empty(&self) -> bool {
+        self.data.is_empty()
     }
 }
 
-struct Layer {
+pub struct Layer {
     k: usize,
-    rect: Rect,
+    rect: Tiles,
 }
 
 fn kernel(sigma_vox: f64) -> Vec<f32> {
@@ -55,38 +95,45 @@ fn kernel(sigma_vox: f64) -> Vec<f32> {
     k
 }
 
-/// The window of smoothed slices.
-pub struct SliceWindow {
+/// The smoothing side: in-plane smoothing as each slice arrives, and the
+/// z-smoothing of a slice once its z-support has arrived. It hands out
+/// final [`Layer`]s; a [`SliceWindow`] keeps them for sampling (on the same
+/// thread, or on another one fed by a channel).
+pub struct Smoother {
     width: usize,
     height: usize,
-    spacing_mm: DVec3,
     kx: Vec<f32>,
     ky: Vec<f32>,
     kz: Vec<f32>,
     /// In-plane smoothed slices not yet final (the z-kernel's support).
     pending: HeapRb<Layer>,
+    arrived: usize,
+    finalized: usize,
+    total: Option<usize>,
+    /// Replica of slice 0 for the z-blur's lower border.
+    first: Option<Tiles>,
+    /// Scratch for the in-plane blur (made once).
+    line: Vec<f32>,
+}
+
+/// The window of smoothed slices.
+pub struct SliceWindow {
+    width: usize,
+    height: usize,
+    spacing_mm: DVec3,
+    /// The smoothing, when this window smooths its own slices.
+    smoother: Option<Smoother>,
     /// Final smoothed slices, consecutive, oldest first, at most `capacity`.
     finals: VecDeque<Layer>,
     capacity: usize,
     arrived: usize,
     finalized: usize,
     total: Option<usize>,
-    /// Replica of slice 0 for the z-blur's lower border.
-    first: Option<Rect>,
-    /// Scratch for the in-plane blur (made once).
-    line: Vec<f32>,
 }
 
-impl SliceWindow {
-    /// A window for `width × height` slices of the given spacing, smoothing
-    /// σ (mm), holding the last `capacity` final slices.
-    pub fn new(
-        width: usize,
-        height: usize,
-        spacing_mm: DVec3,
-        sigma_mm: f64,
-        capacity: usize,
-    ) -> Self {
+impl Smoother {
+    /// Smoothing with σ (mm) for `width × height` slices of this spacing.
+    pub fn new(width: usize, height: usize, spacing_mm: DVec3, sigma_mm: f64) -> Self {
         let sig = |a: usize| {
             if sigma_mm > 0.0 {
                 sigma_mm / spacing_mm[a]
@@ -96,15 +143,12 @@ impl SliceWindow {
         };
         let kz = kernel(sig(2));
         let rz = kz.len() / 2;
-        SliceWindow {
+        Smoother {
             width,
             height,
-            spacing_mm,
             kx: kernel(sig(0)),
             ky: kernel(sig(1)),
             pending: HeapRb::new(2 * rz + 1),
-            finals: VecDeque::new(),
-            capacity: capacity.max(2 * rz + 4),
             kz,
             arrived: 0,
             finalized: 0,
@@ -112,6 +156,216 @@ impl SliceWindow {
             first: None,
             line: Vec::new(),
         }
+    }
+
+    /// Slices the smoothing's z-kernel reaches on either side.
+    pub fn rz(&self) -> usize {
+        self.kz.len() / 2
+    }
+
+    /// In-plane smoothing of one membership slice, tile by tile, only
+    /// where there is lumen within a tile's reach.
+    fn smooth_in_plane(&mut self, membership: &[u8]) -> Tiles {
+        let (w, h) = (self.width, self.height);
+        let mut out = Tiles::empty(w, h);
+        let (nx, ny) = (out.nx, out.ny);
+        let mut occupied = vec![false; nx * ny];
+        for j in 0..h {
+            let row = &membership[j * w..(j + 1) * w];
+            for (ti, chunk) in row.chunks(TILE).enumerate() {
+                if !occupied[(j / TILE) * nx + ti] && chunk.iter().any(|&m| m > 0) {
+                    occupied[(j / TILE) * nx + ti] = true;
+                }
+            }
+        }
+        let scale = 1.0 / FULL as f32;
+        let (rx, ry) = (self.kx.len() / 2, self.ky.len() / 2);
+        // x pass over the tile's columns, for its rows and ry rows either side
+        // (image borders replicated); then the y pass into the tile.
+        let rows = TILE + 2 * ry;
+        let mut tmp = std::mem::take(&mut self.line);
+        tmp.resize(rows * TILE + TILE + 2 * rx, 0.0);
+        for tj in 0..ny {
+            for ti in 0..nx {
+                let near = (tj.saturating_sub(1)..=(tj + 1).min(ny - 1)).any(|b| {
+                    (ti.saturating_sub(1)..=(ti + 1).min(nx - 1)).any(|a| occupied[b * nx + a])
+                });
+                if !near {
+                    continue;
+                }
+                let (x0, y0) = (ti * TILE, tj * TILE);
+                let (xpass, line) = tmp.split_at_mut(rows * TILE);
+                for r in 0..rows {
+                    let gj = ((y0 + r) as isize - ry as isize).clamp(0, h as isize - 1) as usize;
+                    let src = &membership[gj * w..(gj + 1) * w];
+                    for (n, l) in line.iter_mut().enumerate() {
+                        let gi =
+                            ((x0 + n) as isize - rx as isize).clamp(0, w as isize - 1) as usize;
+                        *l = src[gi] as f32 * scale;
+                    }
+                    let o = &mut xpass[r * TILE..(r + 1) * TILE];
+                    o.fill(0.0);
+                    for (t, wt) in self.kx.iter().enumerate() {
+                        for (a, v) in o.iter_mut().zip(&line[t..t + TILE]) {
+                            *a += wt * v;
+                        }
+                    }
+                }
+                let tile = out.add(tj * nx + ti);
+                for j in 0..TILE {
+                    let o = &mut tile[j * TILE..(j + 1) * TILE];
+                    for (t, wt) in self.ky.iter().enumerate() {
+                        for (a, v) in o.iter_mut().zip(&xpass[(j + t) * TILE..(j + t + 1) * TILE]) {
+                            *a += wt * v;
+                        }
+                    }
+                }
+            }
+        }
+        self.line = tmp;
+        out
+    }
+
+    /// The in-plane smoothed slice `k` among `pending`, with the borders
+    /// replicated (slice 0 below, the last slice past the end).
+    fn pending_rect<'a>(
+        pending: (&'a [Layer], &'a [Layer]),
+        first: Option<&'a Tiles>,
+        total: Option<usize>,
+        k: isize,
+    ) -> Option<&'a Tiles> {
+        let k = if k < 0 { return first } else { k as usize };
+        let k = match total {
+            Some(n) if k >= n => n - 1,
+            _ => k,
+        };
+        pending
+            .0
+            .iter()
+            .chain(pending.1)
+            .find(|l| l.k == k)
+            .map(|l| &l.rect)
+    }
+
+    /// The final smoothing of slice `k` (all of its z-support present).
+    fn finalize(&mut self, k: usize) -> Layer {
+        let rz = self.rz() as isize;
+        let (first, total) = (self.first.as_ref(), self.total);
+        let pending = self.pending.as_slices();
+        let get = |k: isize| Self::pending_rect(pending, first, total, k);
+        let mut out = Tiles::empty(self.width, self.height);
+        let n = out.slot.len();
+        for t in 0..n {
+            let mut any = false;
+            for dz in -rz..=rz {
+                any |= get(k as isize + dz).is_some_and(|l| l.tile(t).is_some());
+            }
+            if !any {
+                continue;
+            }
+            let tile = out.add(t);
+            for (dz, wt) in (-rz..=rz).zip(self.kz.iter()) {
+                if let Some(src) = get(k as isize + dz).and_then(|l| l.tile(t)) {
+                    for (a, v) in tile.iter_mut().zip(src) {
+                        *a += wt * v;
+                    }
+                }
+            }
+        }
+        self.finalized = k + 1;
+        Layer { k, rect: out }
+    }
+
+    /// Smooths the next slice's membership (`width × height`, 0..=255);
+    /// returns the slices this makes final.
+    pub fn push(&mut self, membership: &[u8]) -> Vec<Layer> {
+        let rect = self.smooth_in_plane(membership);
+        let k = self.arrived;
+        if k == 0 {
+            self.first = Some(rect.clone());
+        }
+        self.pending.push_overwrite(Layer { k, rect });
+        self.arrived += 1;
+        let rz = self.rz();
+        let mut out = Vec::new();
+        if self.arrived > rz {
+            let ready = self.arrived - 1 - rz;
+            while self.finalized <= ready {
+                out.push(self.finalize(self.finalized));
+            }
+        }
+        out
+    }
+
+    /// The acquisition has ended: the remaining slices become final.
+    pub fn finish(&mut self) -> Vec<Layer> {
+        self.total = Some(self.arrived);
+        let mut out = Vec::new();
+        while self.finalized < self.arrived {
+            out.push(self.finalize(self.finalized));
+        }
+        out
+    }
+
+    pub fn arrived(&self) -> usize {
+        self.arrived
+    }
+}
+
+impl SliceWindow {
+    /// A window for `width × height` slices of the given spacing, smoothing
+    /// σ (mm) itself, holding the last `capacity` final slices.
+    pub fn new(
+        width: usize,
+        height: usize,
+        spacing_mm: DVec3,
+        sigma_mm: f64,
+        capacity: usize,
+    ) -> Self {
+        let smoother = Smoother::new(width, height, spacing_mm, sigma_mm);
+        let mut w = Self::receiving(
+            width,
+            height,
+            spacing_mm,
+            capacity.max(2 * smoother.rz() + 4),
+        );
+        w.smoother = Some(smoother);
+        w
+    }
+
+    /// A window that is handed final layers by a [`Smoother`] elsewhere
+    /// (see [`SliceWindow::accept`]).
+    pub fn receiving(width: usize, height: usize, spacing_mm: DVec3, capacity: usize) -> Self {
+        SliceWindow {
+            width,
+            height,
+            spacing_mm,
+            smoother: None,
+            finals: VecDeque::new(),
+            capacity: capacity.max(8),
+            arrived: 0,
+            finalized: 0,
+            total: None,
+        }
+    }
+
+    /// Slice `arrived − 1` has arrived; `layers` are the slices it made
+    /// final, in order.
+    pub fn accept(&mut self, arrived: usize, layers: Vec<Layer>) {
+        self.arrived = arrived;
+        for l in layers {
+            self.finalized = l.k + 1;
+            if self.finals.len() == self.capacity {
+                self.finals.pop_front();
+            }
+            self.finals.push_back(l);
+        }
+    }
+
+    /// The acquisition ended with `total` slices; `layers` are the last ones.
+    pub fn accept_end(&mut self, total: usize, layers: Vec<Layer>) {
+        self.accept(total, layers);
+        self.total = Some(total);
     }
 
     /// Slices pushed so far.
@@ -137,186 +391,28 @@ impl SliceWindow {
         [self.width, self.height, self.total.unwrap_or(self.arrived)]
     }
 
-    fn rz(&self) -> usize {
-        self.kz.len() / 2
-    }
-
-    /// In-plane smoothing of one membership slice around its lumen.
-    fn smooth_in_plane(&mut self, membership: &[u8]) -> Rect {
-        let (w, h) = (self.width, self.height);
-        let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
-        for j in 0..h {
-            let row = &membership[j * w..(j + 1) * w];
-            if let Some(first) = row.iter().position(|&m| m > 0) {
-                let last = row.iter().rposition(|&m| m > 0).unwrap_or(first);
-                x0 = x0.min(first);
-                x1 = x1.max(last);
-                y0 = y0.min(j);
-                y1 = y1.max(j);
-            }
-        }
-        if x0 == usize::MAX {
-            return Rect::default();
-        }
-        let (mx, my) = (self.kx.len() / 2 + 1, self.ky.len() / 2 + 1);
-        let (x0, y0) = (x0.saturating_sub(mx), y0.saturating_sub(my));
-        let (x1, y1) = ((x1 + mx).min(w - 1), (y1 + my).min(h - 1));
-        let (rw, rh) = (x1 - x0 + 1, y1 - y0 + 1);
-        let scale = 1.0 / FULL as f32;
-        // dynamic allocation: once per slice (the rectangle)
-        let mut tmp = vec![0f32; rw * rh];
-        let rx = (self.kx.len() / 2) as isize;
-        for j in 0..rh {
-            let src = &membership[(y0 + j) * w..(y0 + j + 1) * w];
-            for i in 0..rw {
-                let mut acc = 0f32;
-                for (t, wt) in self.kx.iter().enumerate() {
-                    let gi = (x0 + i) as isize + t as isize - rx;
-                    let gi = gi.clamp(0, w as isize - 1) as usize;
-                    acc += wt * src[gi] as f32;
-                }
-                tmp[j * rw + i] = acc * scale;
-            }
-        }
-        // y pass (replicated borders of the slice: read from the full
-        // slice where the rectangle's border is not the image's).
-        let ry = (self.ky.len() / 2) as isize;
-        let mut out = vec![0f32; rw * rh];
-        self.line.resize(rh, 0.0);
-        for i in 0..rw {
-            for j in 0..rh {
-                let mut acc = 0f32;
-                for (t, wt) in self.ky.iter().enumerate() {
-                    let gj = (y0 + j) as isize + t as isize - ry;
-                    let v = if gj < 0 || gj >= h as isize {
-                        let gj = gj.clamp(0, h as isize - 1) as usize;
-                        if gj >= y0 && gj < y0 + rh {
-                            tmp[(gj - y0) * rw + i]
-                        } else {
-                            0.0
-                        }
-                    } else {
-                        let gj = gj as usize;
-                        if gj >= y0 && gj < y0 + rh {
-                            tmp[(gj - y0) * rw + i]
-                        } else {
-                            0.0
-                        }
-                    };
-                    acc += wt * v;
-                }
-                out[j * rw + i] = acc;
-            }
-        }
-        Rect {
-            x0,
-            y0,
-            w: rw,
-            h: rh,
-            data: out,
-        }
-    }
-
-    /// The in-plane smoothed slice `k` among `pending`, with the borders
-    /// replicated (slice 0 below, the last slice past the end).
-    fn pending_rect<'a>(
-        pending: (&'a [Layer], &'a [Layer]),
-        first: Option<&'a Rect>,
-        total: Option<usize>,
-        k: isize,
-    ) -> Option<&'a Rect> {
-        let k = if k < 0 { return first } else { k as usize };
-        let k = match total {
-            Some(n) if k >= n => n - 1,
-            _ => k,
-        };
-        pending
-            .0
-            .iter()
-            .chain(pending.1)
-            .find(|l| l.k == k)
-            .map(|l| &l.rect)
-    }
-
-    /// The final smoothing of slice `k` (all of its z-support present).
-    fn finalize(&mut self, k: usize) {
-        let rz = self.rz() as isize;
-        let (first, total) = (self.first.as_ref(), self.total);
-        let pending = self.pending.as_slices();
-        let get = |k: isize| Self::pending_rect(pending, first, total, k);
-        let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0usize, 0usize);
-        for t in -rz..=rz {
-            if let Some(r) = get(k as isize + t).filter(|r| r.w > 0) {
-                x0 = x0.min(r.x0);
-                y0 = y0.min(r.y0);
-                x1 = x1.max(r.x0 + r.w - 1);
-                y1 = y1.max(r.y0 + r.h - 1);
-            }
-        }
-        let rect = if x0 == usize::MAX {
-            Rect::default()
-        } else {
-            let (rw, rh) = (x1 - x0 + 1, y1 - y0 + 1);
-            let mut data = vec![0f32; rw * rh];
-            for (t, wt) in (-rz..=rz).zip(self.kz.iter()) {
-                if let Some(r) = get(k as isize + t).filter(|r| r.w > 0) {
-                    for j in 0..r.h {
-                        let dst = (r.y0 + j - y0) * rw + (r.x0 - x0);
-                        for (d, s) in data[dst..dst + r.w]
-                            .iter_mut()
-                            .zip(&r.data[j * r.w..(j + 1) * r.w])
-                        {
-                            *d += wt * s;
-                        }
-                    }
-                }
-            }
-            Rect {
-                x0,
-                y0,
-                w: rw,
-                h: rh,
-                data,
-            }
-        };
-        if self.finals.len() == self.capacity {
-            self.finals.pop_front();
-        }
-        self.finals.push_back(Layer { k, rect });
-        self.finalized = k + 1;
-    }
-
-    /// Adds the next slice's membership (`width × height`, 0..=255).
+    /// Adds (and smooths) the next slice's membership (`width × height`,
+    /// 0..=255). Only for a window made with [`SliceWindow::new`].
     pub fn push(&mut self, membership: &[u8]) {
-        let rect = self.smooth_in_plane(membership);
-        let k = self.arrived;
-        if k == 0 {
-            self.first = Some(rect.clone());
-        }
-        self.pending.push_overwrite(Layer { k, rect });
-        self.arrived += 1;
-        let rz = self.rz();
-        if self.arrived > rz {
-            let ready = self.arrived - 1 - rz;
-            while self.finalized <= ready {
-                self.finalize(self.finalized);
-            }
+        if let Some(sm) = self.smoother.as_mut() {
+            let layers = sm.push(membership);
+            let n = sm.arrived();
+            self.accept(n, layers);
         }
     }
 
     /// The acquisition has ended: every slice becomes final.
     pub fn finish(&mut self) {
-        if self.arrived == 0 {
-            self.total = Some(0);
-            return;
-        }
-        self.total = Some(self.arrived);
-        while self.finalized < self.arrived {
-            self.finalize(self.finalized);
+        if let Some(sm) = self.smoother.as_mut() {
+            let layers = sm.finish();
+            let n = sm.arrived();
+            self.accept_end(n, layers);
+        } else {
+            self.total = Some(self.arrived);
         }
     }
 
-    fn layer(&self, k: usize) -> Option<&Rect> {
+    fn layer(&self, k: usize) -> Option<&Tiles> {
         let first = self.finals.front()?.k;
         self.finals.get(k.checked_sub(first)?).map(|l| &l.rect)
     }
@@ -371,16 +467,17 @@ impl SliceWindow {
         let Some(r) = self.layer(k) else {
             return Vec::new();
         };
-        if r.w == 0 {
+        if r.is_empty() {
             return Vec::new();
         }
         let iso = iso as f32;
-        let mut seen = vec![false; r.w * r.h];
+        let (w, h) = (self.width, self.height);
+        let mut seen = vec![false; w * h];
         let mut out = Vec::new();
         let sp = self.spacing_mm;
         let mut stack = Vec::new();
-        for start in 0..r.w * r.h {
-            if seen[start] || r.data[start] < iso {
+        for start in 0..w * h {
+            if seen[start] || r.get(start % w, start / w) < iso {
                 continue;
             }
             seen[start] = true;
@@ -388,8 +485,8 @@ impl SliceWindow {
             stack.push(start);
             let mut px: Vec<(f64, f64)> = Vec::new();
             while let Some(n) = stack.pop() {
-                let (i, j) = (n % r.w, n / r.w);
-                px.push(((r.x0 + i) as f64 * sp.x, (r.y0 + j) as f64 * sp.y));
+                let (i, j) = (n % w, n / w);
+                px.push((i as f64 * sp.x, j as f64 * sp.y));
                 let nb = [
                     (i.wrapping_sub(1), j),
                     (i + 1, j),
@@ -397,9 +494,9 @@ impl SliceWindow {
                     (i, j + 1),
                 ];
                 for (a, b) in nb {
-                    if a < r.w && b < r.h {
-                        let m = b * r.w + a;
-                        if !seen[m] && r.data[m] >= iso {
+                    if a < w && b < h {
+                        let m = b * w + a;
+                        if !seen[m] && r.get(a, b) >= iso {
                             seen[m] = true;
                             stack.push(m);
                         }
@@ -503,5 +600,60 @@ impl LumenField for SliceWindow {
             }
         }
         Ok(acc)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::volume::gaussian_blur;
+    use ndarray::Array3;
+
+    /// The window's streamed smoothing equals the whole-volume Gaussian blur
+    /// (the plain reference) everywhere, borders included.
+    #[test]
+    fn streamed_smoothing_equals_whole_volume_blur() {
+        let (nx, ny, nz) = (23, 19, 17);
+        let sp = DVec3::new(0.6, 0.7, 1.1);
+        let mut m = Array3::<u8>::zeros((nz, ny, nx));
+        for ((k, j, i), v) in m.indexed_iter_mut() {
+            let p = DVec3::new(i as f64, j as f64, k as f64) * sp;
+            let c = DVec3::new(6.0 + 0.3 * p.z, 6.5, 0.0);
+            let r = ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt();
+            // a tube touching the image's left border, and an isolated blob
+            *v = if r < 3.0 || p.x < 0.7 || (i == 20 && j == 15) {
+                FULL
+            } else if r < 3.5 {
+                100
+            } else {
+                0
+            };
+        }
+        let mut w = SliceWindow::new(nx, ny, sp, 0.7, 64);
+        for k in 0..nz {
+            w.push(m.index_axis(ndarray::Axis(0), k).as_slice().unwrap());
+            // nothing is final before its z-support has arrived
+            assert!(w.finalized() <= (k + 1).saturating_sub(w.smoother.as_ref().unwrap().rz()));
+        }
+        w.finish();
+        assert_eq!(w.finalized(), nz);
+        let mut reference = m.mapv(|v| v as f32 / FULL as f32);
+        gaussian_blur(&mut reference, sp, 0.7);
+        for ((k, j, i), want) in reference.indexed_iter() {
+            let got = w.layer(k).unwrap().get(i, j);
+            assert!((got - want).abs() < 1e-5, "({i},{j},{k}): {got} vs {want}");
+        }
+        // Sampling answers NotReady for slices not final, values otherwise.
+        let mut w2 = SliceWindow::new(nx, ny, sp, 0.7, 64);
+        for k in 0..6 {
+            w2.push(m.index_axis(ndarray::Axis(0), k).as_slice().unwrap());
+        }
+        assert_eq!(w2.value(DVec3::new(5.0, 5.0, 5.5 * sp.z)), Err(NotReady));
+        assert!(
+            w2.value(DVec3::new(5.0, 5.0, 0.5 * sp.z))
+                .unwrap()
+                .is_finite()
+        );
+        assert!(w2.value(DVec3::new(-1.0, 5.0, 0.5)).unwrap().is_nan());
     }
 }
