@@ -191,11 +191,14 @@ fn stop_flag() -> Arc<AtomicBool> {
     stop
 }
 
+/// Runs the pipeline; `keep` keeps every ring in memory for the caller
+/// (the demo's accuracy check), otherwise they live only in the ring log.
 fn mesh(
     series: &Path,
     out: &Path,
     config: Option<&Path>,
     mode: Mode,
+    keep: bool,
 ) -> lumenmesh::Result<pipeline::RunOutcome> {
     let cfg = load_config(config)?;
     if mode == Mode::Batch {
@@ -206,14 +209,14 @@ fn mesh(
             series.display()
         );
     }
-    let o = pipeline::run(series, out, &cfg, mode, stop_flag(), mode == Mode::Live)?;
+    let o = pipeline::run(series, out, &cfg, mode, stop_flag(), mode == Mode::Live, keep)?;
     let r = &o.report;
     eprintln!(
         "lumenmesh: {} slices, {} rings ({} discarded), {} vertices, {:.0} ms, latency p50 {:.1} / p99 {:.1} / max {:.1} ms, lag {} slices → {}",
         r.slices,
         r.rings.len(),
         r.discarded.len(),
-        o.result.mesh.vertices.len(),
+        r.rings.len() * r.nodes_per_ring,
         r.total_ms,
         r.latency_ms.p50,
         r.latency_ms.p99,
@@ -239,12 +242,12 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             series,
             out,
             config,
-        } => mesh(&series, &out, config.as_deref(), Mode::Batch).map(|_| ()),
+        } => mesh(&series, &out, config.as_deref(), Mode::Batch, false).map(|_| ()),
         Cmd::Watch {
             series,
             out,
             config,
-        } => mesh(&series, &out, config.as_deref(), Mode::Live).map(|_| ()),
+        } => mesh(&series, &out, config.as_deref(), Mode::Live, false).map(|_| ()),
         Cmd::Phantom { preset, out, args } => {
             let spec = spec_from(preset, &args);
             write_phantom(&spec, &out)?;
@@ -313,7 +316,7 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             spec.slices = 151;
             let series = out.join("series");
             let truth = write_phantom(&spec, &series)?;
-            let o = mesh(&series, &out.join("mesh"), config.as_deref(), Mode::Batch)?;
+            let o = mesh(&series, &out.join("mesh"), config.as_deref(), Mode::Batch, true)?;
             let acc = lumenmesh::evaluate::evaluate(&o.result, &truth);
             let text = serde_json::to_string_pretty(&acc).unwrap_or_default();
             println!("accuracy against the phantom's analytic truth:\n{text}");

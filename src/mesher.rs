@@ -219,6 +219,10 @@ pub struct Mesher {
     rings: Vec<Ring>,
     discarded: Vec<Discard>,
     mesh: QuadMesh,
+    /// Keep every ring in memory (for callers that want them back); a
+    /// pipeline run keeps none: its ring log holds them.
+    keep: bool,
+    rings_out: usize,
     slice_len: usize,
     times: StageTimes,
     scratch: Vec<Output>,
@@ -242,6 +246,8 @@ impl Mesher {
                 nodes_per_ring: cfg.ring.nodes_per_ring,
                 ..Default::default()
             },
+            keep: true,
+            rings_out: 0,
             slice_len: width * height,
             times: StageTimes::default(),
             scratch: Vec::new(),
@@ -257,15 +263,23 @@ impl Mesher {
     }
 
     pub fn rings_out(&self) -> usize {
-        self.rings.len()
+        self.rings_out
+    }
+
+    /// Whether to keep every ring and the mesh in memory (default: yes).
+    pub fn keep_rings(&mut self, keep: bool) {
+        self.keep = keep;
     }
 
     fn collect(&mut self, out: &mut Vec<Output>) {
         for o in self.scratch.drain(..) {
             match &o {
                 Output::Ring(r) => {
-                    self.mesh.push_ring(&r.nodes);
-                    self.rings.push(r.clone());
+                    self.rings_out += 1;
+                    if self.keep {
+                        self.mesh.push_ring(&r.nodes);
+                        self.rings.push(r.clone());
+                    }
                 }
                 Output::Discard(d) => self.discarded.push(d.clone()),
             }
@@ -380,10 +394,10 @@ impl Mesher {
                 std::f64::consts::PI
             )));
         }
-        if self.rings.len() < 2 {
+        if self.rings_out < 2 {
             return Err(Error::Study(format!(
                 "only {} of {} sections gave a contour: no mesh (first reason: {})",
-                self.rings.len(),
+                self.rings_out,
                 nodes.len(),
                 self.discarded.first().map_or("none", |d| d.reason.as_str())
             )));

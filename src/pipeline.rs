@@ -191,35 +191,28 @@ fn intake(
     }
 }
 
-/// The sink's record of the run.
+/// The sink's record of the run: a summary per ring (the rings themselves
+/// are in the log; kept in memory only when asked).
 struct SinkState {
+    entries: Vec<RingEntry>,
     rings: Vec<Ring>,
     discarded: Vec<Discard>,
     arrival_ms: Vec<f64>,
     busy_ms: f64,
 }
 
-fn run_sink(
-    rx: Receiver<SinkMsg>,
-    log: &mut sink::RingLog,
-    t0: Instant,
-    status: bool,
-) -> Result<SinkState> {
-    let mut st = SinkState {
-        rings: Vec::new(),
-        discarded: Vec::new(),
-        arrival_ms: Vec::new(),
-        busy_ms: 0.0,
-    };
+/// Latency samples the live status line summarises (the last few hundred).
+const STATUS_SAMPLES: usize = 512;
+
+fn run_sink(rx: Receiver<SinkMsg>, log: &mut sink::RingLog, t0: Instant, status: bool, keep: bool) -> Result<SinkState> {
+    let mut st = SinkState { entries: Vec::new(), rings: Vec::new(), discarded: Vec::new(), arrival_ms: Vec::new(), busy_ms: 0.0 };
     let mut last_status = Instant::now();
-    let mut lat_window: Vec<f64> = Vec::new();
-    let mut last_emit: Vec<f64> = Vec::new();
+    let mut recent: std::collections::VecDeque<f64> = std::collections::VecDeque::with_capacity(STATUS_SAMPLES);
     for msg in rx {
         match msg {
             SinkMsg::Arrived { k, arrival_ms } => {
                 if st.arrival_ms.len() <= k {
                     st.arrival_ms.resize(k + 1, f64::NAN);
-                    last_emit.resize(k + 1, f64::NAN);
                 }
                 st.arrival_ms[k] = arrival_ms;
             }
@@ -229,26 +222,26 @@ fn run_sink(
                 log.append(&r)?;
                 st.busy_ms += ts.elapsed().as_secs_f64() * 1e3;
                 if let Some(a) = st.arrival_ms.get(r.finalized_by_slice) {
-                    lat_window.push(r.emitted_ms - a);
+                    if recent.len() == STATUS_SAMPLES {
+                        recent.pop_front();
+                    }
+                    recent.push_back(r.emitted_ms - a);
                 }
-                if let Some(e) = last_emit.get_mut(r.finalized_by_slice) {
-                    *e = r.emitted_ms;
+                st.entries.push(RingEntry::new(&r));
+                if keep {
+                    st.rings.push(r);
                 }
-                st.rings.push(r);
             }
             SinkMsg::Out(Output::Discard(d)) => st.discarded.push(d),
         }
         if status && last_status.elapsed() > Duration::from_millis(250) {
             last_status = Instant::now();
-            let lat = report::latency_of(lat_window.clone());
-            let lag = st
-                .arrival_ms
-                .len()
-                .saturating_sub(st.rings.last().map_or(0, |r| r.finalized_by_slice + 1));
+            let lat = report::latency_of(recent.iter().copied().collect());
+            let lag = st.arrival_ms.len().saturating_sub(st.entries.last().map_or(0, |r| r.finalized_by_slice + 1));
             eprint!(
                 "\rlumenmesh: slices in {:5}  rings out {:5}  lag {:3} slices  latency p50 {:6.1} ms  p99 {:6.1} ms ",
                 st.arrival_ms.len(),
-                st.rings.len(),
+                st.entries.len(),
                 lag,
                 lat.p50,
                 lat.p99
@@ -269,6 +262,7 @@ fn run_sink(
 /// The series or the output folder is unusable, or no mesh could be made.
 /// A bad slice met midway stops intake; everything before it is meshed and
 /// written, and the problem is returned in [`RunOutcome::intake_error`].
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     series_dir: &Path,
     out_dir: &Path,
@@ -276,6 +270,7 @@ pub fn run(
     mode: Mode,
     stop: Arc<AtomicBool>,
     status: bool,
+    keep_result: bool,
 ) -> Result<RunOutcome> {
     cfg.validate()?;
     let t0 = Instant::now();
@@ -341,6 +336,7 @@ pub fn run(
             .name("mesher".into())
             .spawn_scoped(s, move || {
                 let mut m = Mesher::receiving(info_ref.width, info_ref.height, spacing, cfg);
+            m.keep_rings(keep_result);
                 let clock = || t0.elapsed().as_secs_f64() * 1e3;
                 let mut out = Vec::new();
                 for msg in field_rx {
@@ -371,7 +367,7 @@ pub fn run(
         let log_ref = &mut log;
         let sink_h = std::thread::Builder::new()
             .name("sink".into())
-            .spawn_scoped(s, move || run_sink(sink_rx, log_ref, t0, status));
+            .spawn_scoped(s, move || run_sink(sink_rx, log_ref, t0, status, keep_result));
         let join = |e: &str| Error::Study(format!("the {e} thread failed"));
         let i = intake_h
             .map_err(|_| join("intake"))
@@ -411,12 +407,12 @@ pub fn run(
         }
     };
     let tw = Instant::now();
-    sink::write_mesh_vtk(&out_dir.join("mesh.vtk"), &result.mesh)?;
-    sink::write_mesh_stl(&out_dir.join("mesh.stl"), &result.mesh)?;
-    sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &st.rings)?;
+    let n = cfg.ring.nodes_per_ring;
+    sink::write_mesh_from_log(&out_dir.join("rings.jsonl"), &out_dir.join("mesh.vtk"), &out_dir.join("mesh.stl"), st.entries.len(), n)?;
+    sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &st.entries)?;
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
     let arrival: Vec<f64> = st.arrival_ms.clone();
-    let slice_latency = report::slice_latency(&st.rings, &arrival);
+    let slice_latency = report::slice_latency(&st.entries, &arrival);
     let lat = report::latency_of(slice_latency.iter().flatten().copied().collect());
     let per_slice = report::StagePerSlice {
         window: report::latency_of(times.per_slice_ms.iter().map(|p| p.0 as f64).collect()),
@@ -430,9 +426,9 @@ pub fn run(
         frame: "voxel frame: (i*sx, j*sy, k*sz) mm",
         slices: arrival.len(),
         spacing_mm: info.spacing_mm,
-        nodes_per_ring: result.mesh.nodes_per_ring,
+        nodes_per_ring: n,
         ring_spacing_mm: cfg.snake.spacing_mm,
-        rings: st.rings.iter().map(RingEntry::new).collect(),
+        rings: st.entries.clone(),
         discarded: st
             .discarded
             .iter()
@@ -442,11 +438,11 @@ pub fn run(
             })
             .collect(),
         centerline: result.centerline.iter().map(|p| p.to_array()).collect(),
-        minimum_area: report::minimum_area(&st.rings),
+        minimum_area: report::minimum_area(&st.entries),
         centerline_length_mm: crate::snake::length(&result.centerline),
         ended: result.ended.clone(),
         latency_ms: lat,
-        lag_slices: report::lag_slices(&st.rings, info.spacing_mm[2]),
+        lag_slices: report::lag_slices(&st.entries, info.spacing_mm[2]),
         tracking: result.stats,
         stage_ms: StageTotals {
             intake_ms,
@@ -499,14 +495,7 @@ fn wait_for_series(dir: &Path, cfg: &Config, stop: &AtomicBool) -> Result<Series
 
 /// `lumenmesh mesh`: the pipeline on a complete series folder.
 pub fn run_batch(series_dir: &Path, out_dir: &Path, cfg: &Config) -> Result<RunOutcome> {
-    let o = run(
-        series_dir,
-        out_dir,
-        cfg,
-        Mode::Batch,
-        Arc::new(AtomicBool::new(false)),
-        false,
-    )?;
+    let o = run(series_dir, out_dir, cfg, Mode::Batch, Arc::new(AtomicBool::new(false)), false, true)?;
     match o.intake_error {
         Some(e) => Err(e),
         None => Ok(o),

@@ -11,7 +11,7 @@ fn arr(v: DVec3) -> [f64; 3] {
 }
 
 /// One ring as written to `report.json` (without its nodes).
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct RingEntry {
     pub index: usize,
     pub center: [f64; 3],
@@ -45,7 +45,7 @@ impl RingEntry {
 }
 
 /// One line of `rings.jsonl`: the ring plus its N aligned nodes.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, serde::Deserialize)]
 pub struct RingLine {
     #[serde(flatten)]
     pub ring: RingEntry,
@@ -177,18 +177,14 @@ pub fn latency_of(mut samples: Vec<f64>) -> Latency {
 
 /// Per-slice latency: for each slice that finalises a ring, the emission
 /// of the last such ring minus the slice's arrival; `None` for the others.
-pub fn slice_latency(rings: &[Ring], arrival_ms: &[f64]) -> Vec<Option<f64>> {
+pub fn slice_latency(rings: &[RingEntry], arrival_ms: &[f64]) -> Vec<Option<f64>> {
     let mut last_emit: Vec<Option<f64>> = vec![None; arrival_ms.len()];
     for r in rings {
         if let Some(e) = last_emit.get_mut(r.finalized_by_slice) {
             *e = Some(e.map_or(r.emitted_ms, |x| x.max(r.emitted_ms)));
         }
     }
-    last_emit
-        .iter()
-        .zip(arrival_ms)
-        .map(|(e, a)| e.map(|e| e - a))
-        .collect()
+    last_emit.iter().zip(arrival_ms).map(|(e, a)| e.map(|e| e - a)).collect()
 }
 
 /// CPU time (user + system) of this process so far, ms (Linux).
@@ -204,26 +200,20 @@ pub fn cpu_time_ms() -> Option<f64> {
 }
 
 /// Largest slice lag over the rings.
-pub fn lag_slices(rings: &[Ring], sz_mm: f64) -> usize {
+pub fn lag_slices(rings: &[RingEntry], sz_mm: f64) -> usize {
     rings
         .iter()
-        .map(|r| {
-            r.finalized_by_slice
-                .saturating_sub((r.center.z / sz_mm).round().max(0.0) as usize)
-        })
+        .map(|r| r.finalized_by_slice.saturating_sub((r.center[2] / sz_mm).round().max(0.0) as usize))
         .max()
         .unwrap_or(0)
 }
 
-pub fn minimum_area(rings: &[Ring]) -> Option<MinimumArea> {
-    rings
-        .iter()
-        .min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2))
-        .map(|r| MinimumArea {
-            ring: r.index,
-            center: arr(r.center),
-            arc_length_mm: r.arc_length_mm,
-            area_mm2: r.area_mm2,
-            equivalent_diameter_mm: r.equivalent_diameter_mm(),
-        })
+pub fn minimum_area(rings: &[RingEntry]) -> Option<MinimumArea> {
+    rings.iter().min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2)).map(|r| MinimumArea {
+        ring: r.index,
+        center: r.center,
+        arc_length_mm: r.arc_length_mm,
+        area_mm2: r.area_mm2,
+        equivalent_diameter_mm: r.equivalent_diameter_mm,
+    })
 }

@@ -9,8 +9,9 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::mesh::QuadMesh;
-use crate::report::RingLine;
+use glam::DVec3;
+
+use crate::report::{RingEntry, RingLine};
 use crate::ring::Ring;
 
 /// Creates the output folder, or explains why it cannot be one.
@@ -67,47 +68,68 @@ impl RingLog {
     }
 }
 
-/// Legacy VTK POLYDATA of the quad mesh (points in mm).
-pub fn write_mesh_vtk(path: &Path, mesh: &QuadMesh) -> Result<()> {
-    write_atomic(path, |w| {
-        writeln!(w, "# vtk DataFile Version 3.0")?;
-        writeln!(
-            w,
-            "lumenmesh quad mesh ({} rings x {} nodes, mm)",
-            mesh.rings(),
-            mesh.nodes_per_ring
-        )?;
-        writeln!(w, "ASCII\nDATASET POLYDATA")?;
-        writeln!(w, "POINTS {} double", mesh.vertices.len())?;
-        for v in &mesh.vertices {
-            writeln!(w, "{:.9} {:.9} {:.9}", v.x, v.y, v.z)?;
+/// Writes `mesh.vtk` (legacy VTK POLYDATA, quads, mm) and `mesh.stl`
+/// (binary, two triangles per quad, normals outward) from the ring log, one
+/// line at a time: memory stays bounded however long the study. `rings` is
+/// the number of rings the log holds, `n` the nodes per ring.
+pub fn write_mesh_from_log(log: &Path, vtk: &Path, stl: &Path, rings: usize, n: usize) -> Result<()> {
+    let quads = rings.saturating_sub(1) * n;
+    let read = || -> Result<std::io::Lines<std::io::BufReader<File>>> {
+        let f = File::open(log).map_err(|e| Error::io(log, e))?;
+        Ok(std::io::BufRead::lines(std::io::BufReader::new(f)))
+    };
+    let parse = |line: std::io::Result<String>| -> Result<Vec<[f64; 3]>> {
+        let line = line.map_err(|e| Error::io(log, e))?;
+        let r: RingLine = serde_json::from_str(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))?;
+        if r.nodes.len() != n {
+            return Err(Error::bad_file(log, format!("ring {} has {} nodes, expected {n}", r.ring.index, r.nodes.len())));
         }
-        writeln!(w, "POLYGONS {} {}", mesh.quads.len(), mesh.quads.len() * 5)?;
-        for q in &mesh.quads {
-            writeln!(w, "4 {} {} {} {}", q[0], q[1], q[2], q[3])?;
+        Ok(r.nodes)
+    };
+    write_atomic(vtk, |w| {
+        writeln!(w, "# vtk DataFile Version 3.0")?;
+        writeln!(w, "lumenmesh quad mesh ({rings} rings x {n} nodes, mm)")?;
+        writeln!(w, "ASCII\nDATASET POLYDATA")?;
+        writeln!(w, "POINTS {} double", rings * n)?;
+        for line in read().map_err(std::io::Error::other)?.take(rings) {
+            for v in parse(line).map_err(std::io::Error::other)? {
+                writeln!(w, "{:.9} {:.9} {:.9}", v[0], v[1], v[2])?;
+            }
+        }
+        writeln!(w, "POLYGONS {} {}", quads, quads * 5)?;
+        for r in 1..rings {
+            for i in 0..n {
+                let (a, b) = ((r - 1) * n, r * n);
+                writeln!(w, "4 {} {} {} {}", a + i, a + (i + 1) % n, b + (i + 1) % n, b + i)?;
+            }
         }
         Ok(())
-    })
-}
-
-/// Binary STL, two triangles per quad, facet normals outward.
-pub fn write_mesh_stl(path: &Path, mesh: &QuadMesh) -> Result<()> {
-    write_atomic(path, |w| {
+    })?;
+    write_atomic(stl, |w| {
         let mut header = [0u8; 80];
         let text = b"lumenmesh binary STL, mm";
         header[..text.len()].copy_from_slice(text);
         w.write_all(&header)?;
-        let tris: Vec<[u32; 3]> = mesh.triangles().collect();
-        w.write_all(&(tris.len() as u32).to_le_bytes())?;
-        for t in &tris {
-            let [a, b, c] = t.map(|k| mesh.vertices[k as usize]);
-            let n = (b - a).cross(c - a).normalize_or_zero();
-            for v in [n, a, b, c] {
-                for x in [v.x, v.y, v.z] {
-                    w.write_all(&(x as f32).to_le_bytes())?;
+        w.write_all(&((2 * quads) as u32).to_le_bytes())?;
+        let mut prev: Option<Vec<DVec3>> = None;
+        for line in read().map_err(std::io::Error::other)?.take(rings) {
+            let cur: Vec<DVec3> = parse(line).map_err(std::io::Error::other)?.into_iter().map(DVec3::from_array).collect();
+            if let Some(p) = &prev {
+                for i in 0..n {
+                    // quad (r-1,i) (r-1,i+1) (r,i+1) (r,i) as two triangles
+                    let q = [p[i], p[(i + 1) % n], cur[(i + 1) % n], cur[i]];
+                    for t in [[q[0], q[1], q[2]], [q[0], q[2], q[3]]] {
+                        let nrm = (t[1] - t[0]).cross(t[2] - t[0]).normalize_or_zero();
+                        for v in [nrm, t[0], t[1], t[2]] {
+                            for x in [v.x, v.y, v.z] {
+                                w.write_all(&(x as f32).to_le_bytes())?;
+                            }
+                        }
+                        w.write_all(&[0, 0])?;
+                    }
                 }
             }
-            w.write_all(&[0, 0])?;
+            prev = Some(cur);
         }
         Ok(())
     })
@@ -115,14 +137,14 @@ pub fn write_mesh_stl(path: &Path, mesh: &QuadMesh) -> Result<()> {
 
 /// The centerline through the ring centres, with area and equivalent
 /// diameter as point data.
-pub fn write_centerline_vtk(path: &Path, rings: &[Ring]) -> Result<()> {
+pub fn write_centerline_vtk(path: &Path, rings: &[RingEntry]) -> Result<()> {
     write_atomic(path, |w| {
         writeln!(w, "# vtk DataFile Version 3.0")?;
         writeln!(w, "lumenmesh centerline (ring centres, mm)")?;
         writeln!(w, "ASCII\nDATASET POLYDATA")?;
         writeln!(w, "POINTS {} double", rings.len())?;
         for r in rings {
-            writeln!(w, "{:.9} {:.9} {:.9}", r.center.x, r.center.y, r.center.z)?;
+            writeln!(w, "{:.9} {:.9} {:.9}", r.center[0], r.center[1], r.center[2])?;
         }
         writeln!(w, "LINES 1 {}", rings.len() + 1)?;
         write!(w, "{}", rings.len())?;
@@ -135,20 +157,16 @@ pub fn write_centerline_vtk(path: &Path, rings: &[Ring]) -> Result<()> {
         for r in rings {
             writeln!(w, "{:.9}", r.area_mm2)?;
         }
-        writeln!(
-            w,
-            "SCALARS equivalent_diameter_mm double 1\nLOOKUP_TABLE default"
-        )?;
+        writeln!(w, "SCALARS equivalent_diameter_mm double 1\nLOOKUP_TABLE default")?;
         for r in rings {
-            writeln!(w, "{:.9}", r.equivalent_diameter_mm())?;
+            writeln!(w, "{:.9}", r.equivalent_diameter_mm)?;
         }
         Ok(())
     })
 }
 
-/// Any serialisable value as pretty JSON, atomically.
+/// Any serialisable value as pretty JSON, atomically (streamed: no copy of
+/// the whole text in memory).
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
-    let text =
-        serde_json::to_string_pretty(value).map_err(|e| Error::bad_file(path, e.to_string()))?;
-    write_atomic(path, |w| w.write_all(text.as_bytes()))
+    write_atomic(path, |w| serde_json::to_writer_pretty(w, value).map_err(std::io::Error::other))
 }
