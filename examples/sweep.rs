@@ -9,6 +9,11 @@ use lumenmesh::pipeline::run_batch;
 use lumenmesh::series::Dtype;
 
 fn main() {
+    // LUMENMESH_CONFIG=file.toml sweeps with that config instead of the defaults.
+    let cfg = match std::env::var("LUMENMESH_CONFIG") {
+        Ok(p) => Config::from_file(std::path::Path::new(&p)).expect("config"),
+        Err(_) => Config::default(),
+    };
     let out = std::env::args()
         .nth(1)
         .unwrap_or_else(|| "/tmp/lumenmesh-sweep".into());
@@ -60,7 +65,7 @@ fn main() {
                 spec.slices = (90.0 / sp[2]) as usize;
                 let dir = std::path::Path::new(&out).join(format!("{p:?}-{}-{:?}", sp[2], dt));
                 let truth = write_series(&spec, &dir.join("series"), &mut |_| {}).expect("phantom");
-                match run_batch(&dir.join("series"), &dir.join("out"), &Config::default()) {
+                match run_batch(&dir.join("series"), &dir.join("out"), &cfg) {
                     Ok(o) => {
                         let a = evaluate(&o.result, &truth);
                         println!(

@@ -63,12 +63,14 @@ pub struct InputConfig {
     /// Partial-volume ramp for intensity series, in the series' intensity
     /// units: lumen membership rises linearly from 0 at `threshold − w/2` to
     /// 1 at `threshold + w/2`, so that voxels on the wall keep their
-    /// sub-voxel information. 0 = hard threshold. Keep it below the
-    /// lumen–tissue contrast. Unused for masks without a threshold.
+    /// sub-voxel information. 0 = hard threshold. About twice the
+    /// lumen–threshold contrast keeps all of it; the wall stays where the
+    /// value crosses the threshold whatever the width. Unused for masks
+    /// without a threshold.
     pub ramp_width: f64,
-    /// Smallest 3-D lumen component considered as the tube, in mm³; smaller
-    /// specks (noise) are ignored.
-    pub min_component_mm3: f64,
+    /// Smallest lumen region of a slice, mm², that starts the tracking at
+    /// the lumen's first appearance; smaller specks (noise) are ignored.
+    pub min_start_area_mm2: f64,
 }
 
 /// The smoothed lumen field from which the edge map and the contours come.
@@ -158,8 +160,8 @@ impl Default for InputConfig {
         InputConfig {
             max_slice_pixels: 4096 * 4096,
             threshold: None,
-            ramp_width: 100.0,
-            min_component_mm3: 5.0,
+            ramp_width: 300.0,
+            min_start_area_mm2: 3.0,
         }
     }
 }
@@ -266,8 +268,8 @@ impl Config {
             "input.ramp_width must be ≥ 0 (0 = hard threshold)",
         )?;
         check(
-            self.input.min_component_mm3.is_finite() && self.input.min_component_mm3 >= 0.0,
-            "input.min_component_mm3 must be ≥ 0",
+            self.input.min_start_area_mm2.is_finite() && self.input.min_start_area_mm2 > 0.0,
+            "input.min_start_area_mm2 must be > 0",
         )?;
         check(
             self.field.sigma_mm.is_finite()

@@ -209,7 +209,15 @@ fn mesh(
             series.display()
         );
     }
-    let o = pipeline::run(series, out, &cfg, mode, stop_flag(), mode == Mode::Live, keep)?;
+    let o = pipeline::run(
+        series,
+        out,
+        &cfg,
+        mode,
+        stop_flag(),
+        mode == Mode::Live,
+        keep,
+    )?;
     let r = &o.report;
     eprintln!(
         "lumenmesh: {} slices, {} rings ({} discarded), {} vertices, {:.0} ms, latency p50 {:.1} / p99 {:.1} / max {:.1} ms, lag {} slices → {}",
@@ -316,7 +324,13 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             spec.slices = 151;
             let series = out.join("series");
             let truth = write_phantom(&spec, &series)?;
-            let o = mesh(&series, &out.join("mesh"), config.as_deref(), Mode::Batch, true)?;
+            let o = mesh(
+                &series,
+                &out.join("mesh"),
+                config.as_deref(),
+                Mode::Batch,
+                true,
+            )?;
             let acc = lumenmesh::evaluate::evaluate(&o.result, &truth);
             let text = serde_json::to_string_pretty(&acc).unwrap_or_default();
             println!("accuracy against the phantom's analytic truth:\n{text}");

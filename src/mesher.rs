@@ -223,6 +223,7 @@ pub struct Mesher {
     /// pipeline run keeps none: its ring log holds them.
     keep: bool,
     rings_out: usize,
+    min_start_area_mm2: f64,
     slice_len: usize,
     times: StageTimes,
     scratch: Vec<Output>,
@@ -248,6 +249,7 @@ impl Mesher {
             },
             keep: true,
             rings_out: 0,
+            min_start_area_mm2: cfg.input.min_start_area_mm2,
             slice_len: width * height,
             times: StageTimes::default(),
             scratch: Vec::new(),
@@ -390,8 +392,8 @@ impl Mesher {
         let nodes = self.tracker.nodes().to_vec();
         if nodes.is_empty() {
             return Err(Error::Study(format!(
-                "no slice holds a lumen region of at least {:.1} mm²: nothing to mesh",
-                std::f64::consts::PI
+                "no slice holds a lumen region of at least {:.1} mm² (input.min_start_area_mm2): nothing to mesh",
+                self.min_start_area_mm2
             )));
         }
         if self.rings_out < 2 {

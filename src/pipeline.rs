@@ -204,10 +204,23 @@ struct SinkState {
 /// Latency samples the live status line summarises (the last few hundred).
 const STATUS_SAMPLES: usize = 512;
 
-fn run_sink(rx: Receiver<SinkMsg>, log: &mut sink::RingLog, t0: Instant, status: bool, keep: bool) -> Result<SinkState> {
-    let mut st = SinkState { entries: Vec::new(), rings: Vec::new(), discarded: Vec::new(), arrival_ms: Vec::new(), busy_ms: 0.0 };
+fn run_sink(
+    rx: Receiver<SinkMsg>,
+    log: &mut sink::RingLog,
+    t0: Instant,
+    status: bool,
+    keep: bool,
+) -> Result<SinkState> {
+    let mut st = SinkState {
+        entries: Vec::new(),
+        rings: Vec::new(),
+        discarded: Vec::new(),
+        arrival_ms: Vec::new(),
+        busy_ms: 0.0,
+    };
     let mut last_status = Instant::now();
-    let mut recent: std::collections::VecDeque<f64> = std::collections::VecDeque::with_capacity(STATUS_SAMPLES);
+    let mut recent: std::collections::VecDeque<f64> =
+        std::collections::VecDeque::with_capacity(STATUS_SAMPLES);
     for msg in rx {
         match msg {
             SinkMsg::Arrived { k, arrival_ms } => {
@@ -237,7 +250,10 @@ fn run_sink(rx: Receiver<SinkMsg>, log: &mut sink::RingLog, t0: Instant, status:
         if status && last_status.elapsed() > Duration::from_millis(250) {
             last_status = Instant::now();
             let lat = report::latency_of(recent.iter().copied().collect());
-            let lag = st.arrival_ms.len().saturating_sub(st.entries.last().map_or(0, |r| r.finalized_by_slice + 1));
+            let lag = st
+                .arrival_ms
+                .len()
+                .saturating_sub(st.entries.last().map_or(0, |r| r.finalized_by_slice + 1));
             eprint!(
                 "\rlumenmesh: slices in {:5}  rings out {:5}  lag {:3} slices  latency p50 {:6.1} ms  p99 {:6.1} ms ",
                 st.arrival_ms.len(),
@@ -336,7 +352,7 @@ pub fn run(
             .name("mesher".into())
             .spawn_scoped(s, move || {
                 let mut m = Mesher::receiving(info_ref.width, info_ref.height, spacing, cfg);
-            m.keep_rings(keep_result);
+                m.keep_rings(keep_result);
                 let clock = || t0.elapsed().as_secs_f64() * 1e3;
                 let mut out = Vec::new();
                 for msg in field_rx {
@@ -367,7 +383,9 @@ pub fn run(
         let log_ref = &mut log;
         let sink_h = std::thread::Builder::new()
             .name("sink".into())
-            .spawn_scoped(s, move || run_sink(sink_rx, log_ref, t0, status, keep_result));
+            .spawn_scoped(s, move || {
+                run_sink(sink_rx, log_ref, t0, status, keep_result)
+            });
         let join = |e: &str| Error::Study(format!("the {e} thread failed"));
         let i = intake_h
             .map_err(|_| join("intake"))
@@ -408,7 +426,13 @@ pub fn run(
     };
     let tw = Instant::now();
     let n = cfg.ring.nodes_per_ring;
-    sink::write_mesh_from_log(&out_dir.join("rings.jsonl"), &out_dir.join("mesh.vtk"), &out_dir.join("mesh.stl"), st.entries.len(), n)?;
+    sink::write_mesh_from_log(
+        &out_dir.join("rings.jsonl"),
+        &out_dir.join("mesh.vtk"),
+        &out_dir.join("mesh.stl"),
+        st.entries.len(),
+        n,
+    )?;
     sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &st.entries)?;
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
     let arrival: Vec<f64> = st.arrival_ms.clone();
@@ -495,7 +519,15 @@ fn wait_for_series(dir: &Path, cfg: &Config, stop: &AtomicBool) -> Result<Series
 
 /// `lumenmesh mesh`: the pipeline on a complete series folder.
 pub fn run_batch(series_dir: &Path, out_dir: &Path, cfg: &Config) -> Result<RunOutcome> {
-    let o = run(series_dir, out_dir, cfg, Mode::Batch, Arc::new(AtomicBool::new(false)), false, true)?;
+    let o = run(
+        series_dir,
+        out_dir,
+        cfg,
+        Mode::Batch,
+        Arc::new(AtomicBool::new(false)),
+        false,
+        true,
+    )?;
     match o.intake_error {
         Some(e) => Err(e),
         None => Ok(o),

@@ -184,7 +184,11 @@ pub fn slice_latency(rings: &[RingEntry], arrival_ms: &[f64]) -> Vec<Option<f64>
             *e = Some(e.map_or(r.emitted_ms, |x| x.max(r.emitted_ms)));
         }
     }
-    last_emit.iter().zip(arrival_ms).map(|(e, a)| e.map(|e| e - a)).collect()
+    last_emit
+        .iter()
+        .zip(arrival_ms)
+        .map(|(e, a)| e.map(|e| e - a))
+        .collect()
 }
 
 /// CPU time (user + system) of this process so far, ms (Linux).
@@ -203,17 +207,23 @@ pub fn cpu_time_ms() -> Option<f64> {
 pub fn lag_slices(rings: &[RingEntry], sz_mm: f64) -> usize {
     rings
         .iter()
-        .map(|r| r.finalized_by_slice.saturating_sub((r.center[2] / sz_mm).round().max(0.0) as usize))
+        .map(|r| {
+            r.finalized_by_slice
+                .saturating_sub((r.center[2] / sz_mm).round().max(0.0) as usize)
+        })
         .max()
         .unwrap_or(0)
 }
 
 pub fn minimum_area(rings: &[RingEntry]) -> Option<MinimumArea> {
-    rings.iter().min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2)).map(|r| MinimumArea {
-        ring: r.index,
-        center: r.center,
-        arc_length_mm: r.arc_length_mm,
-        area_mm2: r.area_mm2,
-        equivalent_diameter_mm: r.equivalent_diameter_mm,
-    })
+    rings
+        .iter()
+        .min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2))
+        .map(|r| MinimumArea {
+            ring: r.index,
+            center: r.center,
+            arc_length_mm: r.arc_length_mm,
+            area_mm2: r.area_mm2,
+            equivalent_diameter_mm: r.equivalent_diameter_mm,
+        })
 }

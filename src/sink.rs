@@ -72,7 +72,13 @@ impl RingLog {
 /// (binary, two triangles per quad, normals outward) from the ring log, one
 /// line at a time: memory stays bounded however long the study. `rings` is
 /// the number of rings the log holds, `n` the nodes per ring.
-pub fn write_mesh_from_log(log: &Path, vtk: &Path, stl: &Path, rings: usize, n: usize) -> Result<()> {
+pub fn write_mesh_from_log(
+    log: &Path,
+    vtk: &Path,
+    stl: &Path,
+    rings: usize,
+    n: usize,
+) -> Result<()> {
     let quads = rings.saturating_sub(1) * n;
     let read = || -> Result<std::io::Lines<std::io::BufReader<File>>> {
         let f = File::open(log).map_err(|e| Error::io(log, e))?;
@@ -80,9 +86,17 @@ pub fn write_mesh_from_log(log: &Path, vtk: &Path, stl: &Path, rings: usize, n: 
     };
     let parse = |line: std::io::Result<String>| -> Result<Vec<[f64; 3]>> {
         let line = line.map_err(|e| Error::io(log, e))?;
-        let r: RingLine = serde_json::from_str(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))?;
+        let r: RingLine = serde_json::from_str(&line)
+            .map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))?;
         if r.nodes.len() != n {
-            return Err(Error::bad_file(log, format!("ring {} has {} nodes, expected {n}", r.ring.index, r.nodes.len())));
+            return Err(Error::bad_file(
+                log,
+                format!(
+                    "ring {} has {} nodes, expected {n}",
+                    r.ring.index,
+                    r.nodes.len()
+                ),
+            ));
         }
         Ok(r.nodes)
     };
@@ -100,7 +114,14 @@ pub fn write_mesh_from_log(log: &Path, vtk: &Path, stl: &Path, rings: usize, n: 
         for r in 1..rings {
             for i in 0..n {
                 let (a, b) = ((r - 1) * n, r * n);
-                writeln!(w, "4 {} {} {} {}", a + i, a + (i + 1) % n, b + (i + 1) % n, b + i)?;
+                writeln!(
+                    w,
+                    "4 {} {} {} {}",
+                    a + i,
+                    a + (i + 1) % n,
+                    b + (i + 1) % n,
+                    b + i
+                )?;
             }
         }
         Ok(())
@@ -113,7 +134,11 @@ pub fn write_mesh_from_log(log: &Path, vtk: &Path, stl: &Path, rings: usize, n: 
         w.write_all(&((2 * quads) as u32).to_le_bytes())?;
         let mut prev: Option<Vec<DVec3>> = None;
         for line in read().map_err(std::io::Error::other)?.take(rings) {
-            let cur: Vec<DVec3> = parse(line).map_err(std::io::Error::other)?.into_iter().map(DVec3::from_array).collect();
+            let cur: Vec<DVec3> = parse(line)
+                .map_err(std::io::Error::other)?
+                .into_iter()
+                .map(DVec3::from_array)
+                .collect();
             if let Some(p) = &prev {
                 for i in 0..n {
                     // quad (r-1,i) (r-1,i+1) (r,i+1) (r,i) as two triangles
@@ -144,7 +169,11 @@ pub fn write_centerline_vtk(path: &Path, rings: &[RingEntry]) -> Result<()> {
         writeln!(w, "ASCII\nDATASET POLYDATA")?;
         writeln!(w, "POINTS {} double", rings.len())?;
         for r in rings {
-            writeln!(w, "{:.9} {:.9} {:.9}", r.center[0], r.center[1], r.center[2])?;
+            writeln!(
+                w,
+                "{:.9} {:.9} {:.9}",
+                r.center[0], r.center[1], r.center[2]
+            )?;
         }
         writeln!(w, "LINES 1 {}", rings.len() + 1)?;
         write!(w, "{}", rings.len())?;
@@ -157,7 +186,10 @@ pub fn write_centerline_vtk(path: &Path, rings: &[RingEntry]) -> Result<()> {
         for r in rings {
             writeln!(w, "{:.9}", r.area_mm2)?;
         }
-        writeln!(w, "SCALARS equivalent_diameter_mm double 1\nLOOKUP_TABLE default")?;
+        writeln!(
+            w,
+            "SCALARS equivalent_diameter_mm double 1\nLOOKUP_TABLE default"
+        )?;
         for r in rings {
             writeln!(w, "{:.9}", r.equivalent_diameter_mm)?;
         }
@@ -168,5 +200,7 @@ pub fn write_centerline_vtk(path: &Path, rings: &[RingEntry]) -> Result<()> {
 /// Any serialisable value as pretty JSON, atomically (streamed: no copy of
 /// the whole text in memory).
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
-    write_atomic(path, |w| serde_json::to_writer_pretty(w, value).map_err(std::io::Error::other))
+    write_atomic(path, |w| {
+        serde_json::to_writer_pretty(w, value).map_err(std::io::Error::other)
+    })
 }

@@ -78,8 +78,6 @@ pub struct Tracker {
     why_ended: Option<String>,
 }
 
-/// Smallest first-appearance area that starts tracking, mm² (r = 1 mm).
-const MIN_START_AREA_MM2: f64 = std::f64::consts::PI;
 /// An elongated first appearance (tube along the slices) starts in-plane.
 const ELONGATED: f64 = 2.5;
 
@@ -157,7 +155,10 @@ impl Tracker {
         }
         let iso = self.cfg.contour.iso_level;
         let blobs = win.blobs(next_slice, iso);
-        let Some(b) = blobs.into_iter().find(|b| b.area_mm2 >= MIN_START_AREA_MM2) else {
+        let Some(b) = blobs
+            .into_iter()
+            .find(|b| b.area_mm2 >= self.cfg.input.min_start_area_mm2)
+        else {
             self.state = State::Searching {
                 next_slice: next_slice + 1,
             };

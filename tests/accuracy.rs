@@ -120,22 +120,32 @@ fn stenosis_to_forty_percent() {
     }
 }
 
-/// Known shortfall: at 0.7 mm pixels and 1.5 mm slices the largest ring-area
-/// error is 10.3–10.7 % (bound: 10 %) — the stenosis throat (r = 1.2 mm, 3.4
-/// pixels across) and the part of the curved tube that runs nearly parallel
-/// to the slices are below what the data resolves. Run with `--ignored`.
+/// At the coarsest spacing, CT with its partial-volume information meets
+/// every bound, also where the tube runs nearly parallel to the slices.
 #[test]
-#[ignore = "known shortfall at 0.7 × 0.7 × 1.5 mm: largest area error just above 10 %"]
-fn coarsest_spacing_throat_and_near_parallel_part() {
-    assert_bounds(
-        "stenosis coarse u8",
-        &run(Preset::Stenosis, COARSE, Dtype::U8, |_| {}),
-        true,
-    );
+fn coarsest_spacing_ct() {
     assert_bounds(
         "curved coarse i16",
         &run(Preset::Curved, COARSE, Dtype::I16, |_| {}),
         false,
+    );
+    assert_bounds(
+        "stenosis coarse i16",
+        &run(Preset::Stenosis, COARSE, Dtype::I16, |_| {}),
+        true,
+    );
+}
+
+/// Known shortfall: a binary mask at 0.7 mm pixels and 1.5 mm slices fixes
+/// the stenosis throat (r = 1.2 mm, 3.4 pixels across) only to about 12 % in
+/// area (bound: 10 %); the data says no more. Run with `--ignored`.
+#[test]
+#[ignore = "known shortfall: binary mask at 0.7 × 0.7 × 1.5 mm, throat area error ~12 %"]
+fn coarsest_spacing_binary_throat() {
+    assert_bounds(
+        "stenosis coarse u8",
+        &run(Preset::Stenosis, COARSE, Dtype::U8, |_| {}),
+        true,
     );
 }
 
