@@ -42,7 +42,7 @@ pub struct StreamConfig {
 impl Default for StreamConfig {
     fn default() -> Self {
         StreamConfig {
-            window_slices: 160,
+            window_slices: 64,
             channel_capacity: 16,
             slice_timeout_ms: 10_000,
             poll_ms: 1,
@@ -160,7 +160,7 @@ impl Default for InputConfig {
         InputConfig {
             max_slice_pixels: 4096 * 4096,
             threshold: None,
-            ramp_width: 300.0,
+            ramp_width: 200.0,
             min_start_area_mm2: 3.0,
         }
     }

@@ -185,12 +185,17 @@ impl Smoother {
         let rows = TILE + 2 * ry;
         let mut tmp = std::mem::take(&mut self.line);
         tmp.resize(rows * TILE + TILE + 2 * rx, 0.0);
+        let near = |ti: usize, tj: usize| {
+            (tj.saturating_sub(1)..=(tj + 1).min(ny - 1)).any(|b| {
+                (ti.saturating_sub(1)..=(ti + 1).min(nx - 1)).any(|a| occupied[b * nx + a])
+            })
+        };
+        let active = (0..nx * ny).filter(|t| near(t % nx, t / nx)).count();
+        // dynamic allocation: once per slice, exactly the tiles needed
+        out.data.reserve_exact(active * TILE_PX);
         for tj in 0..ny {
             for ti in 0..nx {
-                let near = (tj.saturating_sub(1)..=(tj + 1).min(ny - 1)).any(|b| {
-                    (ti.saturating_sub(1)..=(ti + 1).min(nx - 1)).any(|a| occupied[b * nx + a])
-                });
-                if !near {
+                if !near(ti, tj) {
                     continue;
                 }
                 let (x0, y0) = (ti * TILE, tj * TILE);
@@ -255,12 +260,14 @@ impl Smoother {
         let get = |k: isize| Self::pending_rect(pending, first, total, k);
         let mut out = Tiles::empty(self.width, self.height);
         let n = out.slot.len();
+        let any = |t: usize| {
+            (-rz..=rz).any(|dz| get(k as isize + dz).is_some_and(|l| l.tile(t).is_some()))
+        };
+        // dynamic allocation: once per slice, exactly the tiles needed
+        out.data
+            .reserve_exact((0..n).filter(|&t| any(t)).count() * TILE_PX);
         for t in 0..n {
-            let mut any = false;
-            for dz in -rz..=rz {
-                any |= get(k as isize + dz).is_some_and(|l| l.tile(t).is_some());
-            }
-            if !any {
+            if !any(t) {
                 continue;
             }
             let tile = out.add(t);
