@@ -410,7 +410,7 @@ pub fn run(
     });
     let (intake_r, intake_ms) = intake_res?;
     let (mesher_r, mesher) = mesher_res?;
-    let st = sink_res??;
+    let mut st = sink_res??;
     mesher_r?;
     let intake_error = intake_r.err();
     let times = mesher.times().clone();
@@ -437,6 +437,8 @@ pub fn run(
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
     let arrival: Vec<f64> = st.arrival_ms.clone();
     let slice_latency = report::slice_latency(&st.entries, &arrival);
+    let minimum_area = report::minimum_area(&st.entries);
+    let lag_slices = report::lag_slices(&st.entries, info.spacing_mm[2]);
     let lat = report::latency_of(slice_latency.iter().flatten().copied().collect());
     let per_slice = report::StagePerSlice {
         window: report::latency_of(times.per_slice_ms.iter().map(|p| p.0 as f64).collect()),
@@ -452,7 +454,7 @@ pub fn run(
         spacing_mm: info.spacing_mm,
         nodes_per_ring: n,
         ring_spacing_mm: cfg.snake.spacing_mm,
-        rings: st.entries.clone(),
+        rings: std::mem::take(&mut st.entries),
         discarded: st
             .discarded
             .iter()
@@ -462,11 +464,11 @@ pub fn run(
             })
             .collect(),
         centerline: result.centerline.iter().map(|p| p.to_array()).collect(),
-        minimum_area: report::minimum_area(&st.entries),
+        minimum_area,
         centerline_length_mm: crate::snake::length(&result.centerline),
         ended: result.ended.clone(),
         latency_ms: lat,
-        lag_slices: report::lag_slices(&st.entries, info.spacing_mm[2]),
+        lag_slices,
         tracking: result.stats,
         stage_ms: StageTotals {
             intake_ms,

@@ -14,12 +14,14 @@ use std::collections::VecDeque;
 
 use ringbuf::HeapRb;
 
-use crate::series::FULL;
+use crate::series::{FULL, HALF};
 use crate::volume::{Field3, LumenField, NotReady};
 
 /// Side of the square tiles a smoothed slice is stored in, pixels. Only
-/// tiles with lumen (and their neighbours) are smoothed and kept: a few
-/// isolated noise pixels cost a few tiles, not the whole slice.
+/// tiles with lumen (membership ≥ ½) and their neighbours are smoothed and
+/// kept; partial membership farther than a tile from any lumen (tissue noise
+/// within the ramp) is not: it cannot move a wall, and it would make every
+/// slice dense.
 const TILE: usize = 16;
 const TILE_PX: usize = TILE * TILE;
 
@@ -173,7 +175,7 @@ impl Smoother {
         for j in 0..h {
             let row = &membership[j * w..(j + 1) * w];
             for (ti, chunk) in row.chunks(TILE).enumerate() {
-                if !occupied[(j / TILE) * nx + ti] && chunk.iter().any(|&m| m > 0) {
+                if !occupied[(j / TILE) * nx + ti] && chunk.iter().any(|&m| m >= HALF) {
                     occupied[(j / TILE) * nx + ti] = true;
                 }
             }
