@@ -75,7 +75,8 @@ def run_scenario(sc, out_root, rate=None, keep=False):
     subprocess.run([str(BIN), "phantom", sc["preset"], "--out", str(src), "--width", str(sc["width"]),
                     "--height", str(sc["height"]), "--slices", str(sc["slices"]), "--spacing", sc["spacing"],
                     "--dtype", sc["dtype"]], check=True, stderr=subprocess.DEVNULL)
-    watch = subprocess.Popen(pinned([str(BIN), "watch", str(live), "--out", str(out)]),
+    cfg = ["--config", str(ROOT / sc["config"])] if sc.get("config") else []
+    watch = subprocess.Popen(pinned([str(BIN), "watch", str(live), "--out", str(out)] + cfg),
                              stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
     sim = subprocess.run(pinned([str(BIN), "simulate", "--from", str(src), "--to", str(live), "--rate", str(rate),

@@ -43,7 +43,7 @@ impl Default for StreamConfig {
     fn default() -> Self {
         StreamConfig {
             window_slices: 64,
-            channel_capacity: 4,
+            channel_capacity: 16,
             slice_timeout_ms: 10_000,
             poll_ms: 1,
         }
