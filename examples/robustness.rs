@@ -7,12 +7,21 @@
 //! One table line per case (the figures of `evaluate`, or the error), then,
 //! for every case that misses a bound, where along the tube it goes wrong
 //! (worst rings: arc length s, centre error, area vs true area, plane angle,
-//! worst wall distance; discarded sections; coverage). `FILTER` keeps only
+//! worst wall distance; discarded sections; coverage; where the tracker ran
+//! and `result.ended`, why it stopped). After the table: the stop reasons
+//! over all cases, and every case whose rings stop short of the part of the
+//! tube whose sections fit in the volume. `FILTER` keeps only
 //! the cases whose name contains it; `ROBUST_RINGS=1` also prints every
 //! ring of every failing case; `ROBUST_ALL=1` prints the details of passing
-//! cases too; `ROBUST_FIELD=1` adds the smoothed lumen field across the wall
-//! at mid-tube; `ROBUST_RAMP=W` overrides `input.ramp_width` (diagnostic);
-//! `ROBUST_THREADS` (default 2) cases run at once.
+//! cases too; `ROBUST_FIELD=1` adds the smoothed lumen field (a
+//! `SliceWindow` fed every membership slice) across the wall at mid-tube; `ROBUST_RAMP=W` overrides `input.ramp_width` (diagnostic);
+//! `ROBUST_THREADS` (default 2) cases run at once, each in its own process
+//! (this program with `ROBUST_CHILD=<case>`), stopped after
+//! `ROBUST_TIMEOUT` s (default 20; a stopped case is reported from the rings
+//! it had emitted). `ROBUST_CHILD=<case> ROBUST_REPLAY=1` replays one case
+//! with the slice window and `Tracker` alone (what a case without a mesh
+//! also gets), `ROBUST_TRACE=1` printing the tracker's state after each
+//! slice.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -29,6 +38,7 @@ use lumenmesh::phantom::{
 };
 use lumenmesh::pipeline::run_batch;
 use lumenmesh::series::Dtype;
+use lumenmesh::track::{Output, Tracker};
 use lumenmesh::volume::LumenField;
 use lumenmesh::window::SliceWindow;
 
@@ -507,7 +517,7 @@ fn failures(a: &Accuracy, narrowing: bool) -> Vec<&'static str> {
     if !ok(a.angle_max_deg, 15.0) {
         f.push("angmx");
     }
-    if !(a.coverage_sectionable >= 0.95) {
+    if a.coverage_sectionable.is_nan() || a.coverage_sectionable < 0.95 {
         f.push("csec");
     }
     if a.crossings > 0 {
@@ -690,6 +700,129 @@ fn ring_line(r: &RingRow) -> String {
     )
 }
 
+/// Where the tracking ran and why it stopped: the first and last centerline
+/// nodes and the ring range (truth arc length s) against the part of the
+/// tube whose sections fit in the volume, and `result.ended`. The flag is
+/// set when the rings stop more than 2 mm short of that range at either end.
+fn tracking(c: &Case, result: &MeshResult) -> (String, bool) {
+    let truth = &c.truth;
+    let s_of = |p: DVec3| truth.samples[truth.nearest_index(p)].s_mm;
+    let (q0, q1) = truth.sectionable_s_mm;
+    let cl = &result.centerline;
+    let (n0, n1) = match (cl.first(), cl.last()) {
+        (Some(a), Some(b)) => (s_of(*a), s_of(*b)),
+        _ => (f64::NAN, f64::NAN),
+    };
+    let (r0, r1) = result
+        .rings
+        .iter()
+        .map(|r| s_of(r.center))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
+            (lo.min(s), hi.max(s))
+        });
+    // the tube runs either way along the truth: gaps to the nearer ends
+    let (lo, hi) = (r0.min(r1), r0.max(r1));
+    let (g0, g1) = ((lo - q0).max(0.0), (q1 - hi).max(0.0));
+    let short = !(g0 <= 2.0 && g1 <= 2.0);
+    // how far the tracker started from the true axis (another structure?)
+    let off0 = cl.first().map_or(f64::NAN, |p| axis_offset(truth, *p));
+    let line = format!(
+        "nodes {:4} s {:6.1} → {:6.1} (first node {:.1} mm off the axis)  rings s [{:6.1}, {:6.1}] of sectionable [{:6.1}, {:6.1}]  short {:5.1} / {:5.1} mm  ended: {}",
+        cl.len(),
+        n0,
+        n1,
+        off0,
+        r0,
+        r1,
+        q0,
+        q1,
+        g0,
+        g1,
+        result.ended
+    );
+    (line, short)
+}
+
+/// Distance of a point from the true axis, in its nearest section, mm.
+fn axis_offset(truth: &TubeTruth, p: DVec3) -> f64 {
+    let l = truth.local(p);
+    (l.u * l.u + l.v * l.v).sqrt()
+}
+
+/// What a case that was stopped at its time limit had emitted: the rings in
+/// its `rings.jsonl` (centre s, distance from the true axis, area vs true,
+/// plane angle), for the table, the details and the tracking summary.
+fn timed_out(c: &Case, dir: &Path, secs: f64) -> CaseOut {
+    let truth = &c.truth;
+    let text = std::fs::read_to_string(dir.join("out").join("rings.jsonl")).unwrap_or_default();
+    let mut rows: Vec<(usize, f64, f64, f64, f64, f64, DVec3)> = Vec::new();
+    for line in text.lines() {
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
+            continue;
+        };
+        let vec3 = |key: &str| {
+            let a = v[key].as_array()?;
+            Some(DVec3::new(
+                a.first()?.as_f64()?,
+                a.get(1)?.as_f64()?,
+                a.get(2)?.as_f64()?,
+            ))
+        };
+        let (Some(center), Some(normal), Some(area)) =
+            (vec3("center"), vec3("normal"), v["area_mm2"].as_f64())
+        else {
+            continue;
+        };
+        let i = truth.nearest_index(center);
+        let t = truth.samples[i];
+        let ang = normal.dot(t.tangent).abs().min(1.0).acos().to_degrees();
+        let index = v["index"].as_u64().unwrap_or(0) as usize;
+        rows.push((
+            index,
+            t.s_mm,
+            axis_offset(truth, center),
+            area,
+            truth.area_at(i),
+            ang,
+            center,
+        ));
+    }
+    let off = rows.iter().filter(|r| r.2 > 3.0).count();
+    let (lo, hi) = rows
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
+            (lo.min(r.1), hi.max(r.1))
+        });
+    let (q0, q1) = truth.sectionable_s_mm;
+    let row = format!(
+        "{:<40} TIMEOUT: killed after {secs:.0} s, still tracking; {} rings emitted ({} centred > 3 mm off the true axis)",
+        c.name,
+        rows.len(),
+        off
+    );
+    let mut d = format!(
+        "  {}: timeout (killed after {secs:.0} s)\n    {} rings emitted before it, s [{lo:.1}, {hi:.1}] of sectionable [{q0:.1}, {q1:.1}]; {off} centred > 3 mm off the true axis\n",
+        c.name,
+        rows.len()
+    );
+    let n = rows.len();
+    for (k, r) in rows.iter().enumerate() {
+        if k < 4 || k + 4 >= n {
+            let _ = writeln!(
+                d,
+                "    ring {:3} at ({:.1},{:.1},{:.1}) s {:6.1} off axis {:6.2} area {:7.2} true {:6.2} ang {:5.1}",
+                r.0, r.6.x, r.6.y, r.6.z, r.1, r.2, r.3, r.4, r.5
+            );
+        } else if k == 4 {
+            let _ = writeln!(d, "    …");
+        }
+    }
+    let track = format!(
+        "rings {n:4} s [{lo:6.1}, {hi:6.1}] of sectionable [{q0:6.1}, {q1:6.1}]  ended: (none: killed after {secs:.0} s, still tracking)"
+    );
+    (row, d, Some((track, true)))
+}
+
 /// Where along the tube a failing case goes wrong.
 fn details(c: &Case, result: &MeshResult, a: &Accuracy, all_rings: bool) -> String {
     let truth = &c.truth;
@@ -709,6 +842,12 @@ fn details(c: &Case, result: &MeshResult, a: &Accuracy, all_rings: bool) -> Stri
         fails.join(","),
         rows.len(),
         result.centerline.len()
+    );
+    let (track, _) = tracking(c, result);
+    let _ = writeln!(
+        o,
+        "    tracking: {}  ({} snake iterations, {} GVF boxes)",
+        track, result.stats.snake_iterations, result.stats.gvf_boxes
     );
     if !result.discarded.is_empty() {
         let mut by: Vec<(String, Vec<f64>)> = Vec::new();
@@ -961,8 +1100,12 @@ fn config() -> Config {
     c
 }
 
-fn run_case(c: &Case, root: &Path, all_rings: bool) -> (String, String) {
-    let dir: PathBuf = root.join(c.name.replace(':', "_"));
+/// One case's table row, its details (empty when it passes) and its
+/// tracking line with the short-coverage flag (None on an error).
+type CaseOut = (String, String, Option<(String, bool)>);
+
+fn run_case(c: &Case, root: &Path, all_rings: bool) -> CaseOut {
+    let dir = case_dir(root, c);
     let series = dir.join("series");
     let t0 = Instant::now();
     if let Err(e) = write_series_of(
@@ -971,7 +1114,11 @@ fn run_case(c: &Case, root: &Path, all_rings: bool) -> (String, String) {
         &series,
         &mut |_| {},
     ) {
-        return (format!("{:<40} phantom error: {e}", c.name), String::new());
+        return (
+            format!("{:<40} phantom error: {e}", c.name),
+            String::new(),
+            None,
+        );
     }
     let res = run_batch(&series, &dir.join("out"), &config());
     let secs = t0.elapsed().as_secs_f64();
@@ -994,16 +1141,218 @@ fn run_case(c: &Case, root: &Path, all_rings: bool) -> (String, String) {
                 d.push_str(&field_profile(c, &series, &o.result));
             }
             eprintln!("  done {} in {secs:.1} s", c.name);
-            (row(&c.name, &a, c.narrowing), d)
+            (
+                row(&c.name, &a, c.narrowing),
+                d,
+                Some(tracking(c, &o.result)),
+            )
         }
         Err(e) => {
             eprintln!("  done {} in {secs:.1} s (error)", c.name);
+            // The error says no mesh; the tracker itself says why it stopped.
+            let (d, t) = replay(c, &series);
             (
                 format!("{:<40} ERROR: {e}", c.name),
-                format!("  {}: error: {e}\n", c.name),
+                format!("  {}: error: {e}\n{d}", c.name),
+                t,
             )
         }
     }
+}
+
+/// `ROBUST_TRACE=1`: the tracker's state after each slice of a replay, on
+/// stderr as it goes (a case that never ends shows where it loops).
+fn trace_line(c: &Case, k: usize, tracker: &Tracker, out: &[Output], seen: usize) {
+    let nodes = tracker.nodes();
+    let (rings, discards) = out.iter().fold((0, 0), |(r, d), o| match o {
+        Output::Ring(_) => (r + 1, d),
+        Output::Discard(_) => (r, d + 1),
+    });
+    let last = nodes.last().map_or(String::from("-"), |p| {
+        format!(
+            "({:.2},{:.2},{:.2}) s {:.1} off axis {:.2}",
+            p.x,
+            p.y,
+            p.z,
+            c.truth.samples[c.truth.nearest_index(*p)].s_mm,
+            axis_offset(&c.truth, *p)
+        )
+    });
+    eprintln!(
+        "  trace after slice {k}: {} nodes, last {last}; {rings} rings, {discards} discards; ended: {}",
+        nodes.len(),
+        tracker.why_ended().unwrap_or("-")
+    );
+    let s_of = |p: DVec3| c.truth.samples[c.truth.nearest_index(p)].s_mm;
+    for o in &out[seen.min(out.len())..] {
+        match o {
+            Output::Ring(r) => eprintln!(
+                "    ring {} at ({:.1},{:.1},{:.1}) s {:.1}, area {:.2}",
+                r.index,
+                r.center.x,
+                r.center.y,
+                r.center.z,
+                s_of(r.center),
+                r.area_mm2
+            ),
+            Output::Discard(x) => eprintln!(
+                "    discard at ({:.1},{:.1},{:.1}) s {:.1}: {}",
+                x.center.x,
+                x.center.y,
+                x.center.z,
+                s_of(x.center),
+                x.reason
+            ),
+        }
+    }
+}
+
+/// A case whose run gave no mesh, replayed with the tracker alone (the
+/// slice window and `Tracker` driven slice by slice, as the mesher does):
+/// where its nodes went, what each section gave, and why it stopped.
+fn replay(c: &Case, series: &Path) -> (String, Option<(String, bool)>) {
+    let trace = std::env::var("ROBUST_TRACE").is_ok();
+    let cfg = config();
+    let info = match lumenmesh::series::SeriesInfo::open(series, &cfg.input) {
+        Ok(i) => i,
+        Err(e) => return (format!("    replay: {e}\n"), None),
+    };
+    let n = info.slices.unwrap_or_else(|| info.count_present());
+    let sp = DVec3::from_array(info.spacing_mm);
+    let mut win = SliceWindow::new(
+        info.width,
+        info.height,
+        sp,
+        cfg.field.sigma_mm,
+        cfg.stream.window_slices,
+    );
+    let mut tracker = Tracker::new(&cfg, sp);
+    let clock = || 0.0;
+    let mut out = Vec::new();
+    let mut membership = vec![0u8; info.width * info.height];
+    for k in 0..n {
+        if let Err(e) = info.read_slice(k, &mut membership) {
+            return (format!("    replay: {e}\n"), None);
+        }
+        let seen = out.len();
+        win.push(&membership);
+        tracker.advance(&win, &clock, &mut out);
+        if trace {
+            trace_line(c, k, &tracker, &out, seen);
+        }
+    }
+    let seen = out.len();
+    win.finish();
+    tracker.advance(&win, &clock, &mut out);
+    if trace {
+        trace_line(c, n, &tracker, &out, seen);
+    }
+    let truth = &c.truth;
+    let s_of = |p: DVec3| truth.samples[truth.nearest_index(p)].s_mm;
+    let nodes = tracker.nodes();
+    let why = tracker.why_ended().unwrap_or("(still tracking)");
+    let mut d = String::new();
+    let _ = writeln!(d, "    replay: {} nodes, ended: {why}", nodes.len());
+    for (k, p) in nodes.iter().enumerate() {
+        let _ = writeln!(
+            d,
+            "      node {k:2} at ({:.2},{:.2},{:.2}) s {:6.1} off axis {:.2}",
+            p.x,
+            p.y,
+            p.z,
+            s_of(*p),
+            axis_offset(truth, *p)
+        );
+        if k == 11 && nodes.len() > 12 {
+            let _ = writeln!(d, "      …");
+            break;
+        }
+    }
+    for o in &out {
+        match o {
+            Output::Ring(r) => {
+                let _ = writeln!(
+                    d,
+                    "      ring {} at s {:.1}, area {:.2}",
+                    r.index,
+                    s_of(r.center),
+                    r.area_mm2
+                );
+            }
+            Output::Discard(x) => {
+                let _ = writeln!(d, "      discard at s {:.1}: {}", s_of(x.center), x.reason);
+            }
+        }
+    }
+    let (q0, q1) = truth.sectionable_s_mm;
+    let (n0, n1) = match (nodes.first(), nodes.last()) {
+        (Some(a), Some(b)) => (s_of(*a), s_of(*b)),
+        _ => (f64::NAN, f64::NAN),
+    };
+    let off0 = nodes.first().map_or(f64::NAN, |p| axis_offset(truth, *p));
+    let line = format!(
+        "nodes {:4} s {n0:6.1} → {n1:6.1} (first node {off0:.1} mm off the axis)  no mesh; sectionable [{q0:6.1}, {q1:6.1}]  ended: {why}",
+        nodes.len()
+    );
+    (d, Some((line, true)))
+}
+
+fn case_dir(root: &Path, c: &Case) -> PathBuf {
+    root.join(c.name.replace(':', "_"))
+}
+
+/// Runs one case in a child process (this program with `ROBUST_CHILD`),
+/// stopping it after `timeout` s: a case that never ends cannot hold up the
+/// rest, and what it emitted is still reported.
+fn run_child(c: &Case, exe: &Path, root: &Path, timeout: f64) -> CaseOut {
+    let dir = case_dir(root, c);
+    let result = dir.join("result.txt");
+    let _ = std::fs::remove_file(&result);
+    let mut child = match std::process::Command::new(exe)
+        .arg("")
+        .arg(root)
+        .env("ROBUST_CHILD", &c.name)
+        .stdin(std::process::Stdio::null())
+        .spawn()
+    {
+        Ok(ch) => ch,
+        Err(e) => return (format!("{:<40} ERROR: {e}", c.name), String::new(), None),
+    };
+    let t0 = Instant::now();
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(st)) => break Some(st),
+            Ok(None) if t0.elapsed().as_secs_f64() > timeout => {
+                // our own child, by its handle
+                let _ = child.kill();
+                let _ = child.wait();
+                break None;
+            }
+            Ok(None) => std::thread::sleep(std::time::Duration::from_millis(20)),
+            Err(e) => {
+                return (format!("{:<40} ERROR: {e}", c.name), String::new(), None);
+            }
+        }
+    };
+    let Some(status) = status else {
+        eprintln!("  TIMEOUT {} after {timeout} s", c.name);
+        return timed_out(c, &dir, t0.elapsed().as_secs_f64());
+    };
+    let text = std::fs::read_to_string(&result).unwrap_or_default();
+    let mut lines = text.splitn(3, '\n');
+    let (Some(row), Some(track)) = (lines.next(), lines.next()) else {
+        return (
+            format!("{:<40} ERROR: the case process ended with {status}", c.name),
+            format!("  {}: the case process ended with {status}\n", c.name),
+            None,
+        );
+    };
+    let d = lines.next().unwrap_or("").to_string();
+    let t = track
+        .split_once('\t')
+        .filter(|(_, l)| !l.is_empty())
+        .map(|(f, l)| (l.to_string(), f == "1"));
+    (row.to_string(), d, t)
 }
 
 fn main() {
@@ -1020,18 +1369,69 @@ fn main() {
         .and_then(|t| t.parse().ok())
         .unwrap_or(2)
         .max(1);
+    // A child: one case, its output into the case folder.
+    if let Ok(name) = std::env::var("ROBUST_CHILD") {
+        let Some(c) = cases().into_iter().find(|c| c.name == name) else {
+            eprintln!("no case {name}");
+            std::process::exit(2);
+        };
+        if std::env::var("ROBUST_REPLAY").is_ok() {
+            // the tracker alone on the case's series (written if missing)
+            let series = case_dir(&root, &c).join("series");
+            if !series.join("series.toml").is_file()
+                && let Err(e) = write_series_of(
+                    &c.spec,
+                    c.render.as_ref().unwrap_or(&c.truth),
+                    &series,
+                    &mut |_| {},
+                )
+            {
+                eprintln!("{e}");
+                std::process::exit(1);
+            }
+            let (d, t) = replay(&c, &series);
+            print!("{d}");
+            if let Some((line, _)) = t {
+                println!("    {line}");
+            }
+            return;
+        }
+        let (row, d, t) = run_case(&c, &root, all_rings);
+        let (short, line) = t.map_or((false, String::new()), |(l, s)| (s, l));
+        let text = format!("{row}\n{}\t{line}\n{d}", u8::from(short));
+        let path = case_dir(&root, &c).join("result.txt");
+        if let Err(e) = std::fs::write(&path, text) {
+            eprintln!("{}: {e}", path.display());
+            std::process::exit(1);
+        }
+        return;
+    }
+    let timeout: f64 = std::env::var("ROBUST_TIMEOUT")
+        .ok()
+        .and_then(|t| t.parse().ok())
+        .unwrap_or(20.0);
     let cases: Vec<Case> = cases()
         .into_iter()
         .filter(|c| c.name.contains(&filter))
         .collect();
     eprintln!(
-        "{} cases, {threads} at a time, in {}",
+        "{} cases, {threads} at a time (each in its own process, stopped after {timeout} s), in {}",
         cases.len(),
         root.display()
     );
+    // The children run a private copy of this program: a rebuild of the
+    // example while we run (which replaces the file) changes nothing.
+    let exe = root.join("robustness-bin");
+    let copied = std::fs::create_dir_all(&root)
+        .and_then(|_| std::fs::copy("/proc/self/exe", &exe))
+        .or_else(|_| std::fs::copy(std::env::current_exe()?, &exe));
+    if let Err(e) = copied {
+        eprintln!("cannot copy this program to {}: {e}", exe.display());
+        std::process::exit(1);
+    }
     let t0 = Instant::now();
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<(String, String)>>> = Mutex::new(vec![None; cases.len()]);
+    let results: Mutex<Vec<Option<CaseOut>>> = Mutex::new(vec![None; cases.len()]);
     std::thread::scope(|sc| {
         for _ in 0..threads {
             sc.spawn(|| {
@@ -1040,7 +1440,7 @@ fn main() {
                     if k >= cases.len() {
                         break;
                     }
-                    let r = run_case(&cases[k], &root, all_rings);
+                    let r = run_child(&cases[k], &exe, &root, timeout);
                     results.lock().unwrap()[k] = Some(r);
                 }
             });
@@ -1048,13 +1448,13 @@ fn main() {
     });
     let results = results.into_inner().unwrap();
     println!("{}", header());
-    for (line, _) in results.iter().flatten() {
+    for (line, _, _) in results.iter().flatten() {
         println!("{line}");
     }
     let failing: Vec<&String> = results
         .iter()
         .flatten()
-        .map(|(_, d)| d)
+        .map(|(_, d, _)| d)
         .filter(|d| !d.is_empty())
         .collect();
     println!(
@@ -1063,6 +1463,28 @@ fn main() {
         results.len(),
         t0.elapsed().as_secs_f64()
     );
+    // Why the tracking stopped, over every case; and every case whose rings
+    // stop short of the sectionable part of the tube.
+    let mut why: Vec<(String, usize)> = Vec::new();
+    for (_, _, t) in results.iter().flatten() {
+        if let Some((line, _)) = t {
+            let reason = line.split("ended: ").nth(1).unwrap_or("").to_string();
+            match why.iter_mut().find(|(r, _)| *r == reason) {
+                Some((_, n)) => *n += 1,
+                None => why.push((reason, 1)),
+            }
+        }
+    }
+    println!("\ntracking ended (cases per reason):");
+    for (r, n) in &why {
+        println!("  {n:4} × {r}");
+    }
+    println!("cases whose rings stop > 2 mm short of the sectionable tube (short at start / end):");
+    for (r, c) in results.iter().zip(&cases) {
+        if let Some((_, _, Some((line, true)))) = r {
+            println!("  {:<40} {line}", c.name);
+        }
+    }
     for d in failing {
         print!("\n{d}");
     }
