@@ -72,14 +72,25 @@ pub struct Tracker {
     /// Largest section radius seen lately (mm): sizes the GVF box.
     radius_mm: f64,
     rings: usize,
+    /// Sections discarded since the last accepted ring.
+    discards_in_row: usize,
     /// The last GVF box: the warm start of the next.
     gvf: Option<gvf::GvfField>,
     pub stats: TrackStats,
     why_ended: Option<String>,
 }
 
-/// An elongated first appearance (tube along the slices) starts in-plane.
-const ELONGATED: f64 = 2.5;
+/// A first appearance elongated past this ratio of its principal widths, and
+/// longer than [`ELONGATED_MIN_MM`], is a tube lying along the slices: it
+/// starts in-plane. (A flat or slit-like section crossing the slices is
+/// rarely more than 4:1, and short.)
+const ELONGATED: f64 = 4.0;
+const ELONGATED_MIN_MM: f64 = 15.0;
+/// How far apart (along z) the two first-appearance blobs that give the
+/// starting direction are, mm.
+const START_BASELINE_MM: f64 = 2.0;
+/// Sections in a row discarded after which the tracking has lost the lumen.
+const LOST_AFTER_DISCARDS: usize = 12;
 
 impl Tracker {
     pub fn new(cfg: &Config, spacing_mm: DVec3) -> Self {
@@ -95,6 +106,7 @@ impl Tracker {
             arc_mm: 0.0,
             radius_mm: 3.0,
             rings: 0,
+            discards_in_row: 0,
             gvf: None,
             stats: TrackStats::default(),
             why_ended: None,
@@ -154,25 +166,53 @@ impl Tracker {
             return false;
         }
         let iso = self.cfg.contour.iso_level;
+        let min_area = self.cfg.input.min_start_area_mm2;
         let blobs = win.blobs(next_slice, iso);
-        let Some(b) = blobs
-            .into_iter()
-            .find(|b| b.area_mm2 >= self.cfg.input.min_start_area_mm2)
-        else {
+        let Some(b) = blobs.into_iter().find(|b| b.area_mm2 >= min_area) else {
             self.state = State::Searching {
                 next_slice: next_slice + 1,
             };
             return true;
         };
-        self.radius_mm = (b.area_mm2 / std::f64::consts::PI).sqrt();
-        let (start, dir) = if b.sd_major_mm > ELONGATED * b.sd_minor_mm.max(1e-9) {
+        let length_mm = (b.ends_mm.1 - b.ends_mm.0).length();
+        let elongated =
+            b.sd_major_mm > ELONGATED * b.sd_minor_mm.max(1e-9) && length_mm > ELONGATED_MIN_MM;
+        let (start, dir) = if elongated {
             // The tube lies along the slices: start at one end of the blob,
             // half a width in, heading along it.
             let inward = b.sd_minor_mm * 2.0;
             (b.ends_mm.0 + b.major * inward, b.major)
         } else {
-            (b.centroid_mm, DVec3::Z)
+            // The tube crosses the slices: its direction from the centroid
+            // of this blob to that of the blob it becomes a few slices on
+            // (an oblique cut's centroid lies on the axis).
+            let sz = win.spacing_mm().z;
+            let ahead = next_slice + ((START_BASELINE_MM / sz).ceil() as usize).max(1);
+            let last = win.total().map(|n| n.saturating_sub(1));
+            let ahead = last.map_or(ahead, |l| ahead.min(l));
+            if ahead >= win.finalized() {
+                return false; // wait for those slices
+            }
+            let later = win
+                .blobs(ahead, iso)
+                .into_iter()
+                .filter(|c| c.area_mm2 >= min_area)
+                .min_by(|x, y| {
+                    let dx = (x.centroid_mm - b.centroid_mm).truncate().length();
+                    let dy = (y.centroid_mm - b.centroid_mm).truncate().length();
+                    dx.total_cmp(&dy)
+                });
+            let dir = later
+                .filter(|c| {
+                    ahead > next_slice
+                        && (c.centroid_mm - b.centroid_mm).truncate().length()
+                            < 4.0 * (ahead - next_slice) as f64 * sz
+                })
+                .and_then(|c| (c.centroid_mm - b.centroid_mm).try_normalize())
+                .unwrap_or(DVec3::Z);
+            (b.centroid_mm, dir)
         };
+        self.radius_mm = (b.area_mm2 / std::f64::consts::PI).sqrt();
         self.nodes.push(start);
         self.placed_tangents.push(dir);
         self.stats.nodes = 1;
@@ -326,6 +366,17 @@ impl Tracker {
         Ok(Some((q, end_tangent(&recent).unwrap_or(t))))
     }
 
+    /// Counts a discarded section; too many in a row means the lumen is lost
+    /// (no ring can follow), and the tracking ends there.
+    fn note_discard(&mut self) {
+        self.discards_in_row += 1;
+        if self.discards_in_row >= LOST_AFTER_DISCARDS && self.state == State::Tracking {
+            self.end(format!(
+                "lost the lumen: {LOST_AFTER_DISCARDS} sections in a row discarded"
+            ));
+        }
+    }
+
     /// Makes the rings of every node whose neighbours `hw` ahead exist.
     fn emit_rings(
         &mut self,
@@ -370,6 +421,7 @@ impl Tracker {
                         center: p,
                         reason: f.reason(),
                     }));
+                    self.note_discard();
                     continue;
                 }
             };
@@ -382,6 +434,7 @@ impl Tracker {
                         center,
                         reason: x.reason().into(),
                     }));
+                    self.note_discard();
                     continue;
                 }
                 ring::align(&prev.nodes, &mut world);
@@ -401,6 +454,7 @@ impl Tracker {
                 emitted_ms: now_ms(),
             };
             self.rings += 1;
+            self.discards_in_row = 0;
             self.prev = Some(r.clone());
             out.push(Output::Ring(r));
         }
