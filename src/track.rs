@@ -209,6 +209,10 @@ impl Tracker {
                             < 4.0 * (ahead - next_slice) as f64 * sz
                 })
                 .and_then(|c| (c.centroid_mm - b.centroid_mm).try_normalize())
+                // Steeper than 45° from z, the first cut is a long oblique
+                // ellipse and its section would leave the volume: start
+                // along z and let the centroids turn the tracking.
+                .filter(|d| d.z > std::f64::consts::FRAC_1_SQRT_2)
                 .unwrap_or(DVec3::Z);
             (b.centroid_mm, dir)
         };
@@ -239,8 +243,15 @@ impl Tracker {
     /// ended the tracking).
     fn place_next(&mut self, win: &SliceWindow) -> bool {
         let n = self.nodes.len();
-        if n >= 100_000 {
-            self.end("node limit reached".into());
+        // No tube in this volume is longer than a few times its diagonal
+        // box: past that the tracking is going round in circles.
+        let d = win.dims();
+        let sp = win.spacing_mm();
+        let longest_mm = 4.0 * (d[0] as f64 * sp.x + d[1] as f64 * sp.y + d[2] as f64 * sp.z);
+        if n as f64 * self.cfg.snake.spacing_mm > longest_mm {
+            self.end(format!(
+                "node limit reached ({n} nodes, {longest_mm:.0} mm)"
+            ));
             return true;
         }
         match self.try_place(win) {
