@@ -179,9 +179,23 @@ impl Tracker {
             b.sd_major_mm > ELONGATED * b.sd_minor_mm.max(1e-9) && length_mm > ELONGATED_MIN_MM;
         let (start, dir) = if elongated {
             // The tube lies along the slices: start at one end of the blob,
-            // half a width in, heading along it.
+            // half a width in, heading along it — centred on its section
+            // once the slices above have arrived (the first blob is the
+            // tube's underside, not its axis).
             let inward = b.sd_minor_mm * 2.0;
-            (b.ends_mm.0 + b.major * inward, b.major)
+            let p = b.ends_mm.0 + b.major * inward;
+            let e1 = snake::any_perpendicular(b.major);
+            let plane = Plane {
+                origin: p,
+                normal: b.major,
+                e1,
+                e2: b.major.cross(e1),
+            };
+            match self.sect.centroid(win, &plane) {
+                Ok((c, _)) => (plane.to_world(c[0], c[1]), b.major),
+                Err(SectionFault::NotReady) => return false,
+                Err(_) => (p, b.major),
+            }
         } else {
             // The tube crosses the slices: its direction from the centroid
             // of this blob to that of the blob it becomes a few slices on
