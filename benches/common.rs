@@ -3,9 +3,12 @@
 
 #![allow(dead_code)]
 
+use glam::DVec3;
 use lumenmesh::Config;
 use lumenmesh::mesher::Study;
 use lumenmesh::phantom::{self, PhantomSpec, Preset};
+use lumenmesh::volume::Field3;
+use lumenmesh::window::SliceWindow;
 
 pub fn paper_size_urethra() -> (Study, Config) {
     let mut spec = PhantomSpec::new(Preset::Urethra);
@@ -15,4 +18,29 @@ pub fn paper_size_urethra() -> (Study, Config) {
     let cfg = Config::default();
     let (study, _) = phantom::study(&spec, &cfg.input);
     (study, cfg)
+}
+
+/// The study pushed through a slice window holding `capacity` slices.
+pub fn window_of(study: &Study, cfg: &Config, capacity: usize) -> SliceWindow {
+    let [nx, ny, nz] = study.dims();
+    let mut w = SliceWindow::new(nx, ny, study.spacing_mm, cfg.field.sigma_mm, capacity);
+    for k in 0..nz {
+        w.push(
+            study
+                .mask
+                .index_axis(ndarray::Axis(0), k)
+                .as_slice()
+                .expect("contiguous"),
+        );
+    }
+    w.finish();
+    w
+}
+
+/// A box of the window's field ±`half_mm` around `q`, for the GVF.
+pub fn box_around(w: &SliceWindow, q: DVec3, half_mm: f64) -> Field3 {
+    let sp = w.spacing_mm();
+    let lo = [0, 1, 2].map(|a| ((q[a] - half_mm) / sp[a]).floor().max(0.0) as usize);
+    let hi = [0, 1, 2].map(|a| ((q[a] + half_mm) / sp[a]).ceil() as usize);
+    w.extract_box(lo, hi).expect("final")
 }

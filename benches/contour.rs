@@ -5,24 +5,12 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use lumenmesh::mesher::Sectioner;
 use lumenmesh::section::Plane;
 use lumenmesh::snake;
-use lumenmesh::window::SliceWindow;
 
 mod common;
 
 fn bench(c: &mut Criterion) {
     let (study, cfg) = common::paper_size_urethra();
-    let [nx, ny, nz] = study.dims();
-    let mut w = SliceWindow::new(nx, ny, study.spacing_mm, cfg.field.sigma_mm, 400);
-    for k in 0..nz {
-        w.push(
-            study
-                .mask
-                .index_axis(ndarray::Axis(0), k)
-                .as_slice()
-                .expect("contiguous"),
-        );
-    }
-    w.finish();
+    let w = common::window_of(&study, &cfg, 400);
     let res = lumenmesh::mesher::mesh_study(&study, &cfg).expect("mesh");
     let nodes = res.centerline;
     let t = snake::tangents(&nodes, 2);

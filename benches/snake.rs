@@ -3,33 +3,18 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use lumenmesh::gvf;
 use lumenmesh::snake::{self, SnakeParams};
 use lumenmesh::volume::{LumenField, NotReady};
-use lumenmesh::window::SliceWindow;
 
 mod common;
 
 fn bench(c: &mut Criterion) {
     let (study, cfg) = common::paper_size_urethra();
-    let [nx, ny, nz] = study.dims();
-    let mut w = SliceWindow::new(nx, ny, study.spacing_mm, cfg.field.sigma_mm, 400);
-    for k in 0..nz {
-        w.push(
-            study
-                .mask
-                .index_axis(ndarray::Axis(0), k)
-                .as_slice()
-                .expect("contiguous"),
-        );
-    }
-    w.finish();
+    let w = common::window_of(&study, &cfg, 400);
     let res = lumenmesh::mesher::mesh_study(&study, &cfg).expect("mesh");
     let (p, t) = (
         res.centerline[20],
         (res.centerline[21] - res.centerline[19]).normalize(),
     );
-    let half = 6.0;
-    let lo = [0, 1, 2].map(|a| ((p[a] - half) / study.spacing_mm[a]).floor().max(0.0) as usize);
-    let hi = [0, 1, 2].map(|a| ((p[a] + half) / study.spacing_mm[a]).ceil() as usize);
-    let g = gvf::compute(&w.extract_box(lo, hi).expect("final"), &cfg.gvf);
+    let g = gvf::compute(&common::box_around(&w, p, 6.0), &cfg.gvf);
     let params = SnakeParams {
         l_des_mm: cfg.snake.spacing_mm,
         iterations: cfg.snake.iterations,
