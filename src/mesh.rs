@@ -60,13 +60,6 @@ impl QuadMesh {
         (v(2) - v(0)).cross(v(3) - v(1))
     }
 
-    /// Two triangles per quad, same orientation: `(a, b, c)` and `(a, c, d)`.
-    pub fn triangles(&self) -> impl Iterator<Item = [u32; 3]> + '_ {
-        self.quads
-            .iter()
-            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
-    }
-
     /// Checks the topology invariants: every quad joins two consecutive
     /// rings, indices in range. Returns a description of the first fault.
     pub fn sanity_check(&self) -> Result<(), String> {

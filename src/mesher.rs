@@ -260,10 +260,6 @@ impl Mesher {
         &self.times
     }
 
-    pub fn slices_in(&self) -> usize {
-        self.window.arrived()
-    }
-
     pub fn rings_out(&self) -> usize {
         self.rings_out
     }

@@ -372,13 +372,6 @@ impl TubeTruth {
         self.local_at(p, self.nearest_index(p))
     }
 
-    /// Signed distance (mm) from `p` to the wall within its normal plane:
-    /// negative inside the lumen.
-    pub fn wall_distance(&self, p: DVec3) -> f64 {
-        let l = self.local(p);
-        ellipse_signed_distance(l.u, l.v, l.sample.a_mm, l.sample.b_mm)
-    }
-
     /// True cross-section area at arc length `s`, mm².
     pub fn area_at(&self, i: usize) -> f64 {
         let t = self.samples[i];

@@ -23,12 +23,6 @@ impl Plane {
         self.origin + self.e1 * x_mm + self.e2 * y_mm
     }
 
-    /// Plane coordinates of the projection of a world point.
-    pub fn to_plane(&self, p: DVec3) -> [f64; 2] {
-        let d = p - self.origin;
-        [d.dot(self.e1), d.dot(self.e2)]
-    }
-
     /// `Ax + By + Cz + D` of eq. (8) with `(A, B, C)` the unit normal: the
     /// signed distance in mm, positive ahead of the plane.
     pub fn signed_distance(&self, p: DVec3) -> f64 {

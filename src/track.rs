@@ -118,10 +118,6 @@ impl Tracker {
         &self.nodes
     }
 
-    pub fn is_done(&self) -> bool {
-        self.state == State::Done
-    }
-
     /// Why the tracking stopped, once it has.
     pub fn why_ended(&self) -> Option<&str> {
         self.why_ended.as_deref()

@@ -125,15 +125,6 @@ impl Field3 {
         }
         acc
     }
-
-    /// Centre of box voxel `(i, j, k)` in mm.
-    pub fn voxel_center_mm(&self, i: usize, j: usize, k: usize) -> DVec3 {
-        DVec3::new(
-            (i + self.origin[0]) as f64,
-            (j + self.origin[1]) as f64,
-            (k + self.origin[2]) as f64,
-        ) * self.spacing_mm
-    }
 }
 
 /// Catmull-Rom weights of the four samples around a point at fraction `t`
