@@ -164,7 +164,18 @@ impl Tracker {
         let iso = self.cfg.contour.iso_level;
         let min_area = self.cfg.input.min_start_area_mm2;
         let blobs = win.blobs(next_slice, iso);
-        let Some(b) = blobs.into_iter().find(|b| b.area_mm2 >= min_area) else {
+        // Of the regions of the first slice with lumen (past the noise-speck
+        // size), the nearest the image centre: a study is framed on the
+        // urethra; a bright structure beside it — bone — rarely is.
+        let d = win.dims();
+        let sp = win.spacing_mm();
+        let centre = DVec3::new((d[0] - 1) as f64 * sp.x, (d[1] - 1) as f64 * sp.y, 0.0) * 0.5;
+        let off_centre = |b: &crate::window::Blob| (b.centroid_mm - centre).truncate().length();
+        let Some(b) = blobs
+            .into_iter()
+            .filter(|b| b.area_mm2 >= min_area)
+            .min_by(|x, y| off_centre(x).total_cmp(&off_centre(y)))
+        else {
             self.state = State::Searching {
                 next_slice: next_slice + 1,
             };

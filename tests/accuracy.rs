@@ -186,3 +186,33 @@ fn bright_structure_in_a_mask_is_ignored() {
     });
     assert_bounds("curved with a bright blob", &a, false);
 }
+
+/// A bright structure larger than the lumen in the first slice too (bone
+/// beside the urethra): the tracking still starts on the urethra.
+#[test]
+fn bright_structure_in_the_first_slice() {
+    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    let mut spec = PhantomSpec::new(Preset::Straight);
+    spec.dtype = Dtype::I16;
+    spec.spacing_mm = MID;
+    spec.width = 96;
+    spec.height = 96;
+    spec.slices = 80;
+    let mut truth = TubeTruth::new(&spec);
+    let e = spec.extent_mm();
+    // a sphere of radius 9 mm centred in the first slice, in a corner
+    truth.bright = Some((glam::DVec3::new(0.8 * e.x, 0.8 * e.y, 0.0), 9.0));
+    let dir = tempfile::tempdir().unwrap();
+    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
+    let out = run_batch(
+        &dir.path().join("series"),
+        &dir.path().join("out"),
+        &Config::default(),
+    )
+    .expect("mesh");
+    assert_bounds(
+        "straight with bone in slice 0",
+        &evaluate(&out.result, &truth),
+        false,
+    );
+}
