@@ -215,7 +215,8 @@ fn mesh(
         &cfg,
         mode,
         stop_flag(),
-        mode == Mode::Live,
+        // the status line: progress of long batch runs, the live view
+        true,
         keep,
     )?;
     let r = &o.report;

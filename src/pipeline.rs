@@ -219,6 +219,7 @@ fn run_sink(
         busy_ms: 0.0,
     };
     let mut last_status = Instant::now();
+    let mut printed = false;
     let mut recent: std::collections::VecDeque<f64> =
         std::collections::VecDeque::with_capacity(STATUS_SAMPLES);
     for msg in rx {
@@ -249,6 +250,7 @@ fn run_sink(
         }
         if status && last_status.elapsed() > Duration::from_millis(250) {
             last_status = Instant::now();
+            printed = true;
             let lat = report::latency_of(recent.iter().copied().collect());
             let lag = st
                 .arrival_ms
@@ -264,7 +266,7 @@ fn run_sink(
             );
         }
     }
-    if status {
+    if status && printed {
         eprintln!();
     }
     Ok(st)
