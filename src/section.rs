@@ -53,6 +53,9 @@ pub enum SectionMiss {
     NotReady,
 }
 
+/// Largest half-width of a section grid, pixels (a 2049² grid, ~12 MB).
+pub const MAX_HALF_PX: usize = 1024;
+
 /// Reusable lazily-sampled plane grid (scratch buffers made once).
 pub struct SectionSampler {
     side: usize,
@@ -68,8 +71,11 @@ const UNSET: f32 = f32::NAN;
 
 impl SectionSampler {
     /// A grid of `pixel_mm` pixels covering `[-half_extent_mm, half_extent_mm]²`.
+    /// At most [`MAX_HALF_PX`] pixels each side of the centre: with very fine
+    /// voxels the grid covers less than `half_extent_mm` rather than
+    /// growing without bound.
     pub fn new(pixel_mm: f64, half_extent_mm: f64) -> Self {
-        let half = (half_extent_mm / pixel_mm).ceil() as usize;
+        let half = ((half_extent_mm / pixel_mm).ceil() as usize).clamp(2, MAX_HALF_PX);
         let side = 2 * half + 1;
         let n = side * side;
         SectionSampler {
