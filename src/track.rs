@@ -74,6 +74,8 @@ pub struct Tracker {
     rings: usize,
     /// Sections discarded since the last accepted ring.
     discards_in_row: usize,
+    /// The last node whose section was tried.
+    last: Option<LastNode>,
     /// The last GVF box: the warm start of the next.
     gvf: Option<gvf::GvfField>,
     pub stats: TrackStats,
@@ -107,6 +109,7 @@ impl Tracker {
             radius_mm: 3.0,
             rings: 0,
             discards_in_row: 0,
+            last: None,
             gvf: None,
             stats: TrackStats::default(),
             why_ended: None,
@@ -440,58 +443,165 @@ impl Tracker {
                 Err(SectionFault::NotReady) => return any,
                 other => other,
             };
+            // Where the sections start or stop being whole (the volume's
+            // edge cuts them), one more ring at the last whole position
+            // between the two nodes, found by bisection: the mesh reaches as
+            // close to the edge as the data allows.
+            let step = if i > 0 {
+                (p - self.nodes[i - 1]).length()
+            } else {
+                0.0
+            };
+            let edge = match (&c, self.last) {
+                (Ok(_), Some(last)) if self.prev.is_none() && last.truncated => Some((last, true)),
+                (Err(SectionFault::Truncated), Some(last)) if last.accepted => Some((last, false)),
+                _ => None,
+            };
+            if let Some((last, entering)) = edge {
+                match self.edge_ring(win, last, (p, t), entering) {
+                    Err(NotReady) => return any,
+                    Ok(Some((f, pl))) => {
+                        let arc = self.arc_mm + f * step;
+                        self.accept(win, pl, arc, now_ms, out);
+                    }
+                    Ok(None) => {}
+                }
+            }
             if i > 0 {
-                self.arc_mm += (p - self.nodes[i - 1]).length();
+                self.arc_mm += step;
             }
             self.frame = Some((e1, t, p));
             self.next_ring += 1;
             any = true;
-            let c = match c {
-                Ok(c) => c,
+            let truncated = matches!(c, Err(SectionFault::Truncated));
+            let accepted = match c {
+                Ok(c) => self.accept_contour(win, plane, c, self.arc_mm, now_ms, out),
                 Err(f) => {
                     out.push(Output::Discard(Discard {
                         center: p,
                         reason: f.reason(),
                     }));
                     self.note_discard();
-                    continue;
+                    false
                 }
             };
-            let mut world: Vec<DVec3> =
-                c.nodes.iter().map(|q| plane.to_world(q[0], q[1])).collect();
-            let center = plane.to_world(c.centroid[0], c.centroid[1]);
-            if let Some(prev) = &self.prev {
-                if let Some(x) = ring::check_crossing(&prev.plane, &prev.nodes, &plane, &world) {
-                    out.push(Output::Discard(Discard {
-                        center,
-                        reason: x.reason().into(),
-                    }));
-                    self.note_discard();
-                    continue;
-                }
-                ring::align(&prev.nodes, &mut world);
-            }
-            let (dmin, dmax) = caliper_of(&c.nodes);
-            let r = Ring {
-                index: self.rings,
-                plane,
-                nodes: world,
-                center,
-                area_mm2: c.area_mm2,
-                perimeter_mm: c.perimeter_mm,
-                min_diameter_mm: dmin,
-                max_diameter_mm: dmax,
-                arc_length_mm: self.arc_mm,
-                finalized_by_slice: win.arrived().saturating_sub(1),
-                emitted_ms: now_ms(),
-            };
-            self.rings += 1;
-            self.discards_in_row = 0;
-            self.prev = Some(r.clone());
-            out.push(Output::Ring(r));
+            self.last = Some(LastNode {
+                p,
+                t,
+                e1,
+                truncated,
+                accepted,
+            });
         }
         any
     }
+
+    /// The ring at the whole section nearest the volume's edge between the
+    /// last node and this one: `entering` (sections become whole at this
+    /// node) searches from this node back, else from the last node on.
+    /// Returns the fraction of the step from the last node and the plane.
+    fn edge_ring(
+        &mut self,
+        win: &SliceWindow,
+        last: LastNode,
+        (p, t): (DVec3, DVec3),
+        entering: bool,
+    ) -> Result<Option<(f64, Plane)>, NotReady> {
+        let plane_at = |f: f64| {
+            let o = last.p.lerp(p, f);
+            let n = last.t.lerp(t, f).normalize_or(t);
+            let e1 = snake::reflect_frame(last.p, last.t, last.e1, o, n);
+            Plane {
+                origin: o,
+                normal: n,
+                e1,
+                e2: n.cross(e1),
+            }
+        };
+        // (whole, cut): the fractions known to give a whole and a cut section.
+        let (mut whole, mut cut) = if entering { (1.0, 0.0) } else { (0.0, 1.0) };
+        for _ in 0..6 {
+            let mid = 0.5 * (whole + cut);
+            match self.sect.contour(win, &plane_at(mid)) {
+                Ok(_) => whole = mid,
+                Err(SectionFault::NotReady) => return Err(NotReady),
+                Err(_) => cut = mid,
+            }
+        }
+        // Worth a ring only if it is not all but on top of a node's.
+        let gap = if entering { 1.0 - whole } else { whole };
+        Ok((gap > 0.15).then(|| (whole, plane_at(whole))))
+    }
+
+    /// Contours a plane and accepts the ring if it is whole and crosses
+    /// nothing (used for the extra ring at the volume's edge).
+    fn accept(
+        &mut self,
+        win: &SliceWindow,
+        plane: Plane,
+        arc_mm: f64,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+    ) {
+        if let Ok(c) = self.sect.contour(win, &plane) {
+            self.accept_contour(win, plane, c, arc_mm, now_ms, out);
+        }
+    }
+
+    /// Orients, checks (eq. 8), aligns and emits the ring of a contour.
+    /// Returns whether it was accepted.
+    fn accept_contour(
+        &mut self,
+        win: &SliceWindow,
+        plane: Plane,
+        c: crate::mesher::PlaneContour,
+        arc_mm: f64,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+    ) -> bool {
+        let mut world: Vec<DVec3> = c.nodes.iter().map(|q| plane.to_world(q[0], q[1])).collect();
+        let center = plane.to_world(c.centroid[0], c.centroid[1]);
+        if let Some(prev) = &self.prev {
+            if let Some(x) = ring::check_crossing(&prev.plane, &prev.nodes, &plane, &world) {
+                out.push(Output::Discard(Discard {
+                    center,
+                    reason: x.reason().into(),
+                }));
+                self.note_discard();
+                return false;
+            }
+            ring::align(&prev.nodes, &mut world);
+        }
+        let (dmin, dmax) = caliper_of(&c.nodes);
+        let r = Ring {
+            index: self.rings,
+            plane,
+            nodes: world,
+            center,
+            area_mm2: c.area_mm2,
+            perimeter_mm: c.perimeter_mm,
+            min_diameter_mm: dmin,
+            max_diameter_mm: dmax,
+            arc_length_mm: arc_mm,
+            finalized_by_slice: win.arrived().saturating_sub(1),
+            emitted_ms: now_ms(),
+        };
+        self.rings += 1;
+        self.discards_in_row = 0;
+        self.prev = Some(r.clone());
+        out.push(Output::Ring(r));
+        true
+    }
+}
+
+/// The last node whose section was tried, for the edge rings.
+#[derive(Debug, Clone, Copy)]
+struct LastNode {
+    p: DVec3,
+    t: DVec3,
+    e1: DVec3,
+    truncated: bool,
+    accepted: bool,
 }
 
 /// Nodes in the fit that predicts the direction ahead of the last node.
