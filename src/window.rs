@@ -556,6 +556,9 @@ impl SliceWindow {
 
 impl LumenField for SliceWindow {
     fn value(&self, p_mm: DVec3) -> Result<f64, NotReady> {
+        if self.total == Some(0) {
+            return Ok(f64::NAN); // an acquisition that brought no slice
+        }
         let v = p_mm / self.spacing_mm;
         let (nx, ny) = (self.width as f64, self.height as f64);
         if v.x < -0.5 || v.y < -0.5 || v.z < -0.5 || v.x > nx - 0.5 || v.y > ny - 0.5 {
