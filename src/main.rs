@@ -340,7 +340,30 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
     }
 }
 
+/// `LUMENMESH_LOG=debug` (or info, trace …) prints the pipeline's tracing
+/// spans on stderr as they close, with their busy and idle times: one span
+/// per stage call (smoothing and tracking per slice, writing per ring).
+fn init_tracing() {
+    let Ok(level) = std::env::var("LUMENMESH_LOG") else {
+        return;
+    };
+    let level = match level.to_ascii_lowercase().as_str() {
+        "error" => tracing::Level::ERROR,
+        "warn" => tracing::Level::WARN,
+        "info" => tracing::Level::INFO,
+        "trace" => tracing::Level::TRACE,
+        _ => tracing::Level::DEBUG,
+    };
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_max_level(level)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_span_events(tracing_subscriber::fmt::format::FmtSpan::CLOSE)
+        .init();
+}
+
 fn main() -> ExitCode {
+    init_tracing();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

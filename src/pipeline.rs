@@ -231,6 +231,7 @@ fn run_sink(
                 st.arrival_ms[k] = arrival_ms;
             }
             SinkMsg::Out(Output::Ring(mut r)) => {
+                let _span = tracing::debug_span!("sink", ring = r.index).entered();
                 let ts = Instant::now();
                 r.emitted_ms = t0.elapsed().as_secs_f64() * 1e3;
                 log.append(&r)?;
