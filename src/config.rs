@@ -82,8 +82,8 @@ pub struct FieldConfig {
     /// edge map of the GVF and the sub-voxel wall position of the contours;
     /// the contour corrects the inward bias (σ²κ/2) it causes.
     pub sigma_mm: f64,
-    /// Margin around the lumen's bounding box in which the fields are
-    /// computed, in mm. Must be at least the GVF diffusion length.
+    /// Extra margin of the GVF box, in mm, beyond what it always holds: the
+    /// lumen's radius (× 1.2), the edge map's support (2σ) and one voxel.
     pub margin_mm: f64,
 }
 
@@ -107,7 +107,8 @@ pub struct GvfConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct SnakeConfig {
     /// Desired distance between snake nodes `l_des`, in mm; also the spacing
-    /// of the rings. Neighbour distances are kept in [0.5, 1.5]·l_des.
+    /// of the rings. Each new node is placed l_des ahead along the tangent
+    /// and moves only in its normal plane.
     pub spacing_mm: f64,
     /// Largest number of snake iterations.
     pub iterations: u32,
@@ -116,8 +117,8 @@ pub struct SnakeConfig {
     /// Largest move of a node in one iteration, as a fraction of the finest
     /// voxel spacing.
     pub step_fraction: f64,
-    /// Passes that move each node to the centroid of its cross-section
-    /// (sub-voxel centering beyond the paper; 0 disables).
+    /// Passes that move each new node to the centroid of its cross-section
+    /// (sub-voxel centering beyond the paper); at least one is made.
     pub refine_passes: u32,
     /// Half-width, in nodes, of the centred difference that gives tangents.
     pub tangent_half_width: usize,
@@ -170,7 +171,7 @@ impl Default for FieldConfig {
     fn default() -> Self {
         FieldConfig {
             sigma_mm: 0.5,
-            margin_mm: 4.0,
+            margin_mm: 0.0,
         }
     }
 }

@@ -1,7 +1,8 @@
-//! The method end to end on a loaded study: lumen → GVF → snake → centroid
-//! refinement → sections → contours → rings → mesh. Pure computation: it
-//! knows nothing of files or threads; each accepted ring is handed to
-//! `on_ring` the moment it is final.
+//! The method over a stream of slices: [`Mesher`] joins the slice window
+//! and the tracker and collects what they emit; [`Sectioner`] turns a plane
+//! into a contour (region growing, alpha shape, orientation, bias
+//! correction, resampling); [`mesh_study`] runs it all on a study in memory.
+//! Pure computation: it knows nothing of files or threads.
 
 use std::time::Instant;
 

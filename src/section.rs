@@ -1,5 +1,5 @@
 //! Step 4 (and the first half of step 5): the cross-section plane at a snake
-//! node, sampled lazily by trilinear interpolation, and region growing from
+//! node, sampled lazily by tricubic interpolation, and region growing from
 //! the node's pixel, which keeps only the lumen component that holds the
 //! centerline and yields its sub-pixel wall points (iso-level crossings).
 

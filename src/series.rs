@@ -1,5 +1,6 @@
 //! Series intake (DESIGN §3): `series.toml` plus `slice_NNNNN.raw` files,
-//! read through `memmap2` and turned into lumen-membership values in [0, 1].
+//! read through `memmap2` and turned into lumen membership (0..=255 for
+//! 0..1) by a lookup table.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};

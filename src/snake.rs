@@ -1,7 +1,9 @@
 //! Step 3: the GVF snake that moves to the centerline (eq. 5: α = β = 0,
-//! Γ = 1, the 6-neighbour external force of eq. 4), its resampling to keep
-//! neighbour distances in [0.5, 1.5]·l_des, and the centerline geometry the
-//! later steps need: tangents and a rotation-minimising frame.
+//! Γ = 1, the 6-neighbour external force of eq. 4), one node at a time as
+//! the snake grows (see `track`: each node is placed l_des ahead along the
+//! tangent and moves only in its normal plane, so neighbour distances stay
+//! near l_des), and the centerline geometry the later steps need: tangents
+//! and a rotation-minimising frame.
 
 use glam::DVec3;
 

@@ -323,7 +323,10 @@ impl Tracker {
         let sp = win.spacing_mm();
         // The box holds the walls and the edge map's support around them:
         // the field diffuses inward from there to the axis.
-        let half = 1.2 * self.radius_mm + 2.0 * self.cfg.field.sigma_mm + sp.max_element();
+        let half = 1.2 * self.radius_mm
+            + 2.0 * self.cfg.field.sigma_mm
+            + sp.max_element()
+            + self.cfg.field.margin_mm;
         let d = win.dims();
         let mut lo = [0usize; 3];
         let mut hi = [0usize; 3];

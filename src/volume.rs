@@ -1,5 +1,6 @@
 //! Voxel grids in physical space: a region of a study's volume, with its
-//! spacing and where it sits, sampled in mm by trilinear interpolation.
+//! spacing and where it sits, sampled in mm by trilinear or tricubic
+//! interpolation; the `LumenField` trait that sections sample through.
 
 use glam::DVec3;
 use ndarray::Array3;
