@@ -137,6 +137,18 @@ pub struct Local {
     pub sample: TubeSample,
 }
 
+/// A curvature profile: a circular arc of radius `bend_r` and length `arc`
+/// starting `from` mm along the path, straight elsewhere.
+fn bend(from: f64, arc: f64, bend_r: f64) -> Box<dyn Fn(f64) -> f64> {
+    Box::new(move |s: f64| {
+        if (0.0..arc).contains(&(s - from)) {
+            1.0 / bend_r
+        } else {
+            0.0
+        }
+    })
+}
+
 fn smoothstep(x: f64) -> f64 {
     let x = x.clamp(0.0, 1.0);
     x * x * (3.0 - 2.0 * x)
@@ -185,14 +197,7 @@ impl TubeTruth {
                         DVec3::new(x0, cy, -margin),
                         DVec3::Z,
                         DVec3::Y,
-                        Box::new(move |s: f64| {
-                            let s = s - margin - lead;
-                            if (0.0..arc).contains(&s) {
-                                1.0 / bend_r
-                            } else {
-                                0.0
-                            }
-                        }),
+                        bend(margin + lead, arc, bend_r),
                     )
                 }
                 Preset::Urethra => {
@@ -203,14 +208,7 @@ impl TubeTruth {
                         DVec3::new(cx - 0.25 * e.x, cy, -margin),
                         DVec3::Z,
                         DVec3::NEG_Y,
-                        Box::new(move |s: f64| {
-                            let s = s - margin - lead;
-                            if (0.0..arc).contains(&s) {
-                                1.0 / bend_r
-                            } else {
-                                0.0
-                            }
-                        }),
+                        bend(margin + lead, arc, bend_r),
                     )
                 }
             };
