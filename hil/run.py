@@ -113,9 +113,11 @@ def run_scenario(sc, out_root, rate=None, keep=False):
     (dest / "latency.json").write_text(json.dumps({"summary": summary, "slice_latency_ms": lat,
                                                    "slice_arrival_ms": arrivals}, indent=1))
     pts = [(k, v) for k, v in enumerate(lat) if v is not None]
-    track = [(k, v[1]) for k, v in enumerate([])]
-    svg_plot(dest / "latency.svg", f"{name}: per-slice latency (arrival → last ring emitted)", [
-        ("latency ms", "#1f5fbf", pts)], "ms")
+    stages = rep.get("slice_stage_ms", [])
+    smooth = [(k, v[0]) for k, v in enumerate(stages)]
+    track = [(k, v[1]) for k, v in enumerate(stages)]
+    svg_plot(dest / "latency.svg", f"{name}: per-slice latency (arrival → last ring emitted) and stage times", [
+        ("latency ms", "#1f5fbf", pts), ("tracking ms", "#d62728", track), ("smoothing ms", "#2ca02c", smooth)], "ms")
     if not keep:
         shutil.rmtree(work, ignore_errors=True)
     return summary
