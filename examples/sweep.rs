@@ -17,14 +17,7 @@ fn main() {
     let out = std::env::args()
         .nth(1)
         .unwrap_or_else(|| "/tmp/lumenmesh-sweep".into());
-    let presets = [
-        Preset::Straight,
-        Preset::Oblique,
-        Preset::Curved,
-        Preset::Stenosis,
-        Preset::Urethra,
-        Preset::Elliptic,
-    ];
+    let presets = Preset::ALL;
     let spacings = [
         [0.5, 0.5, 0.8],
         [0.6, 0.6, 1.0],

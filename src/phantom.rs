@@ -32,6 +32,18 @@ pub enum Preset {
     Elliptic,
 }
 
+impl Preset {
+    /// Every preset.
+    pub const ALL: [Preset; 6] = [
+        Preset::Straight,
+        Preset::Oblique,
+        Preset::Curved,
+        Preset::Stenosis,
+        Preset::Urethra,
+        Preset::Elliptic,
+    ];
+}
+
 /// Everything that defines a phantom study.
 #[derive(Debug, Clone, Serialize)]
 pub struct PhantomSpec {
@@ -711,14 +723,7 @@ mod tests {
 
     #[test]
     fn every_preset_crosses_the_volume() {
-        for p in [
-            Preset::Straight,
-            Preset::Oblique,
-            Preset::Curved,
-            Preset::Stenosis,
-            Preset::Urethra,
-            Preset::Elliptic,
-        ] {
+        for p in Preset::ALL {
             let spec = PhantomSpec::new(p);
             let t = TubeTruth::new(&spec);
             let (s0, s1) = t.inside_s_mm;
