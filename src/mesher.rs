@@ -233,14 +233,19 @@ pub struct Mesher {
 impl Mesher {
     /// A mesher for `width × height` slices of the given spacing.
     pub fn new(width: usize, height: usize, spacing_mm: DVec3, cfg: &Config) -> Self {
+        let window = SliceWindow::new(
+            width,
+            height,
+            spacing_mm,
+            cfg.field.sigma_mm,
+            cfg.stream.window_slices,
+        );
+        Self::with_window(window, width * height, spacing_mm, cfg)
+    }
+
+    fn with_window(window: SliceWindow, slice_len: usize, spacing_mm: DVec3, cfg: &Config) -> Self {
         Mesher {
-            window: SliceWindow::new(
-                width,
-                height,
-                spacing_mm,
-                cfg.field.sigma_mm,
-                cfg.stream.window_slices,
-            ),
+            window,
             tracker: Tracker::new(cfg, spacing_mm),
             rings: Vec::new(),
             discarded: Vec::new(),
@@ -251,7 +256,7 @@ impl Mesher {
             keep: true,
             rings_out: 0,
             min_start_area_mm2: cfg.input.min_start_area_mm2,
-            slice_len: width * height,
+            slice_len,
             times: StageTimes::default(),
             scratch: Vec::new(),
         }
@@ -321,9 +326,8 @@ impl Mesher {
     /// A mesher whose slices are smoothed elsewhere (a [`crate::window::Smoother`]
     /// on another thread) and handed over with [`Mesher::push_layers`].
     pub fn receiving(width: usize, height: usize, spacing_mm: DVec3, cfg: &Config) -> Self {
-        let mut m = Self::new(width, height, spacing_mm, cfg);
-        m.window = SliceWindow::receiving(width, height, spacing_mm, cfg.stream.window_slices);
-        m
+        let window = SliceWindow::receiving(width, height, spacing_mm, cfg.stream.window_slices);
+        Self::with_window(window, width * height, spacing_mm, cfg)
     }
 
     /// Slice `arrived − 1` has arrived, making `layers` final; appends to

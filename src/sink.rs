@@ -14,6 +14,15 @@ use glam::DVec3;
 use crate::report::{RingEntry, RingLine};
 use crate::ring::Ring;
 
+/// The files every run writes into its output folder.
+pub const OUTPUT_FILES: [&str; 5] = [
+    "mesh.vtk",
+    "mesh.stl",
+    "centerline.vtk",
+    "report.json",
+    "rings.jsonl",
+];
+
 /// Creates the output folder, or explains why it cannot be one.
 pub fn prepare_out_dir(dir: &Path) -> Result<()> {
     if dir.exists() && !dir.is_dir() {

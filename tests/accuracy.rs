@@ -30,13 +30,7 @@ fn run(
         &Config::default(),
     )
     .unwrap_or_else(|e| panic!("{preset:?} {spacing:?} {dtype:?}: {e}"));
-    for f in [
-        "mesh.vtk",
-        "mesh.stl",
-        "centerline.vtk",
-        "report.json",
-        "rings.jsonl",
-    ] {
+    for f in lumenmesh::sink::OUTPUT_FILES {
         assert!(dir.path().join("out").join(f).is_file(), "{f} missing");
     }
     out.result.mesh.sanity_check().expect("mesh topology");

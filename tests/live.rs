@@ -227,13 +227,7 @@ fn sigint_during_acquisition_writes_every_output() {
         "watch after SIGINT: {}",
         String::from_utf8_lossy(&res.stderr)
     );
-    for f in [
-        "mesh.vtk",
-        "mesh.stl",
-        "centerline.vtk",
-        "report.json",
-        "rings.jsonl",
-    ] {
+    for f in lumenmesh::sink::OUTPUT_FILES {
         assert!(out.join(f).is_file(), "{f} missing after SIGINT");
     }
     let r = report(&out.join("report.json"));
