@@ -76,6 +76,11 @@ enum Cmd {
         /// TOML config overriding config/default.toml's values.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Continue an interrupted run into the same OUT: keep the complete
+        /// rings of OUT/rings.jsonl (a torn last line is dropped) and append
+        /// only what follows.
+        #[arg(long)]
+        resume: bool,
     },
     /// Mesh a series folder while a scanner writes it: rings are appended to
     /// OUT/rings.jsonl as they become final; at the end (the promised slice
@@ -86,6 +91,12 @@ enum Cmd {
         out: PathBuf,
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Continue a run that was killed (power loss, SIGKILL): keep the
+        /// complete rings of OUT/rings.jsonl, drop a torn last line, go on
+        /// with the slices already there and those still arriving. The mesh
+        /// ends as a run without the interruption would give.
+        #[arg(long)]
+        resume: bool,
     },
     /// Write an analytic phantom series folder plus truth.json.
     Phantom {
@@ -199,6 +210,7 @@ fn mesh(
     config: Option<&Path>,
     mode: Mode,
     keep: bool,
+    resume: bool,
 ) -> lumenmesh::Result<pipeline::RunOutcome> {
     let cfg = load_config(config)?;
     if mode == Mode::Batch {
@@ -209,16 +221,15 @@ fn mesh(
             series.display()
         );
     }
-    let o = pipeline::run(
-        series,
-        out,
-        &cfg,
+    let opts = pipeline::RunOptions {
         mode,
-        stop_flag(),
+        stop: stop_flag(),
         // the status line: progress of long batch runs, the live view
-        true,
-        keep,
-    )?;
+        status: true,
+        keep_result: keep,
+        resume,
+    };
+    let o = pipeline::run(series, out, &cfg, &opts)?;
     let r = &o.report;
     eprintln!(
         "lumenmesh: {} slices, {} rings ({} discarded), {} vertices, {:.0} ms, latency p50 {:.1} / p99 {:.1} / max {:.1} ms, lag {} slices → {}",
@@ -251,12 +262,14 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             series,
             out,
             config,
-        } => mesh(&series, &out, config.as_deref(), Mode::Batch, false).map(|_| ()),
+            resume,
+        } => mesh(&series, &out, config.as_deref(), Mode::Batch, false, resume).map(|_| ()),
         Cmd::Watch {
             series,
             out,
             config,
-        } => mesh(&series, &out, config.as_deref(), Mode::Live, false).map(|_| ()),
+            resume,
+        } => mesh(&series, &out, config.as_deref(), Mode::Live, false, resume).map(|_| ()),
         Cmd::Phantom { preset, out, args } => {
             let spec = spec_from(preset, &args);
             write_phantom(&spec, &out)?;
@@ -331,6 +344,7 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                 config.as_deref(),
                 Mode::Batch,
                 true,
+                false,
             )?;
             let acc = lumenmesh::evaluate::evaluate(&o.result, &truth);
             let text = serde_json::to_string_pretty(&acc).unwrap_or_default();

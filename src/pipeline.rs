@@ -69,6 +69,35 @@ enum SinkMsg {
     Out(Output),
 }
 
+/// How a run goes: batch or live, and what it keeps.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub mode: Mode,
+    /// Set (by Ctrl-C) to end intake early; what arrived is still meshed.
+    pub stop: Arc<AtomicBool>,
+    /// Print the live status line on stderr.
+    pub status: bool,
+    /// Keep every ring in memory for the caller ([`RunOutcome::result`]).
+    pub keep_result: bool,
+    /// Continue an interrupted run: keep the checked rings of
+    /// `OUT/rings.jsonl`, recompute from the slices already there (checking
+    /// that each recomputed ring equals the logged one) and append only the
+    /// rings that follow.
+    pub resume: bool,
+}
+
+impl RunOptions {
+    pub fn new(mode: Mode) -> Self {
+        RunOptions {
+            mode,
+            stop: Arc::new(AtomicBool::new(false)),
+            status: false,
+            keep_result: false,
+            resume: false,
+        }
+    }
+}
+
 /// What a run produced.
 pub struct RunOutcome {
     pub result: MeshResult,
@@ -199,6 +228,8 @@ struct SinkState {
     discarded: Vec<Discard>,
     arrival_ms: Vec<f64>,
     busy_ms: f64,
+    /// Recovered rings that the resumed run recomputed and found equal.
+    verified: usize,
 }
 
 /// Latency samples the live status line summarises (the last few hundred).
@@ -207,6 +238,7 @@ const STATUS_SAMPLES: usize = 512;
 fn run_sink(
     rx: Receiver<SinkMsg>,
     log: &mut sink::RingLog,
+    recovered: &sink::Recovered,
     t0: Instant,
     status: bool,
     keep: bool,
@@ -217,6 +249,7 @@ fn run_sink(
         discarded: Vec::new(),
         arrival_ms: Vec::new(),
         busy_ms: 0.0,
+        verified: 0,
     };
     let mut last_status = Instant::now();
     let mut printed = false;
@@ -234,7 +267,25 @@ fn run_sink(
                 let _span = tracing::debug_span!("sink", ring = r.index).entered();
                 let ts = Instant::now();
                 r.emitted_ms = t0.elapsed().as_secs_f64() * 1e3;
-                log.append(&r)?;
+                match recovered.node_crcs.get(r.index) {
+                    // Resuming: the log has this ring already; it must be
+                    // the one this run computes, or the log belongs to
+                    // another series or configuration.
+                    Some(&crc) => {
+                        let nodes: Vec<[f64; 3]> = r.nodes.iter().map(|p| p.to_array()).collect();
+                        if sink::nodes_crc(&nodes) != crc {
+                            return Err(Error::bad_file(
+                                log.path(),
+                                format!(
+                                    "cannot resume: ring {} of the log differs from the ring this run computes (was it written for another series or config?)",
+                                    r.index
+                                ),
+                            ));
+                        }
+                        st.verified += 1;
+                    }
+                    None => log.append(&r)?,
+                }
                 st.busy_ms += ts.elapsed().as_secs_f64() * 1e3;
                 if let Some(a) = st.arrival_ms.get(r.finalized_by_slice) {
                     if recent.len() == STATUS_SAMPLES {
@@ -281,32 +332,54 @@ fn run_sink(
 /// The series or the output folder is unusable, or no mesh could be made.
 /// A bad slice met midway stops intake; everything before it is meshed and
 /// written, and the problem is returned in [`RunOutcome::intake_error`].
-#[allow(clippy::too_many_arguments)]
 pub fn run(
     series_dir: &Path,
     out_dir: &Path,
     cfg: &Config,
-    mode: Mode,
-    stop: Arc<AtomicBool>,
-    status: bool,
-    keep_result: bool,
+    opts: &RunOptions,
 ) -> Result<RunOutcome> {
+    let RunOptions {
+        mode,
+        ref stop,
+        status,
+        keep_result,
+        resume,
+    } = *opts;
     cfg.validate()?;
     let t0 = Instant::now();
     let t0_wall = std::time::SystemTime::now();
     let info = match mode {
         Mode::Batch => SeriesInfo::open(series_dir, &cfg.input)?,
-        Mode::Live => wait_for_series(series_dir, cfg, &stop)?,
+        Mode::Live => wait_for_series(series_dir, cfg, stop)?,
     };
     sink::prepare_out_dir(out_dir)?;
-    let mut log = sink::RingLog::create(&out_dir.join("rings.jsonl"))?;
+    let log_path = out_dir.join("rings.jsonl");
+    let (mut log, recovered) = if resume {
+        sink::RingLog::resume(&log_path)?
+    } else {
+        (
+            sink::RingLog::create(&log_path)?,
+            sink::Recovered::default(),
+        )
+    };
+    if resume {
+        eprintln!(
+            "lumenmesh: resuming: {} ring(s) recovered from {}{}",
+            recovered.entries.len(),
+            log_path.display(),
+            recovered
+                .dropped
+                .as_ref()
+                .map_or(String::new(), |d| format!(" ({d})"))
+        );
+    }
     let spacing = DVec3::from_array(info.spacing_mm);
     let cap = cfg.stream.channel_capacity;
     let (slice_tx, slice_rx) = bounded::<SliceMsg>(cap);
     let (sink_tx, sink_rx) = bounded::<SinkMsg>(cap * 8);
     let (intake_res, mesher_res, sink_res) = std::thread::scope(|s| {
         let info_ref = &info;
-        let stop_ref = &stop;
+        let stop_ref = &**stop;
         let intake_h = std::thread::Builder::new()
             .name("intake".into())
             .spawn_scoped(s, move || {
@@ -384,10 +457,11 @@ pub fn run(
                 (Ok::<(), Error>(()), m)
             });
         let log_ref = &mut log;
+        let recovered_ref = &recovered;
         let sink_h = std::thread::Builder::new()
             .name("sink".into())
             .spawn_scoped(s, move || {
-                run_sink(sink_rx, log_ref, t0, status, keep_result)
+                run_sink(sink_rx, log_ref, recovered_ref, t0, status, keep_result)
             });
         let join = |e: &str| Error::Study(format!("the {e} thread failed"));
         let i = intake_h
@@ -427,6 +501,19 @@ pub fn run(
             }));
         }
     };
+    // Latency is this run's: of the rings it computed.
+    let arrival: Vec<f64> = st.arrival_ms.clone();
+    let slice_latency = report::slice_latency(&st.entries, &arrival);
+    let resumed = resume.then(|| report::ResumeEntry {
+        rings_recovered: recovered.entries.len(),
+        rings_verified: st.verified,
+        dropped: recovered.dropped.clone(),
+    });
+    // A resumed run stopped before it caught up keeps the log's later rings.
+    if recovered.entries.len() > st.entries.len() {
+        st.entries
+            .extend_from_slice(&recovered.entries[st.entries.len()..]);
+    }
     let tw = Instant::now();
     let n = cfg.ring.nodes_per_ring;
     sink::write_mesh_from_log(
@@ -438,8 +525,6 @@ pub fn run(
     )?;
     sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &st.entries)?;
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
-    let arrival: Vec<f64> = st.arrival_ms.clone();
-    let slice_latency = report::slice_latency(&st.entries, &arrival);
     let minimum_area = report::minimum_area(&st.entries);
     let lag_slices = report::lag_slices(&st.entries, info.spacing_mm[2]);
     let lat = report::latency_of(slice_latency.iter().flatten().copied().collect());
@@ -488,6 +573,7 @@ pub fn run(
         peak_rss_mib: report::peak_rss_mib(),
         total_ms: 0.0,
         tail_ms: 0.0,
+        resumed,
     };
     report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
     report.tail_ms = report.total_ms - last_arrival;
@@ -524,15 +610,11 @@ fn wait_for_series(dir: &Path, cfg: &Config, stop: &AtomicBool) -> Result<Series
 
 /// `lumenmesh mesh`: the pipeline on a complete series folder.
 pub fn run_batch(series_dir: &Path, out_dir: &Path, cfg: &Config) -> Result<RunOutcome> {
-    let o = run(
-        series_dir,
-        out_dir,
-        cfg,
-        Mode::Batch,
-        Arc::new(AtomicBool::new(false)),
-        false,
-        true,
-    )?;
+    let opts = RunOptions {
+        keep_result: true,
+        ..RunOptions::new(Mode::Batch)
+    };
+    let o = run(series_dir, out_dir, cfg, &opts)?;
     match o.intake_error {
         Some(e) => Err(e),
         None => Ok(o),

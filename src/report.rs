@@ -141,6 +141,20 @@ pub struct Report {
     pub total_ms: f64,
     /// From the last slice's arrival to every output written, ms.
     pub tail_ms: f64,
+    /// Present when the run resumed an interrupted one (`--resume`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub resumed: Option<ResumeEntry>,
+}
+
+/// What a resumed run took over from the interrupted one.
+#[derive(Debug, Clone, Serialize)]
+pub struct ResumeEntry {
+    /// Complete, checked rings found in `rings.jsonl`.
+    pub rings_recovered: usize,
+    /// Of those, how many this run recomputed and found identical.
+    pub rings_verified: usize,
+    /// What was cut off the log's end (a torn last line), if anything.
+    pub dropped: Option<String>,
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {

@@ -50,6 +50,68 @@ pub fn write_atomic(
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
+/// The field that closes every ring-log line: the CRC-32 (IEEE) of the
+/// line's JSON without it, as 8 hex digits.
+const CRC_FIELD: &str = ",\"crc32\":\"";
+
+/// One ring-log line (without its newline): the ring's JSON object with a
+/// last field `"crc32"` checking the rest, so that a reader tells a whole
+/// line from a torn or damaged one. Still one JSON object per line.
+pub fn encode_line(line: &RingLine) -> String {
+    let body = serde_json::to_string(line).expect("a ring serialises to JSON");
+    let crc = crc32fast::hash(body.as_bytes());
+    let mut s = body;
+    s.pop(); // the closing brace
+    s.push_str(CRC_FIELD);
+    s.push_str(&format!("{crc:08x}\"}}"));
+    s
+}
+
+/// Checks and parses one ring-log line (without its newline).
+pub fn decode_line(line: &str) -> std::result::Result<RingLine, String> {
+    let at = line
+        .rfind(CRC_FIELD)
+        .ok_or("no crc32 field (torn, damaged, or not a lumenmesh ring log)")?;
+    let tail = &line[at + CRC_FIELD.len()..];
+    let hex = tail
+        .strip_suffix("\"}")
+        .filter(|h| h.len() == 8)
+        .ok_or("malformed crc32 field")?;
+    let want = u32::from_str_radix(hex, 16).map_err(|_| "malformed crc32 field")?;
+    let body = format!("{}}}", &line[..at]);
+    let got = crc32fast::hash(body.as_bytes());
+    if got != want {
+        return Err(format!(
+            "crc32 mismatch (line says {want:08x}, content gives {got:08x})"
+        ));
+    }
+    serde_json::from_str(&body).map_err(|e| format!("bad ring: {e}"))
+}
+
+/// A CRC-32 of a ring's node coordinates (their exact bits): what a resumed
+/// run compares its recomputed rings with.
+pub fn nodes_crc<'a>(nodes: impl IntoIterator<Item = &'a [f64; 3]>) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    for p in nodes {
+        for x in p {
+            h.update(&x.to_le_bytes());
+        }
+    }
+    h.finalize()
+}
+
+/// What `--resume` found in an existing ring log.
+#[derive(Debug, Default)]
+pub struct Recovered {
+    /// The complete, checked rings, in order (index 0, 1, …).
+    pub entries: Vec<RingEntry>,
+    /// [`nodes_crc`] of each of them.
+    pub node_crcs: Vec<u32>,
+    /// What was cut off the end of the log, if anything: a torn last line
+    /// (no newline), or the first damaged line and everything after it.
+    pub dropped: Option<String>,
+}
+
 /// The append-only ring log, one JSON object per line, flushed per ring.
 pub struct RingLog {
     path: PathBuf,
@@ -66,9 +128,80 @@ impl RingLog {
         })
     }
 
+    /// Reopens an existing log to append to it, after reading back every
+    /// complete ring. A torn last line, or a damaged line and everything
+    /// after it, is cut off (and said so in [`Recovered::dropped`]); rings
+    /// must follow each other from index 0. No log: a new one.
+    pub fn resume(path: &Path) -> Result<(Self, Recovered)> {
+        if !path.exists() {
+            return Ok((Self::create(path)?, Recovered::default()));
+        }
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let mut rec = Recovered::default();
+        let mut good = 0usize; // bytes of whole, checked lines
+        let mut rest = &bytes[..];
+        let mut line_no = 0;
+        while !rest.is_empty() {
+            line_no += 1;
+            let Some(nl) = rest.iter().position(|&b| b == b'\n') else {
+                rec.dropped = Some(format!(
+                    "line {line_no}: torn (no final newline, {} bytes)",
+                    rest.len()
+                ));
+                break;
+            };
+            let text = std::str::from_utf8(&rest[..nl]).map_err(|_| "not UTF-8".to_string());
+            let ring = text.and_then(decode_line).and_then(|r| {
+                if r.ring.index == rec.entries.len() {
+                    Ok(r)
+                } else {
+                    Err(format!(
+                        "ring index {} where {} was due",
+                        r.ring.index,
+                        rec.entries.len()
+                    ))
+                }
+            });
+            match ring {
+                Ok(r) => {
+                    rec.node_crcs.push(nodes_crc(&r.nodes));
+                    rec.entries.push(r.ring);
+                    good += nl + 1;
+                    rest = &rest[nl + 1..];
+                }
+                Err(why) => {
+                    let after = rest[nl + 1..].iter().filter(|&&b| b == b'\n').count();
+                    rec.dropped = Some(format!(
+                        "line {line_no}: {why}; dropped with the {after} line(s) after it"
+                    ));
+                    break;
+                }
+            }
+        }
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(|e| Error::io(path, e))?;
+        file.set_len(good as u64).map_err(|e| Error::io(path, e))?;
+        file.sync_all().map_err(|e| Error::io(path, e))?;
+        let mut file = file;
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0))
+            .map_err(|e| Error::io(path, e))?;
+        Ok((
+            RingLog {
+                path: path.to_path_buf(),
+                file: BufWriter::new(file),
+            },
+            rec,
+        ))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
     pub fn append(&mut self, ring: &Ring) -> Result<()> {
-        let line = serde_json::to_string(&RingLine::new(ring))
-            .map_err(|e| Error::bad_file(&self.path, e.to_string()))?;
+        let line = encode_line(&RingLine::new(ring));
         self.file
             .write_all(line.as_bytes())
             .and_then(|_| self.file.write_all(b"\n"))
@@ -95,8 +228,8 @@ pub fn write_mesh_from_log(
     };
     let parse = |line: std::io::Result<String>| -> Result<Vec<[f64; 3]>> {
         let line = line.map_err(|e| Error::io(log, e))?;
-        let r: RingLine = serde_json::from_str(&line)
-            .map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))?;
+        let r =
+            decode_line(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))?;
         if r.nodes.len() != n {
             return Err(Error::bad_file(
                 log,
@@ -212,4 +345,123 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     write_atomic(path, |w| {
         serde_json::to_writer_pretty(w, value).map_err(std::io::Error::other)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::section::Plane;
+
+    fn ring(index: usize) -> Ring {
+        let nodes: Vec<DVec3> = (0..8)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / 8.0 + 0.1 * index as f64;
+                DVec3::new(
+                    3.0 * a.cos() + 1e-13,
+                    3.0 * a.sin() / 3.0,
+                    index as f64 * 0.7,
+                )
+            })
+            .collect();
+        Ring {
+            index,
+            plane: Plane {
+                origin: DVec3::new(0.0, 0.0, index as f64),
+                normal: DVec3::Z,
+                e1: DVec3::X,
+                e2: DVec3::Y,
+            },
+            nodes,
+            center: DVec3::new(0.1, -0.2, index as f64),
+            area_mm2: 28.27,
+            perimeter_mm: 18.85,
+            min_diameter_mm: 5.9,
+            max_diameter_mm: 6.1,
+            arc_length_mm: index as f64,
+            finalized_by_slice: index + 3,
+            emitted_ms: 1.5 * index as f64,
+        }
+    }
+
+    #[test]
+    fn a_line_round_trips_exactly_and_any_damage_is_caught() {
+        let r = ring(4);
+        let line = encode_line(&RingLine::new(&r));
+        let back = decode_line(&line).expect("whole line");
+        let want: Vec<[f64; 3]> = r.nodes.iter().map(|p| p.to_array()).collect();
+        assert_eq!(
+            back.nodes, want,
+            "node coordinates exact after the round trip"
+        );
+        assert_eq!(back.ring.index, 4);
+        // still one JSON object per line, with its check as a field
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+        assert!(v["crc32"].is_string() && v["nodes"].is_array());
+        // every truncation is refused
+        for cut in 1..line.len() {
+            assert!(decode_line(&line[..cut]).is_err(), "cut at {cut} accepted");
+        }
+        // a changed digit is refused
+        let bad = line.replacen("28.27", "28.28", 1);
+        assert!(decode_line(&bad).unwrap_err().contains("crc32 mismatch"));
+    }
+
+    #[test]
+    fn resume_keeps_complete_rings_and_cuts_a_torn_or_damaged_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rings.jsonl");
+        let mut log = RingLog::create(&path).unwrap();
+        for k in 0..5 {
+            log.append(&ring(k)).unwrap();
+        }
+        drop(log);
+        let whole = std::fs::read_to_string(&path).unwrap();
+
+        // a torn last line
+        std::fs::write(&path, format!("{whole}{{\"index\":5,\"cen")).unwrap();
+        let (mut log, rec) = RingLog::resume(&path).unwrap();
+        assert_eq!(rec.entries.len(), 5);
+        assert!(rec.dropped.as_deref().unwrap().contains("torn"));
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            whole,
+            "torn line cut"
+        );
+        log.append(&ring(5)).unwrap();
+        drop(log);
+        let (_, rec) = RingLog::resume(&path).unwrap();
+        assert_eq!(rec.entries.len(), 6);
+        assert!(rec.dropped.is_none());
+        assert_eq!(rec.node_crcs[5], nodes_crc(&RingLine::new(&ring(5)).nodes));
+
+        // a damaged line in the middle: it and the rest are cut
+        let lines: Vec<&str> = whole.lines().collect();
+        let damaged = format!(
+            "{}\n{}\n{}\n{}\n",
+            lines[0],
+            lines[1],
+            lines[2].replacen("18.85", "18.95", 1),
+            lines[3]
+        );
+        std::fs::write(&path, &damaged).unwrap();
+        let (_, rec) = RingLog::resume(&path).unwrap();
+        assert_eq!(rec.entries.len(), 2);
+        let d = rec.dropped.unwrap();
+        assert!(d.contains("line 3") && d.contains("1 line(s) after"), "{d}");
+
+        // a ring out of order is damage too
+        std::fs::write(&path, format!("{}\n{}\n", lines[0], lines[2])).unwrap();
+        let (_, rec) = RingLog::resume(&path).unwrap();
+        assert_eq!(rec.entries.len(), 1);
+        assert!(
+            rec.dropped
+                .unwrap()
+                .contains("ring index 2 where 1 was due")
+        );
+
+        // no log yet: a fresh one
+        let fresh = dir.path().join("none.jsonl");
+        let (_, rec) = RingLog::resume(&fresh).unwrap();
+        assert!(rec.entries.is_empty() && fresh.is_file());
+    }
 }

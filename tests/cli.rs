@@ -503,3 +503,49 @@ fn config_zero_nodes_per_ring() {
 fn config_missing() {
     config_fails("does_not_exist.toml", None, &[]);
 }
+
+// ---------------------------------------------------------------- --resume
+
+/// A log written with another configuration cannot be continued: a clear
+/// error naming the log, and the log as it was.
+#[test]
+fn resume_with_another_config_is_refused_and_keeps_the_log() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let out = dir.path().join("out");
+    let o = lumenmesh(&["mesh", p(&series), "--out", p(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = fs::read_to_string(out.join("rings.jsonl")).expect("log");
+    assert!(log.lines().count() > 5);
+    let cfg = dir.path().join("other.toml");
+    fs::write(&cfg, "[snake]\nspacing_mm = 1.3\n").expect("write config");
+    let err = mesh_fails(
+        &dir,
+        &series,
+        &["--resume", "--config", p(&cfg)],
+        &["rings.jsonl", "cannot resume", "ring 0"],
+    );
+    assert!(!err.contains("panicked"));
+    assert_eq!(
+        fs::read_to_string(out.join("rings.jsonl")).expect("log"),
+        log,
+        "the log is kept as it was"
+    );
+    // With the same configuration, resuming a finished run changes nothing.
+    let o = lumenmesh(&["mesh", p(&series), "--out", p(&out), "--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(fs::read_to_string(out.join("rings.jsonl")).unwrap(), log);
+}
+
+#[test]
+fn out_cannot_be_created() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let file = dir.path().join("plain_file");
+    fs::write(&file, "x").expect("write");
+    let o = lumenmesh(&["mesh", p(&series), "--out", p(&file.join("sub"))]);
+    let err = stderr(&o);
+    assert!(!o.status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.contains("plain_file/sub"), "{err}");
+}

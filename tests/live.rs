@@ -235,3 +235,131 @@ fn sigint_during_acquisition_writes_every_output() {
     assert!((30..80).contains(&slices), "{slices} slices consumed");
     assert!(r["rings"].as_array().unwrap().len() > 10);
 }
+
+/// Every line of a ring log checked (CRC) and parsed; the ring indices.
+fn log_indices(path: &Path) -> Vec<usize> {
+    let text = std::fs::read_to_string(path).expect("rings.jsonl");
+    assert!(text.is_empty() || text.ends_with('\n'), "log ends torn");
+    text.lines()
+        .map(|l| {
+            lumenmesh::sink::decode_line(l)
+                .unwrap_or_else(|e| panic!("bad log line: {e}"))
+                .ring
+                .index
+        })
+        .collect()
+}
+
+/// SIGKILL mid-acquisition (no chance to flush or write anything), a torn
+/// half line at the log's end as a crash mid-write leaves it, then
+/// `watch --resume` while the scanner goes on: every complete ring kept,
+/// the torn line dropped, no ring twice, and exactly the mesh of a run
+/// that was never interrupted.
+#[test]
+fn sigkill_then_resume_gives_the_uninterrupted_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("source");
+    let live = dir.path().join("live");
+    let out = dir.path().join("out");
+    run_ok(
+        bin()
+            .args(["phantom", "urethra", "--slices", "90", "--out"])
+            .arg(&src),
+    );
+    let mut watcher = bin()
+        .arg("watch")
+        .arg(&live)
+        .arg("--out")
+        .arg(&out)
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn watch");
+    let mut sim = bin()
+        .args(["simulate", "--from"])
+        .arg(&src)
+        .arg("--to")
+        .arg(&live)
+        .args(["--rate", "40"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill once a dozen rings are in the log and the scan is still going.
+    let log = out.join("rings.jsonl");
+    let t = std::time::Instant::now();
+    let count = || {
+        std::fs::read_to_string(&log)
+            .map(|s| s.lines().count())
+            .unwrap_or(0)
+    };
+    while count() < 12 && t.elapsed().as_secs() < 30 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    watcher.kill().expect("SIGKILL"); // std's kill is SIGKILL on Unix
+    watcher.wait().unwrap();
+    assert!(
+        !live.join("slice_00089.raw").exists(),
+        "the scan ended before the kill: the test proves nothing"
+    );
+    assert!(!out.join("report.json").exists(), "killed: no report yet");
+    let before = log_indices(&log).len();
+    assert!(before >= 12, "{before} rings before the kill");
+    // A crash mid-write leaves half a line.
+    let text = std::fs::read_to_string(&log).unwrap();
+    let first = text.lines().next().unwrap();
+    std::fs::write(&log, format!("{text}{}", &first[..first.len() / 2])).unwrap();
+
+    let resumed = bin()
+        .arg("watch")
+        .arg(&live)
+        .arg("--out")
+        .arg(&out)
+        .arg("--resume")
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn watch --resume");
+    let sim_status = sim.wait().unwrap();
+    assert!(sim_status.success());
+    let res = resumed.wait_with_output().unwrap();
+    assert!(
+        res.status.success(),
+        "watch --resume: {}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    run_ok(
+        bin()
+            .arg("mesh")
+            .arg(&src)
+            .arg("--out")
+            .arg(dir.path().join("ref")),
+    );
+
+    let got = log_indices(&log);
+    let want = log_indices(&dir.path().join("ref/rings.jsonl"));
+    assert_eq!(
+        got,
+        (0..want.len()).collect::<Vec<_>>(),
+        "each ring once, in order"
+    );
+    let r = report(&out.join("report.json"));
+    assert_eq!(
+        r["resumed"]["rings_recovered"].as_u64().unwrap() as usize,
+        before
+    );
+    assert_eq!(
+        r["resumed"]["rings_verified"].as_u64().unwrap() as usize,
+        before
+    );
+    assert!(
+        r["resumed"]["dropped"].as_str().unwrap().contains("torn"),
+        "{}",
+        r["resumed"]
+    );
+    assert_eq!(r["rings"].as_array().unwrap().len(), want.len());
+    let (a, b) = (
+        vtk_points(&out.join("mesh.vtk")),
+        vtk_points(&dir.path().join("ref/mesh.vtk")),
+    );
+    assert_eq!(a.len(), b.len());
+    assert!(!a.is_empty());
+    assert_eq!(a, b, "the resumed mesh is the uninterrupted one, exactly");
+}
