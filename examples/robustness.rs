@@ -1167,6 +1167,7 @@ fn trace_line(c: &Case, k: usize, tracker: &Tracker, out: &[Output], seen: usize
     let (rings, discards) = out.iter().fold((0, 0), |(r, d), o| match o {
         Output::Ring(_) => (r + 1, d),
         Output::Discard(_) => (r, d + 1),
+        Output::Gap(_) => (r, d),
     });
     let last = nodes.last().map_or(String::from("-"), |p| {
         format!(
@@ -1203,6 +1204,9 @@ fn trace_line(c: &Case, k: usize, tracker: &Tracker, out: &[Output], seen: usize
                 s_of(x.center),
                 x.reason
             ),
+            Output::Gap(g) => {
+                eprintln!("    gap from s {:.1} to s {:.1}", s_of(g.from), s_of(g.to))
+            }
         }
     }
 }
@@ -1281,6 +1285,14 @@ fn replay(c: &Case, series: &Path) -> (String, Option<(String, bool)>) {
             }
             Output::Discard(x) => {
                 let _ = writeln!(d, "      discard at s {:.1}: {}", s_of(x.center), x.reason);
+            }
+            Output::Gap(g) => {
+                let _ = writeln!(
+                    d,
+                    "      gap from s {:.1} to s {:.1}",
+                    s_of(g.from),
+                    s_of(g.to)
+                );
             }
         }
     }

@@ -122,6 +122,11 @@ pub struct SnakeConfig {
     pub refine_passes: u32,
     /// Half-width, in nodes, of the centred difference that gives tangents.
     pub tangent_half_width: usize,
+    /// Where the lumen vanishes (a collapsed urethra, a few empty slices),
+    /// how far ahead along the last direction to look for it again, in mm;
+    /// the gap is reported and the mesh goes on after it. 0: the tracking
+    /// ends at the first section without lumen.
+    pub max_gap_mm: f64,
 }
 
 /// The orthogonal cross-section planes.
@@ -196,6 +201,7 @@ impl Default for SnakeConfig {
             step_fraction: 0.5,
             refine_passes: 3,
             tangent_half_width: 2,
+            max_gap_mm: 12.0,
         }
     }
 }
@@ -247,8 +253,19 @@ impl Config {
     /// value out of range (see [`Config::validate`]).
     pub fn from_file(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let text = String::from_utf8(bytes).map_err(|_| Error::bad_file(path, "not UTF-8 text"))?;
-        let cfg: Config = toml::from_str(&text)
+        Self::from_toml(path, &bytes)
+    }
+
+    /// Parses and validates the bytes of a config file without touching the
+    /// disk (`path` names it in errors). [`Config::from_file`] reads the
+    /// file and calls this; fuzzers call it directly.
+    ///
+    /// # Errors
+    /// As [`Config::from_file`], except I/O.
+    pub fn from_toml(path: &Path, bytes: &[u8]) -> Result<Self> {
+        let text =
+            std::str::from_utf8(bytes).map_err(|_| Error::bad_file(path, "not UTF-8 text"))?;
+        let cfg: Config = toml::from_str(text)
             .map_err(|e| Error::bad_file(path, format!("invalid config: {e}")))?;
         cfg.validate()
             .map_err(|e| Error::bad_file(path, e.to_string()))?;
@@ -302,6 +319,10 @@ impl Config {
         check(
             (1..=20).contains(&self.snake.tangent_half_width),
             "snake.tangent_half_width must be in 1..=20",
+        )?;
+        check(
+            self.snake.max_gap_mm.is_finite() && (0.0..=200.0).contains(&self.snake.max_gap_mm),
+            "snake.max_gap_mm must be in [0, 200]",
         )?;
         check(
             self.section.pixel_mm.is_finite() && self.section.pixel_mm >= 0.0,

@@ -61,6 +61,10 @@ struct PhantomArgs {
     /// Add a disconnected bright structure to a mask phantom.
     #[arg(long)]
     bright: bool,
+    /// Collapse the lumen (radius 0) over this many mm midway, tapering over
+    /// 3 mm either side: the lumen vanishes for a few slices.
+    #[arg(long, default_value_t = 0.0)]
+    collapse_mm: f64,
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }
@@ -179,6 +183,7 @@ fn spec_from(preset: Preset, a: &PhantomArgs) -> PhantomSpec {
     s.boundary_noise_mm = a.boundary_noise_mm;
     s.noise_hu = a.noise_hu;
     s.bright_structure = a.bright;
+    s.collapse_mm = a.collapse_mm;
     s.seed = a.seed;
     s
 }

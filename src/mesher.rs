@@ -15,7 +15,7 @@ use crate::error::{Error, Result};
 use crate::mesh::QuadMesh;
 use crate::ring::Ring;
 use crate::section::{Plane, Region, SectionMiss, SectionSampler};
-use crate::track::{Output, TrackStats, Tracker};
+use crate::track::{Gap, Output, TrackStats, Tracker};
 use crate::volume::LumenField;
 use crate::window::{Layer, SliceWindow};
 
@@ -62,6 +62,8 @@ pub struct StageTimes {
 pub struct MeshResult {
     pub rings: Vec<Ring>,
     pub discarded: Vec<Discard>,
+    /// Where the lumen vanished and was found again (bridged by the mesh).
+    pub gaps: Vec<Gap>,
     /// The centerline nodes (one per section tried), mm.
     pub centerline: Vec<DVec3>,
     pub mesh: QuadMesh,
@@ -146,9 +148,10 @@ impl Sectioner {
         &mut self,
         field: &F,
         plane: &Plane,
+        seed_px: usize,
     ) -> Result<(), SectionFault> {
         self.sampler
-            .grow(field, plane, self.iso, &mut self.region)
+            .grow_near(field, plane, self.iso, seed_px, &mut self.region)
             .map_err(|m| match m {
                 SectionMiss::NoLumen => SectionFault::NoLumen,
                 SectionMiss::NotReady => SectionFault::NotReady,
@@ -162,6 +165,26 @@ impl Sectioner {
         Ok(())
     }
 
+    /// The lumen region nearest the plane origin within `radius_mm`: its
+    /// centroid (plane coordinates, mm) and area (mm²). For finding the
+    /// lumen again after a gap.
+    pub fn find_near<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+        radius_mm: f64,
+    ) -> Result<([f64; 2], f64), SectionFault> {
+        let px_mm = self.sampler.pixel_mm();
+        let seed_px = (radius_mm / px_mm).ceil().max(3.0) as usize;
+        self.region(field, plane, seed_px)?;
+        let px = &self.region.pixels_mm;
+        let n = px.len() as f64;
+        let c = px
+            .iter()
+            .fold([0.0, 0.0], |s, p| [s[0] + p[0] / n, s[1] + p[1] / n]);
+        Ok((c, n * px_mm * px_mm))
+    }
+
     /// Centroid and largest width of the lumen region at the plane origin
     /// (plane coordinates, mm): the region's pixels, no contour. Cheap, for
     /// centering nodes; rings use [`Sectioner::contour`].
@@ -170,7 +193,7 @@ impl Sectioner {
         field: &F,
         plane: &Plane,
     ) -> Result<([f64; 2], f64), SectionFault> {
-        self.region(field, plane)?;
+        self.region(field, plane, 3)?;
         let px = &self.region.pixels_mm;
         let n = px.len() as f64;
         let c = px
@@ -191,7 +214,7 @@ impl Sectioner {
         field: &F,
         plane: &Plane,
     ) -> Result<PlaneContour, SectionFault> {
-        self.region(field, plane)?;
+        self.region(field, plane, 3)?;
         self.points.clear();
         self.points.extend_from_slice(&self.region.pixels_mm);
         self.points.extend_from_slice(&self.region.wall_mm);
@@ -219,6 +242,7 @@ pub struct Mesher {
     tracker: Tracker,
     rings: Vec<Ring>,
     discarded: Vec<Discard>,
+    gaps: Vec<Gap>,
     mesh: QuadMesh,
     /// Keep every ring in memory (for callers that want them back); a
     /// pipeline run keeps none: its ring log holds them.
@@ -249,6 +273,7 @@ impl Mesher {
             tracker: Tracker::new(cfg, spacing_mm),
             rings: Vec::new(),
             discarded: Vec::new(),
+            gaps: Vec::new(),
             mesh: QuadMesh {
                 nodes_per_ring: cfg.ring.nodes_per_ring,
                 ..Default::default()
@@ -286,6 +311,7 @@ impl Mesher {
                     }
                 }
                 Output::Discard(d) => self.discarded.push(d.clone()),
+                Output::Gap(g) => self.gaps.push(g.clone()),
             }
             out.push(o);
         }
@@ -408,6 +434,7 @@ impl Mesher {
         Ok(MeshResult {
             rings: self.rings,
             discarded: self.discarded,
+            gaps: self.gaps,
             centerline: nodes,
             mesh: self.mesh,
             stats: self.tracker.stats,

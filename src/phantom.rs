@@ -68,6 +68,9 @@ pub struct PhantomSpec {
     pub noise_hu: f64,
     /// Add a disconnected bright structure (CT dtypes always have one).
     pub bright_structure: bool,
+    /// Length (mm) of a stretch midway where the lumen is collapsed (radius
+    /// 0), tapering to full over 3 mm either side; 0: none.
+    pub collapse_mm: f64,
     pub seed: u64,
 }
 
@@ -86,6 +89,7 @@ impl PhantomSpec {
             boundary_noise_mm: 0.0,
             noise_hu: 20.0,
             bright_structure: false,
+            collapse_mm: 0.0,
             seed: 1,
         }
     }
@@ -103,6 +107,9 @@ impl PhantomSpec {
         ) * self.spacing()
     }
 }
+
+/// Length over which a collapsed stretch tapers to the full radius, mm.
+pub const COLLAPSE_TAPER_MM: f64 = 3.0;
 
 /// HU of the contrast-filled lumen, the surrounding tissue and the bright
 /// structure of CT phantoms.
@@ -272,6 +279,22 @@ impl TubeTruth {
             radii.push((a, b));
         }
         let _ = total;
+        if spec.collapse_mm > 0.0 {
+            // midway: at the path point nearest the volume's centre
+            let centre = 0.5 * e;
+            let mid = (0..pts.len())
+                .min_by(|&a, &b| {
+                    (pts[a] - centre)
+                        .length()
+                        .total_cmp(&(pts[b] - centre).length())
+                })
+                .map_or(0.0, |i| i as f64 * ds);
+            for (i, ab) in radii.iter_mut().enumerate() {
+                let x = ((i as f64 * ds - mid).abs() - 0.5 * spec.collapse_mm) / COLLAPSE_TAPER_MM;
+                let f = smoothstep(x);
+                *ab = (ab.0 * f, ab.1 * f);
+            }
+        }
         Self::from_path(spec, &pts, &radii)
     }
 

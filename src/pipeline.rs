@@ -226,6 +226,7 @@ struct SinkState {
     entries: Vec<RingEntry>,
     rings: Vec<Ring>,
     discarded: Vec<Discard>,
+    gaps: Vec<crate::track::Gap>,
     arrival_ms: Vec<f64>,
     busy_ms: f64,
     /// Recovered rings that the resumed run recomputed and found equal.
@@ -247,6 +248,7 @@ fn run_sink(
         entries: Vec::new(),
         rings: Vec::new(),
         discarded: Vec::new(),
+        gaps: Vec::new(),
         arrival_ms: Vec::new(),
         busy_ms: 0.0,
         verified: 0,
@@ -299,6 +301,14 @@ fn run_sink(
                 }
             }
             SinkMsg::Out(Output::Discard(d)) => st.discarded.push(d),
+            SinkMsg::Out(Output::Gap(g)) => {
+                tracing::info!(
+                    "gap: no lumen for {:.1} mm after {:.1} mm",
+                    g.to_arc_mm - g.from_arc_mm,
+                    g.from_arc_mm
+                );
+                st.gaps.push(g)
+            }
         }
         if status && last_status.elapsed() > Duration::from_millis(250) {
             last_status = Instant::now();
@@ -526,6 +536,7 @@ pub fn run(
     sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &st.entries)?;
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
     let minimum_area = report::minimum_area(&st.entries);
+    let gaps = report::gap_entries(&st.gaps, &st.entries);
     let lag_slices = report::lag_slices(&st.entries, info.spacing_mm[2]);
     let lat = report::latency_of(slice_latency.iter().flatten().copied().collect());
     let per_slice = report::StagePerSlice {
@@ -551,6 +562,7 @@ pub fn run(
                 reason: d.reason.clone(),
             })
             .collect(),
+        gaps,
         centerline: result.centerline.iter().map(|p| p.to_array()).collect(),
         minimum_area,
         centerline_length_mm: crate::snake::length(&result.centerline),

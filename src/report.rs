@@ -67,6 +67,42 @@ pub struct DiscardEntry {
     pub reason: String,
 }
 
+#[derive(Debug, Clone, Serialize)]
+pub struct GapEntry {
+    /// The last centerline node before the gap and the first after it, mm.
+    pub from: [f64; 3],
+    pub to: [f64; 3],
+    pub length_mm: f64,
+    /// Centerline arc length at both ends, mm.
+    pub from_arc_mm: f64,
+    pub to_arc_mm: f64,
+    /// The rings on either side (the mesh's quads between them span it).
+    pub last_ring_before: Option<usize>,
+    pub first_ring_after: Option<usize>,
+}
+
+/// The report's gaps, with the rings on either side.
+pub fn gap_entries(gaps: &[crate::track::Gap], rings: &[RingEntry]) -> Vec<GapEntry> {
+    gaps.iter()
+        .map(|g| GapEntry {
+            from: arr(g.from),
+            to: arr(g.to),
+            length_mm: (g.to - g.from).length(),
+            from_arc_mm: g.from_arc_mm,
+            to_arc_mm: g.to_arc_mm,
+            last_ring_before: rings
+                .iter()
+                .rev()
+                .find(|r| r.arc_length_mm <= g.from_arc_mm + 1e-9)
+                .map(|r| r.index),
+            first_ring_after: rings
+                .iter()
+                .find(|r| r.arc_length_mm >= g.to_arc_mm - 1e-9)
+                .map(|r| r.index),
+        })
+        .collect()
+}
+
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Latency {
     pub p50: f64,
@@ -114,6 +150,10 @@ pub struct Report {
     pub ring_spacing_mm: f64,
     pub rings: Vec<RingEntry>,
     pub discarded: Vec<DiscardEntry>,
+    /// Where the lumen vanished (collapsed, slices without lumen) and was
+    /// found again further along; the mesh bridges each gap between the two
+    /// rings named.
+    pub gaps: Vec<GapEntry>,
     pub centerline: Vec<[f64; 3]>,
     pub minimum_area: Option<MinimumArea>,
     pub centerline_length_mm: f64,

@@ -18,6 +18,18 @@ pub struct Plane {
 }
 
 impl Plane {
+    /// The plane through `origin` normal to the unit vector `normal`, with
+    /// some in-plane frame (for sections whose frame does not matter).
+    pub fn normal_to(origin: DVec3, normal: DVec3) -> Self {
+        let e1 = crate::snake::any_perpendicular(normal);
+        Plane {
+            origin,
+            normal,
+            e1,
+            e2: normal.cross(e1),
+        }
+    }
+
     /// World point (mm) of plane coordinates (mm).
     pub fn to_world(&self, x_mm: f64, y_mm: f64) -> DVec3 {
         self.origin + self.e1 * x_mm + self.e2 * y_mm
@@ -135,6 +147,19 @@ impl SectionSampler {
         iso: f64,
         out: &mut Region,
     ) -> Result<(), SectionMiss> {
+        self.grow_near(field, plane, iso, 3, out)
+    }
+
+    /// As [`SectionSampler::grow`], from the nearest lumen pixel within
+    /// `seed_px` pixels (Chebyshev) of the plane origin.
+    pub fn grow_near<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+        iso: f64,
+        seed_px: usize,
+        out: &mut Region,
+    ) -> Result<(), SectionMiss> {
         self.reset();
         out.pixels_mm.clear();
         out.wall_mm.clear();
@@ -143,7 +168,8 @@ impl SectionSampler {
         let iso = iso as f32;
         let c = self.side / 2;
         let mut seed = None;
-        'search: for r in 0..=3usize {
+        let seed_px = seed_px.min(c);
+        'search: for r in 0..=seed_px {
             for db in -(r as isize)..=(r as isize) {
                 for da in -(r as isize)..=(r as isize) {
                     if da.unsigned_abs().max(db.unsigned_abs()) != r {

@@ -32,6 +32,19 @@ use crate::window::SliceWindow;
 pub enum Output {
     Ring(Ring),
     Discard(Discard),
+    Gap(Gap),
+}
+
+/// A stretch where the lumen vanished (a collapsed urethra, slices without
+/// lumen) and was found again further along: the mesh bridges it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gap {
+    /// The last node before the gap and the first after it, mm.
+    pub from: DVec3,
+    pub to: DVec3,
+    /// Centerline arc length at both ends, mm (as the rings' `arc_length_mm`).
+    pub from_arc_mm: f64,
+    pub to_arc_mm: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,6 +76,16 @@ pub struct Tracker {
     /// Placed centerline nodes and their tangent estimate at placement.
     nodes: Vec<DVec3>,
     placed_tangents: Vec<DVec3>,
+    /// Arc length of the centerline at the last node, mm.
+    placed_arc_mm: f64,
+    /// Section radius at the last nodes placed (mm): the size the lumen is
+    /// expected to have again after a gap.
+    recent_radii: std::collections::VecDeque<f64>,
+    /// First node of each stretch between gaps (0 first): tangents and
+    /// direction fits do not reach across a gap.
+    segment_starts: Vec<usize>,
+    /// Gaps found and not yet output.
+    new_gaps: Vec<Gap>,
     /// Next node whose ring is to be made.
     next_ring: usize,
     /// Frame at the last ring node (e1, tangent, position).
@@ -102,6 +125,10 @@ impl Tracker {
             sect: Sectioner::new(cfg, spacing_mm),
             nodes: Vec::new(),
             placed_tangents: Vec::new(),
+            placed_arc_mm: 0.0,
+            recent_radii: std::collections::VecDeque::new(),
+            segment_starts: vec![0],
+            new_gaps: Vec::new(),
             next_ring: 0,
             frame: None,
             prev: None,
@@ -133,6 +160,7 @@ impl Tracker {
                 State::Searching { next_slice } => self.search(win, next_slice),
                 State::Tracking => {
                     let placed = self.place_next(win);
+                    out.extend(self.new_gaps.drain(..).map(Output::Gap));
                     let emitted = self.emit_rings(win, now_ms, out);
                     placed || emitted
                 }
@@ -280,9 +308,14 @@ impl Tracker {
         }
         match self.try_place(win) {
             Ok(Some((q, t))) => {
+                self.placed_arc_mm += (q - self.nodes[n - 1]).length();
                 self.nodes.push(q);
                 self.placed_tangents.push(t);
                 self.stats.nodes = self.nodes.len();
+                if self.recent_radii.len() == RECENT_RADII {
+                    self.recent_radii.pop_front();
+                }
+                self.recent_radii.push_back(self.radius_mm);
                 true
             }
             Ok(None) => true,
@@ -364,22 +397,14 @@ impl Tracker {
         let t = t_last;
         let mut radius = self.radius_mm;
         for _ in 0..self.cfg.snake.refine_passes.max(1) {
-            let plane = Plane {
-                origin: q,
-                normal: t,
-                e1: snake::any_perpendicular(t),
-                e2: t.cross(snake::any_perpendicular(t)),
-            };
+            let plane = Plane::normal_to(q, t);
             match self.sect.centroid(win, &plane) {
                 Ok((c, width)) => {
                     q = plane.to_world(c[0], c[1]);
                     radius = 0.5 * width;
                 }
                 Err(SectionFault::NotReady) => return Err(NotReady),
-                Err(SectionFault::NoLumen) => {
-                    self.end("the lumen ends (no lumen ahead of the last node)".into());
-                    return Ok(None);
-                }
+                Err(SectionFault::NoLumen) => return self.across_gap(win),
                 Err(SectionFault::TooWide) => {
                     self.end("the lumen widens past section.half_extent_mm".into());
                     return Ok(None);
@@ -399,9 +424,111 @@ impl Tracker {
         // Only now, with the node final, does the tracker's state change.
         self.radius_mm = radius;
         self.gvf = Some(g);
-        let mut recent: Vec<DVec3> = self.nodes[n.saturating_sub(TANGENT_FIT_NODES - 1)..].to_vec();
+        let from = n
+            .saturating_sub(TANGENT_FIT_NODES - 1)
+            .max(self.segment_start(n - 1));
+        let mut recent: Vec<DVec3> = self.nodes[from..].to_vec();
         recent.push(q);
         Ok(Some((q, end_tangent(&recent).unwrap_or(t))))
+    }
+
+    /// The first node of the stretch (between gaps) that node `i` is on.
+    fn segment_start(&self, i: usize) -> usize {
+        self.segment_starts
+            .iter()
+            .rev()
+            .find(|&&s| s <= i)
+            .copied()
+            .unwrap_or(0)
+    }
+
+    /// The last node of the stretch that node `i` is on (so far).
+    fn segment_end(&self, i: usize) -> usize {
+        self.segment_starts
+            .iter()
+            .find(|&&s| s > i)
+            .map_or(self.nodes.len() - 1, |&s| s - 1)
+    }
+
+    /// No lumen at the next node: looks for it again ahead along the last
+    /// direction, up to `snake.max_gap_mm`, near where the line goes and of
+    /// about the size it had. Found one step on, it is just the next node;
+    /// further, a gap: reported, bridged, and the tracking goes on from
+    /// there. Changes no state unless it finds the lumen.
+    fn across_gap(&mut self, win: &SliceWindow) -> Result<Option<(DVec3, DVec3)>, NotReady> {
+        let n = self.nodes.len();
+        let last = self.nodes[n - 1];
+        let t = self.placed_tangents[n - 1];
+        let l = self.cfg.snake.spacing_mm;
+        let r_ref = self
+            .recent_radii
+            .iter()
+            .copied()
+            .fold(self.radius_mm, f64::max);
+        let full = std::f64::consts::PI * r_ref * r_ref;
+        let (min_area, max_area) = (
+            self.cfg.input.min_start_area_mm2.min(0.25 * full),
+            4.0 * full,
+        );
+        let steps = (self.cfg.snake.max_gap_mm / l).floor() as usize;
+        let mut edge = false;
+        for k in 1..=steps.max(1) {
+            let c = last + t * (k as f64 * l);
+            if !Self::in_volume(win, c)? {
+                edge = true;
+                break;
+            }
+            if k > steps {
+                break;
+            }
+            let plane = Plane::normal_to(c, t);
+            let found = match self.sect.find_near(win, &plane, r_ref + 2.0) {
+                Ok((cen, area)) if (min_area..=max_area).contains(&area) => {
+                    plane.to_world(cen[0], cen[1])
+                }
+                Err(SectionFault::NotReady) => return Err(NotReady),
+                _ => continue,
+            };
+            // Centre it on its section, as any node.
+            let mut q = found;
+            let mut radius = r_ref;
+            for _ in 0..self.cfg.snake.refine_passes.max(1) {
+                let plane = Plane::normal_to(q, t);
+                match self.sect.centroid(win, &plane) {
+                    Ok((c, width)) => {
+                        q = plane.to_world(c[0], c[1]);
+                        radius = 0.5 * width;
+                    }
+                    Err(SectionFault::NotReady) => return Err(NotReady),
+                    Err(_) => break,
+                }
+            }
+            if !Self::in_volume(win, q)? {
+                edge = true;
+                break;
+            }
+            self.radius_mm = radius;
+            if k > 1 {
+                self.gvf = None; // the box moved away: a cold start
+                self.segment_starts.push(n);
+                self.new_gaps.push(Gap {
+                    from: last,
+                    to: q,
+                    from_arc_mm: self.placed_arc_mm,
+                    to_arc_mm: self.placed_arc_mm + (q - last).length(),
+                });
+            }
+            return Ok(Some((q, t)));
+        }
+        self.end(if edge || steps == 0 {
+            "the lumen ends (no lumen ahead of the last node)".into()
+        } else {
+            format!(
+                "the lumen ends (no lumen within snake.max_gap_mm = {} mm ahead of the last node)",
+                self.cfg.snake.max_gap_mm
+            )
+        });
+        Ok(None)
     }
 
     /// Counts a discarded section; too many in a row means the lumen is lost
@@ -428,9 +555,13 @@ impl Tracker {
         while self.next_ring < self.nodes.len() && (ended || self.next_ring + hw < self.nodes.len())
         {
             let i = self.next_ring;
-            let a = i.saturating_sub(hw);
-            let b = (i + hw).min(self.nodes.len() - 1);
-            let t = snake::tangents(&self.nodes[a..=b], hw)[i - a];
+            let a = i.saturating_sub(hw).max(self.segment_start(i));
+            let b = (i + hw).min(self.segment_end(i));
+            let t = if b > a {
+                snake::tangents(&self.nodes[a..=b], hw)[i - a]
+            } else {
+                self.placed_tangents[i]
+            };
             let p = self.nodes[i];
             let e1 = match self.frame {
                 None => snake::any_perpendicular(t),
@@ -609,6 +740,8 @@ struct LastNode {
 
 /// Nodes in the fit that predicts the direction ahead of the last node.
 const TANGENT_FIT_NODES: usize = 6;
+/// Nodes whose section radius sets the size expected after a gap.
+const RECENT_RADII: usize = 16;
 
 /// The tangent at the last of `pts` from a least-squares quadratic through
 /// them (node index as parameter): second-order, so it follows a bend, and

@@ -210,3 +210,90 @@ fn bright_structure_in_the_first_slice() {
         false,
     );
 }
+
+/// The lumen collapses (radius 0) over 4 mm midway: the gap is reported
+/// where the truth has it, the tracking goes on after it to the end of the
+/// volume, and the rings on both sides meet the accuracy bounds where the
+/// lumen has its full size.
+#[test]
+fn collapsed_lumen_is_bridged_and_reported() {
+    for (preset, dtype) in [(Preset::Straight, Dtype::I16), (Preset::Curved, Dtype::U8)] {
+        let mut spec = PhantomSpec::new(preset);
+        spec.dtype = dtype;
+        spec.collapse_mm = 4.0;
+        let truth = lumenmesh::phantom::TubeTruth::new(&spec);
+        let dir = tempfile::tempdir().unwrap();
+        lumenmesh::phantom::write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {})
+            .unwrap();
+        let out = run_batch(
+            &dir.path().join("series"),
+            &dir.path().join("out"),
+            &Config::default(),
+        )
+        .unwrap_or_else(|e| panic!("{preset:?}: {e}"));
+        let what = format!("{preset:?} {dtype:?}");
+        // Where the truth is collapsed.
+        let closed: Vec<f64> = truth
+            .samples
+            .iter()
+            .filter(|t| t.a_mm <= 0.0)
+            .map(|t| t.s_mm)
+            .collect();
+        let (c0, c1) = (closed[0], *closed.last().unwrap());
+        assert!(
+            (c1 - c0 - 4.0).abs() < 0.2,
+            "{what}: phantom collapse {c0}..{c1}"
+        );
+        let gaps = &out.report.gaps;
+        assert_eq!(gaps.len(), 1, "{what}: {gaps:#?}");
+        let g = &gaps[0];
+        let (g0, g1) = (
+            truth.local(glam::DVec3::from_array(g.from)).s_mm,
+            truth.local(glam::DVec3::from_array(g.to)).s_mm,
+        );
+        assert!(
+            g0 <= c0 && g1 >= c1,
+            "{what}: gap {g0:.1}..{g1:.1} vs collapse {c0:.1}..{c1:.1}"
+        );
+        let taper = lumenmesh::phantom::COLLAPSE_TAPER_MM;
+        assert!(
+            g0 >= c0 - taper - 1.0 && g1 <= c1 + taper + 1.0,
+            "{what}: gap {g0:.1}..{g1:.1} reaches past the taper of {c0:.1}..{c1:.1}"
+        );
+        let (before, after) = (g.last_ring_before.unwrap(), g.first_ring_after.unwrap());
+        assert_eq!(after, before + 1, "{what}: the mesh bridges the gap");
+        // Rings on both sides, and on to the end of the volume.
+        let s_of = |r: &lumenmesh::ring::Ring| truth.local(r.center).s_mm;
+        let rings = &out.result.rings;
+        assert!(s_of(&rings[before]) <= c0 && s_of(&rings[after]) >= c1);
+        let (s_in0, s_in1) = truth.inside_s_mm;
+        assert!(
+            s_of(rings.last().unwrap()) >= s_in1 - 6.0,
+            "{what}: tracking stopped at {:.1} of {s_in1:.1} mm ({})",
+            s_of(rings.last().unwrap()),
+            out.report.ended
+        );
+        assert!(s_of(&rings[0]) <= s_in0 + 6.0);
+        // Full-size rings are as accurate as without the collapse.
+        for r in rings {
+            let l = truth.local(r.center);
+            if (l.s_mm - 0.5 * (c0 + c1)).abs() < 2.0 + taper + 1.0 {
+                continue;
+            }
+            let true_area = std::f64::consts::PI * l.sample.a_mm * l.sample.b_mm;
+            let off = (l.u * l.u + l.v * l.v).sqrt();
+            assert!(
+                off <= 0.7,
+                "{what}: ring {} centre off by {off:.2} mm",
+                r.index
+            );
+            let rel = (r.area_mm2 - true_area).abs() / true_area;
+            assert!(
+                rel <= 0.10,
+                "{what}: ring {} area off by {:.1} %",
+                r.index,
+                rel * 100.0
+            );
+        }
+    }
+}
