@@ -13,6 +13,9 @@ use crate::phantom::{TubeTruth, ellipse_signed_distance};
 pub struct Accuracy {
     pub rings: usize,
     pub discarded: usize,
+    /// Rings closed along the image's border (the image shows part of the
+    /// section): left out of the centre, wall, area and angle figures.
+    pub cut_by_border: usize,
     /// Ring centres vs the true centerline (2 mm at each end ignored), mm.
     pub center_mean_mm: f64,
     pub center_max_mm: f64,
@@ -62,7 +65,7 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
         let i = truth.nearest_index(r.center);
         let t = truth.samples[i];
         s_of_ring.push(t.s_mm);
-        if t.s_mm < s0 + 2.0 || t.s_mm > s1 - 2.0 {
+        if r.cut_by_border || t.s_mm < s0 + 2.0 || t.s_mm > s1 - 2.0 {
             continue;
         }
         let l = truth.local_at(r.center, i);
@@ -73,7 +76,11 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
         angle.push(c.acos().to_degrees());
     }
     let mut wall = Vec::new();
-    for v in &result.mesh.vertices {
+    let n = result.mesh.nodes_per_ring.max(1);
+    for (k, v) in result.mesh.vertices.iter().enumerate() {
+        if rings.get(k / n).is_some_and(|r| r.cut_by_border) {
+            continue;
+        }
         let l = truth.local(*v);
         wall.push(ellipse_signed_distance(l.u, l.v, l.sample.a_mm, l.sample.b_mm).abs());
     }
@@ -88,6 +95,7 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
     let narrowest = truth.samples[truth.narrowest()].pos;
     let min_ring = rings
         .iter()
+        .filter(|r| !r.cut_by_border)
         .min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2));
     let narrowest_offset_mm = min_ring.map_or(f64::NAN, |r| (r.center - narrowest).length());
     let mut crossings = 0;
@@ -108,6 +116,12 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
     let mesh = &result.mesh;
     let mut inward = 0;
     for q in &mesh.quads {
+        // beside a ring cut by the border the wall is the border, not the lumen's
+        if q.iter()
+            .any(|&k| rings.get(k as usize / n).is_some_and(|r| r.cut_by_border))
+        {
+            continue;
+        }
         let c: DVec3 = q.iter().map(|&k| mesh.vertices[k as usize]).sum::<DVec3>() / 4.0;
         let i = truth.nearest_index(c);
         let t = truth.samples[i];
@@ -120,6 +134,7 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
     Accuracy {
         rings: rings.len(),
         discarded: result.discarded.len(),
+        cut_by_border: rings.iter().filter(|r| r.cut_by_border).count(),
         center_mean_mm: center_err.iter().sum::<f64>() / center_err.len().max(1) as f64,
         center_max_mm: center_err.iter().cloned().fold(0.0, f64::max),
         wall_mean_mm: wall.iter().sum::<f64>() / wall.len().max(1) as f64,

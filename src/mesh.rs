@@ -135,6 +135,7 @@ mod tests {
                     arc_length_mm: r as f64,
                     finalized_by_slice: 0,
                     emitted_ms: 0.0,
+                    cut_by_border: false,
                 }
             })
             .collect();

@@ -81,7 +81,15 @@ pub struct PlaneContour {
     pub area_mm2: f64,
     pub perimeter_mm: f64,
     pub centroid: [f64; 2],
+    /// Closed along the image's side border: the lumen runs on past the
+    /// field of view there (the ring is the part the image shows).
+    pub cut_by_border: bool,
 }
+
+/// The largest share (num, den) of a section's wall that may lie on the
+/// image's border for its contour to be closed along it; past that the
+/// section is cut off like one leaving the slices.
+const BORDER_SHARE_MAX: (usize, usize) = (1, 3);
 
 /// Why a section gave no contour.
 #[derive(Debug, Clone, PartialEq)]
@@ -165,6 +173,16 @@ impl Sectioner {
         Ok(())
     }
 
+    /// A region cut by the image's border is used (closed along it) while
+    /// the border holds a small share of its wall; past that it is cut off.
+    fn check_border(&self) -> Result<(), SectionFault> {
+        let (num, den) = BORDER_SHARE_MAX;
+        if self.region.border_wall * den > self.region.wall_mm.len() * num {
+            return Err(SectionFault::Truncated);
+        }
+        Ok(())
+    }
+
     /// The lumen region nearest the plane origin within `radius_mm`: its
     /// centroid (plane coordinates, mm) and area (mm²). For finding the
     /// lumen again after a gap.
@@ -187,13 +205,24 @@ impl Sectioner {
 
     /// Centroid and largest width of the lumen region at the plane origin
     /// (plane coordinates, mm): the region's pixels, no contour. Cheap, for
-    /// centering nodes; rings use [`Sectioner::contour`].
+    /// centering nodes; rings use [`Sectioner::contour`]. A region cut by
+    /// the image's border counts only if the image shows at least
+    /// `min_cut_area_mm2` of it (else its centroid would steer a node along
+    /// the border after a lumen that leaves the image).
     pub fn centroid<F: LumenField + ?Sized>(
         &mut self,
         field: &F,
         plane: &Plane,
+        min_cut_area_mm2: f64,
     ) -> Result<([f64; 2], f64), SectionFault> {
         self.region(field, plane, 3)?;
+        self.check_border()?;
+        let px_mm = self.sampler.pixel_mm();
+        if self.region.border_wall > 0
+            && (self.region.pixels_mm.len() as f64) * px_mm * px_mm < min_cut_area_mm2
+        {
+            return Err(SectionFault::Truncated);
+        }
         let px = &self.region.pixels_mm;
         let n = px.len() as f64;
         let c = px
@@ -215,6 +244,8 @@ impl Sectioner {
         plane: &Plane,
     ) -> Result<PlaneContour, SectionFault> {
         self.region(field, plane, 3)?;
+        self.check_border()?;
+        let border = self.region.border_wall;
         self.points.clear();
         self.points.extend_from_slice(&self.region.pixels_mm);
         self.points.extend_from_slice(&self.region.wall_mm);
@@ -231,6 +262,7 @@ impl Sectioner {
             perimeter_mm: contour::perimeter(&nodes),
             centroid: contour::centroid(&nodes),
             nodes,
+            cut_by_border: border > 0,
         })
     }
 }

@@ -537,6 +537,7 @@ pub fn run(
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
     let minimum_area = report::minimum_area(&st.entries);
     let gaps = report::gap_entries(&st.gaps, &st.entries);
+    let rings_cut_by_border = st.entries.iter().filter(|r| r.cut_by_border).count();
     let lag_slices = report::lag_slices(&st.entries, info.spacing_mm[2]);
     let lat = report::latency_of(slice_latency.iter().flatten().copied().collect());
     let per_slice = report::StagePerSlice {
@@ -554,6 +555,7 @@ pub fn run(
         nodes_per_ring: n,
         ring_spacing_mm: cfg.snake.spacing_mm,
         rings: std::mem::take(&mut st.entries),
+        rings_cut_by_border,
         discarded: st
             .discarded
             .iter()

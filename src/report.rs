@@ -24,6 +24,10 @@ pub struct RingEntry {
     pub arc_length_mm: f64,
     pub finalized_by_slice: usize,
     pub emitted_ms: f64,
+    /// Closed along the image's side border (the lumen runs past the field
+    /// of view): the part the image shows.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub cut_by_border: bool,
 }
 
 impl RingEntry {
@@ -40,6 +44,7 @@ impl RingEntry {
             arc_length_mm: r.arc_length_mm,
             finalized_by_slice: r.finalized_by_slice,
             emitted_ms: r.emitted_ms,
+            cut_by_border: r.cut_by_border,
         }
     }
 }
@@ -149,6 +154,9 @@ pub struct Report {
     pub nodes_per_ring: usize,
     pub ring_spacing_mm: f64,
     pub rings: Vec<RingEntry>,
+    /// Rings whose section runs past the image's side border, closed along
+    /// it (each flagged `cut_by_border`).
+    pub rings_cut_by_border: usize,
     pub discarded: Vec<DiscardEntry>,
     /// Where the lumen vanished (collapsed, slices without lumen) and was
     /// found again further along; the mesh bridges each gap between the two

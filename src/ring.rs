@@ -27,6 +27,9 @@ pub struct Ring {
     pub finalized_by_slice: usize,
     /// Milliseconds since the run started when the ring was emitted.
     pub emitted_ms: f64,
+    /// The section runs past the image's side border and its contour is
+    /// closed along it: the part the image shows, not the whole lumen.
+    pub cut_by_border: bool,
 }
 
 impl Ring {

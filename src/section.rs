@@ -50,8 +50,13 @@ pub struct Region {
     /// Sub-pixel wall points: where the field crosses the iso-level between
     /// a region pixel and a 4-neighbour outside it.
     pub wall_mm: Vec<[f64; 2]>,
-    /// The region reaches a pixel outside the scanned volume.
+    /// The region reaches a pixel outside the scanned volume (before the
+    /// first slice or past the last).
     pub truncated: bool,
+    /// Wall points where the region meets the image's side border (the
+    /// field is −∞ beside the image): the lumen runs on past the field of
+    /// view, its contour is closed along the border.
+    pub border_wall: usize,
     /// The region reaches the edge of the plane grid.
     pub at_extent: bool,
 }
@@ -164,6 +169,7 @@ impl SectionSampler {
         out.pixels_mm.clear();
         out.wall_mm.clear();
         out.truncated = false;
+        out.border_wall = 0;
         out.at_extent = false;
         let iso = iso as f32;
         let c = self.side / 2;
@@ -218,6 +224,12 @@ impl SectionSampler {
                     .map_err(|NotReady| SectionMiss::NotReady)?;
                 if v.is_nan() {
                     out.truncated = true;
+                } else if v == f32::NEG_INFINITY {
+                    // The image's border lies between the two pixels.
+                    out.border_wall += 1;
+                    let p = self.coords(a, b);
+                    let q = self.coords(na, nb);
+                    out.wall_mm.push([0.5 * (p[0] + q[0]), 0.5 * (p[1] + q[1])]);
                 } else if v >= iso {
                     self.in_region[m] = true;
                     self.stack.push(m);

@@ -380,6 +380,7 @@ mod tests {
             arc_length_mm: index as f64,
             finalized_by_slice: index + 3,
             emitted_ms: 1.5 * index as f64,
+            cut_by_border: index == 2,
         }
     }
 

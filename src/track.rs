@@ -229,7 +229,7 @@ impl Tracker {
                 e1,
                 e2: b.major.cross(e1),
             };
-            match self.sect.centroid(win, &plane) {
+            match self.sect.centroid(win, &plane, f64::INFINITY) {
                 Ok((c, _)) => (plane.to_world(c[0], c[1]), b.major),
                 Err(SectionFault::NotReady) => return false,
                 Err(_) => (p, b.major),
@@ -287,6 +287,7 @@ impl Tracker {
     }
 
     fn end(&mut self, why: String) {
+        tracing::info!(nodes = self.nodes.len(), "tracking ended: {why}");
         self.why_ended = Some(why);
         self.state = State::Ended;
     }
@@ -396,9 +397,10 @@ impl Tracker {
         // to the predicted direction.
         let t = t_last;
         let mut radius = self.radius_mm;
+        let min_cut_area = self.min_cut_area_mm2();
         for _ in 0..self.cfg.snake.refine_passes.max(1) {
             let plane = Plane::normal_to(q, t);
-            match self.sect.centroid(win, &plane) {
+            match self.sect.centroid(win, &plane, min_cut_area) {
                 Ok((c, width)) => {
                     q = plane.to_world(c[0], c[1]);
                     radius = 0.5 * width;
@@ -432,6 +434,20 @@ impl Tracker {
         Ok(Some((q, end_tangent(&recent).unwrap_or(t))))
     }
 
+    /// The radius the lumen had lately (mm): the largest over the last nodes.
+    fn ref_radius_mm(&self) -> f64 {
+        self.recent_radii
+            .iter()
+            .copied()
+            .fold(self.radius_mm, f64::max)
+    }
+
+    /// A section cut by the image's border steers a node only while the
+    /// image shows at least half the lumen's recent area.
+    fn min_cut_area_mm2(&self) -> f64 {
+        0.5 * std::f64::consts::PI * self.ref_radius_mm().powi(2)
+    }
+
     /// The first node of the stretch (between gaps) that node `i` is on.
     fn segment_start(&self, i: usize) -> usize {
         self.segment_starts
@@ -460,11 +476,7 @@ impl Tracker {
         let last = self.nodes[n - 1];
         let t = self.placed_tangents[n - 1];
         let l = self.cfg.snake.spacing_mm;
-        let r_ref = self
-            .recent_radii
-            .iter()
-            .copied()
-            .fold(self.radius_mm, f64::max);
+        let r_ref = self.ref_radius_mm();
         let full = std::f64::consts::PI * r_ref * r_ref;
         let (min_area, max_area) = (
             self.cfg.input.min_start_area_mm2.min(0.25 * full),
@@ -494,7 +506,7 @@ impl Tracker {
             let mut radius = r_ref;
             for _ in 0..self.cfg.snake.refine_passes.max(1) {
                 let plane = Plane::normal_to(q, t);
-                match self.sect.centroid(win, &plane) {
+                match self.sect.centroid(win, &plane, self.min_cut_area_mm2()) {
                     Ok((c, width)) => {
                         q = plane.to_world(c[0], c[1]);
                         radius = 0.5 * width;
@@ -506,6 +518,13 @@ impl Tracker {
             if !Self::in_volume(win, q)? {
                 edge = true;
                 break;
+            }
+            // The section there, centred, must still be the lumen's size
+            // (not a sliver of it cut by the volume's edge).
+            match self.sect.find_near(win, &Plane::normal_to(q, t), 0.0) {
+                Ok((_, area)) if (min_area..=max_area).contains(&area) => {}
+                Err(SectionFault::NotReady) => return Err(NotReady),
+                _ => continue,
             }
             self.radius_mm = radius;
             if k > 1 {
@@ -719,6 +738,7 @@ impl Tracker {
             arc_length_mm: arc_mm,
             finalized_by_slice: win.arrived().saturating_sub(1),
             emitted_ms: now_ms(),
+            cut_by_border: c.cut_by_border,
         };
         self.rings += 1;
         self.discards_in_row = 0;

@@ -148,8 +148,10 @@ pub struct NotReady;
 /// A smoothed lumen field that can be sampled in mm: a whole box
 /// ([`Field3`]) or the streaming window of slices.
 pub trait LumenField {
-    /// Tricubic value at `p_mm`; `NaN` outside the scanned volume;
-    /// `Err(NotReady)` while a slice it needs is not final.
+    /// Tricubic value at `p_mm`; `NaN` outside the scanned volume, or −∞
+    /// beside the image (outside its width or height, within its slices)
+    /// where a field knows the difference; `Err(NotReady)` while a slice it
+    /// needs is not final.
     fn value(&self, p_mm: DVec3) -> Result<f64, NotReady>;
 }
 

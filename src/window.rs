@@ -561,13 +561,17 @@ impl LumenField for SliceWindow {
         }
         let v = p_mm / self.spacing_mm;
         let (nx, ny) = (self.width as f64, self.height as f64);
-        if v.x < -0.5 || v.y < -0.5 || v.z < -0.5 || v.x > nx - 0.5 || v.y > ny - 0.5 {
+        if v.z < -0.5 {
             return Ok(f64::NAN);
         }
         if let Some(n) = self.total
             && v.z > n as f64 - 0.5
         {
             return Ok(f64::NAN);
+        }
+        if v.x < -0.5 || v.y < -0.5 || v.x > nx - 0.5 || v.y > ny - 0.5 {
+            // beside the image, within its slices: no lumen seen there
+            return Ok(f64::NEG_INFINITY);
         }
         let mut base = [0i64; 3];
         let mut frac = [0f64; 3];
@@ -666,6 +670,11 @@ mod tests {
                 .unwrap()
                 .is_finite()
         );
-        assert!(w2.value(DVec3::new(-1.0, 5.0, 0.5)).unwrap().is_nan());
+        // beside the image: −∞ (no lumen seen); before the first slice: NaN
+        assert_eq!(
+            w2.value(DVec3::new(-1.0, 5.0, 0.5)).unwrap(),
+            f64::NEG_INFINITY
+        );
+        assert!(w2.value(DVec3::new(5.0, 5.0, -sp.z)).unwrap().is_nan());
     }
 }

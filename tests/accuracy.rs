@@ -297,3 +297,65 @@ fn collapsed_lumen_is_bridged_and_reported() {
         }
     }
 }
+
+/// A straight lumen whose wall runs past the image's side border (the field
+/// of view cuts it): meshed, not refused; each ring closed along the border
+/// and flagged, with the area the image shows.
+#[test]
+fn lumen_touching_the_image_border() {
+    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    let mut spec = PhantomSpec::new(Preset::Straight);
+    spec.spacing_mm = MID;
+    spec.width = 64;
+    spec.height = 64;
+    spec.slices = 60;
+    let r = 3.0;
+    // The image ends half a pixel before x = 0; the axis 1.5 mm inside that.
+    let border_x = -0.5 * MID[0];
+    let h = 1.5;
+    let (x, y) = (border_x + h, 0.5 * (spec.height - 1) as f64 * MID[1] + 0.13);
+    let pts: Vec<glam::DVec3> = (0..=2000)
+        .map(|i| glam::DVec3::new(x, y, -20.0 + 0.05 * i as f64))
+        .collect();
+    let truth = TubeTruth::from_path(&spec, &pts, &vec![(r, r); pts.len()]);
+    let dir = tempfile::tempdir().unwrap();
+    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
+    let out = run_batch(
+        &dir.path().join("series"),
+        &dir.path().join("out"),
+        &Config::default(),
+    )
+    .expect("a lumen at the border is meshed");
+    // What the image shows of the section: the circle less the segment
+    // beyond the border line at distance h from the centre.
+    let visible =
+        std::f64::consts::PI * r * r - (r * r * (h / r).acos() - h * (r * r - h * h).sqrt());
+    let rings = &out.result.rings;
+    assert!(
+        rings.len() >= 50,
+        "{} rings ({})",
+        rings.len(),
+        out.report.ended
+    );
+    assert_eq!(out.report.rings_cut_by_border, rings.len());
+    for ring in rings {
+        assert!(ring.cut_by_border, "ring {} not flagged", ring.index);
+        let rel = (ring.area_mm2 - visible) / visible;
+        assert!(
+            rel.abs() <= 0.08,
+            "ring {}: area {:.2} vs {visible:.2} mm²",
+            ring.index,
+            ring.area_mm2
+        );
+        // no node beyond the border
+        for p in &ring.nodes {
+            assert!(
+                p.x >= border_x - 0.35,
+                "ring {} node at x {:.2}",
+                ring.index,
+                p.x
+            );
+        }
+    }
+    out.result.mesh.sanity_check().expect("mesh topology");
+}
