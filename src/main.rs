@@ -239,9 +239,9 @@ fn mesh(
     eprintln!(
         "lumenmesh: {} slices, {} rings ({} discarded), {} vertices, {:.0} ms, latency p50 {:.1} / p99 {:.1} / max {:.1} ms, lag {} slices → {}",
         r.slices,
-        r.rings.len(),
+        r.rings.count,
         r.discarded.len(),
-        r.rings.len() * r.nodes_per_ring,
+        r.rings.count * r.nodes_per_ring,
         r.total_ms,
         r.latency_ms.p50,
         r.latency_ms.p99,

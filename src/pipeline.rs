@@ -223,10 +223,9 @@ fn intake(
 /// The sink's record of the run: a summary per ring (the rings themselves
 /// are in the log; kept in memory only when asked).
 struct SinkState {
-    entries: Vec<RingEntry>,
+    summary: report::RingSummary,
     rings: Vec<Ring>,
     discarded: Vec<Discard>,
-    gaps: Vec<crate::track::Gap>,
     arrival_ms: Vec<f64>,
     busy_ms: f64,
     /// Recovered rings that the resumed run recomputed and found equal.
@@ -240,21 +239,23 @@ fn run_sink(
     rx: Receiver<SinkMsg>,
     log: &mut sink::RingLog,
     recovered: &sink::Recovered,
+    sz_mm: f64,
     t0: Instant,
     status: bool,
     keep: bool,
 ) -> Result<SinkState> {
     let mut st = SinkState {
-        entries: Vec::new(),
+        summary: report::RingSummary::new(sz_mm),
         rings: Vec::new(),
         discarded: Vec::new(),
-        gaps: Vec::new(),
         arrival_ms: Vec::new(),
         busy_ms: 0.0,
         verified: 0,
     };
     let mut last_status = Instant::now();
     let mut printed = false;
+    // slices up to this one have finalised every ring they could
+    let mut last_final = 0;
     let mut recent: std::collections::VecDeque<f64> =
         std::collections::VecDeque::with_capacity(STATUS_SAMPLES);
     for msg in rx {
@@ -295,7 +296,8 @@ fn run_sink(
                     }
                     recent.push_back(r.emitted_ms - a);
                 }
-                st.entries.push(RingEntry::new(&r));
+                st.summary.add(&RingEntry::new(&r), true);
+                last_final = r.finalized_by_slice + 1;
                 if keep {
                     st.rings.push(r);
                 }
@@ -307,21 +309,18 @@ fn run_sink(
                     g.to_arc_mm - g.from_arc_mm,
                     g.from_arc_mm
                 );
-                st.gaps.push(g)
+                st.summary.add_gap(&g)
             }
         }
         if status && last_status.elapsed() > Duration::from_millis(250) {
             last_status = Instant::now();
             printed = true;
             let lat = report::latency_of(recent.iter().copied().collect());
-            let lag = st
-                .arrival_ms
-                .len()
-                .saturating_sub(st.entries.last().map_or(0, |r| r.finalized_by_slice + 1));
+            let lag = st.arrival_ms.len().saturating_sub(last_final);
             eprint!(
                 "\rlumenmesh: slices in {:5}  rings out {:5}  lag {:3} slices  latency p50 {:6.1} ms  p99 {:6.1} ms ",
                 st.arrival_ms.len(),
-                st.entries.len(),
+                st.summary.count,
                 lag,
                 lat.p50,
                 lat.p99
@@ -471,7 +470,15 @@ pub fn run(
         let sink_h = std::thread::Builder::new()
             .name("sink".into())
             .spawn_scoped(s, move || {
-                run_sink(sink_rx, log_ref, recovered_ref, t0, status, keep_result)
+                run_sink(
+                    sink_rx,
+                    log_ref,
+                    recovered_ref,
+                    spacing.z,
+                    t0,
+                    status,
+                    keep_result,
+                )
             });
         let join = |e: &str| Error::Study(format!("the {e} thread failed"));
         let i = intake_h
@@ -513,32 +520,29 @@ pub fn run(
     };
     // Latency is this run's: of the rings it computed.
     let arrival: Vec<f64> = st.arrival_ms.clone();
-    let slice_latency = report::slice_latency(&st.entries, &arrival);
+    let slice_latency = st.summary.slice_latency(&arrival);
     let resumed = resume.then(|| report::ResumeEntry {
         rings_recovered: recovered.entries.len(),
         rings_verified: st.verified,
         dropped: recovered.dropped.clone(),
     });
     // A resumed run stopped before it caught up keeps the log's later rings.
-    if recovered.entries.len() > st.entries.len() {
-        st.entries
-            .extend_from_slice(&recovered.entries[st.entries.len()..]);
+    for r in recovered.entries.iter().skip(st.summary.count) {
+        st.summary.add(r, false);
     }
+    let ring_count = st.summary.count;
     let tw = Instant::now();
     let n = cfg.ring.nodes_per_ring;
     sink::write_mesh_from_log(
         &out_dir.join("rings.jsonl"),
         &out_dir.join("mesh.vtk"),
         &out_dir.join("mesh.stl"),
-        st.entries.len(),
+        ring_count,
         n,
     )?;
-    sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &st.entries)?;
+    sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &log_path, ring_count)?;
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
-    let minimum_area = report::minimum_area(&st.entries);
-    let gaps = report::gap_entries(&st.gaps, &st.entries);
-    let rings_cut_by_border = st.entries.iter().filter(|r| r.cut_by_border).count();
-    let lag_slices = report::lag_slices(&st.entries, info.spacing_mm[2]);
+
     let lat = report::latency_of(slice_latency.iter().flatten().copied().collect());
     let per_slice = report::StagePerSlice {
         window: report::latency_of(times.per_slice_ms.iter().map(|p| p.0 as f64).collect()),
@@ -554,8 +558,11 @@ pub fn run(
         spacing_mm: info.spacing_mm,
         nodes_per_ring: n,
         ring_spacing_mm: cfg.snake.spacing_mm,
-        rings: std::mem::take(&mut st.entries),
-        rings_cut_by_border,
+        rings: report::LogRings {
+            log: log_path.clone(),
+            count: ring_count,
+        },
+        rings_cut_by_border: st.summary.cut_by_border,
         discarded: st
             .discarded
             .iter()
@@ -564,13 +571,13 @@ pub fn run(
                 reason: d.reason.clone(),
             })
             .collect(),
-        gaps,
+        gaps: std::mem::take(&mut st.summary.gaps),
         centerline: result.centerline.iter().map(|p| p.to_array()).collect(),
-        minimum_area,
+        minimum_area: st.summary.minimum_area.take(),
         centerline_length_mm: crate::snake::length(&result.centerline),
         ended: result.ended.clone(),
         latency_ms: lat,
-        lag_slices,
+        lag_slices: st.summary.lag_slices,
         tracking: result.stats,
         stage_ms: StageTotals {
             intake_ms,

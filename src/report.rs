@@ -86,26 +86,122 @@ pub struct GapEntry {
     pub first_ring_after: Option<usize>,
 }
 
-/// The report's gaps, with the rings on either side.
-pub fn gap_entries(gaps: &[crate::track::Gap], rings: &[RingEntry]) -> Vec<GapEntry> {
-    gaps.iter()
-        .map(|g| GapEntry {
+/// The rings of the report, as the first `count` lines of the ring log:
+/// serialised by reading the log, not from memory.
+#[derive(Debug, Clone)]
+pub struct LogRings {
+    pub log: std::path::PathBuf,
+    pub count: usize,
+}
+
+impl Serialize for LogRings {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::{Error, SerializeSeq};
+        let mut seq = s.serialize_seq(Some(self.count))?;
+        for r in crate::sink::log_rings(&self.log, self.count).map_err(S::Error::custom)? {
+            seq.serialize_element(&r.map_err(S::Error::custom)?.ring)?;
+        }
+        seq.end()
+    }
+}
+
+/// What the report says of the rings, gathered as they pass, in order:
+/// memory independent of their number (but for one value per slice).
+#[derive(Debug, Default)]
+pub struct RingSummary {
+    pub count: usize,
+    pub cut_by_border: usize,
+    pub minimum_area: Option<MinimumArea>,
+    pub lag_slices: usize,
+    pub gaps: Vec<GapEntry>,
+    /// Per slice: the emission of the last ring it finalised, ms (NaN: none).
+    last_emit_ms: Vec<f64>,
+    last_arc_mm: Option<(usize, f64)>,
+    sz_mm: f64,
+}
+
+impl RingSummary {
+    pub fn new(sz_mm: f64) -> Self {
+        RingSummary {
+            sz_mm,
+            ..Default::default()
+        }
+    }
+
+    /// Takes the next ring; `timed`: emitted by this run (its latency counts).
+    pub fn add(&mut self, r: &RingEntry, timed: bool) {
+        self.count += 1;
+        self.cut_by_border += r.cut_by_border as usize;
+        if self
+            .minimum_area
+            .as_ref()
+            .is_none_or(|m| r.area_mm2 < m.area_mm2)
+        {
+            self.minimum_area = Some(MinimumArea {
+                ring: r.index,
+                center: r.center,
+                arc_length_mm: r.arc_length_mm,
+                area_mm2: r.area_mm2,
+                equivalent_diameter_mm: r.equivalent_diameter_mm,
+            });
+        }
+        let centre_slice = (r.center[2] / self.sz_mm).round().max(0.0) as usize;
+        self.lag_slices = self
+            .lag_slices
+            .max(r.finalized_by_slice.saturating_sub(centre_slice));
+        if timed {
+            let k = r.finalized_by_slice;
+            if self.last_emit_ms.len() <= k {
+                self.last_emit_ms.resize(k + 1, f64::NAN);
+            }
+            let e = &mut self.last_emit_ms[k];
+            *e = if e.is_nan() {
+                r.emitted_ms
+            } else {
+                e.max(r.emitted_ms)
+            };
+        }
+        for g in &mut self.gaps {
+            if r.arc_length_mm <= g.from_arc_mm + 1e-9 {
+                g.last_ring_before = Some(r.index);
+            }
+            if g.first_ring_after.is_none() && r.arc_length_mm >= g.to_arc_mm - 1e-9 {
+                g.first_ring_after = Some(r.index);
+            }
+        }
+        self.last_arc_mm = Some((r.index, r.arc_length_mm));
+    }
+
+    /// Takes a gap (before the rings after it).
+    pub fn add_gap(&mut self, g: &crate::track::Gap) {
+        self.gaps.push(GapEntry {
             from: arr(g.from),
             to: arr(g.to),
             length_mm: (g.to - g.from).length(),
             from_arc_mm: g.from_arc_mm,
             to_arc_mm: g.to_arc_mm,
-            last_ring_before: rings
-                .iter()
-                .rev()
-                .find(|r| r.arc_length_mm <= g.from_arc_mm + 1e-9)
-                .map(|r| r.index),
-            first_ring_after: rings
-                .iter()
-                .find(|r| r.arc_length_mm >= g.to_arc_mm - 1e-9)
-                .map(|r| r.index),
-        })
-        .collect()
+            last_ring_before: self
+                .last_arc_mm
+                .filter(|&(_, a)| a <= g.from_arc_mm + 1e-9)
+                .map(|(i, _)| i),
+            first_ring_after: None,
+        });
+    }
+
+    /// The ring that slice `k` made final last: its emission, ms.
+    pub fn last_emit_ms(&self, k: usize) -> Option<f64> {
+        self.last_emit_ms.get(k).copied().filter(|e| !e.is_nan())
+    }
+
+    /// Per slice: the emission of the last ring it finalised minus its
+    /// arrival, ms; `None` for a slice that finalised none.
+    pub fn slice_latency(&self, arrival_ms: &[f64]) -> Vec<Option<f64>> {
+        arrival_ms
+            .iter()
+            .enumerate()
+            .map(|(k, a)| self.last_emit_ms(k).map(|e| e - a))
+            .collect()
+    }
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
@@ -153,7 +249,9 @@ pub struct Report {
     pub spacing_mm: [f64; 3],
     pub nodes_per_ring: usize,
     pub ring_spacing_mm: f64,
-    pub rings: Vec<RingEntry>,
+    /// Every ring (streamed from `rings.jsonl` when written: the report's
+    /// memory does not grow with the study).
+    pub rings: LogRings,
     /// Rings whose section runs past the image's side border, closed along
     /// it (each flagged `cut_by_border`).
     pub rings_cut_by_border: usize,
@@ -237,22 +335,6 @@ pub fn latency_of(mut samples: Vec<f64>) -> Latency {
     }
 }
 
-/// Per-slice latency: for each slice that finalises a ring, the emission
-/// of the last such ring minus the slice's arrival; `None` for the others.
-pub fn slice_latency(rings: &[RingEntry], arrival_ms: &[f64]) -> Vec<Option<f64>> {
-    let mut last_emit: Vec<Option<f64>> = vec![None; arrival_ms.len()];
-    for r in rings {
-        if let Some(e) = last_emit.get_mut(r.finalized_by_slice) {
-            *e = Some(e.map_or(r.emitted_ms, |x| x.max(r.emitted_ms)));
-        }
-    }
-    last_emit
-        .iter()
-        .zip(arrival_ms)
-        .map(|(e, a)| e.map(|e| e - a))
-        .collect()
-}
-
 /// CPU time (user + system) of this process so far, ms (Linux).
 pub fn cpu_time_ms() -> Option<f64> {
     let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
@@ -263,29 +345,4 @@ pub fn cpu_time_ms() -> Option<f64> {
     let stime: f64 = f.get(12)?.parse().ok()?;
     // USER_HZ is 100 on Linux.
     Some((utime + stime) * 10.0)
-}
-
-/// Largest slice lag over the rings.
-pub fn lag_slices(rings: &[RingEntry], sz_mm: f64) -> usize {
-    rings
-        .iter()
-        .map(|r| {
-            r.finalized_by_slice
-                .saturating_sub((r.center[2] / sz_mm).round().max(0.0) as usize)
-        })
-        .max()
-        .unwrap_or(0)
-}
-
-pub fn minimum_area(rings: &[RingEntry]) -> Option<MinimumArea> {
-    rings
-        .iter()
-        .min_by(|a, b| a.area_mm2.total_cmp(&b.area_mm2))
-        .map(|r| MinimumArea {
-            ring: r.index,
-            center: r.center,
-            arc_length_mm: r.arc_length_mm,
-            area_mm2: r.area_mm2,
-            equivalent_diameter_mm: r.equivalent_diameter_mm,
-        })
 }

@@ -222,14 +222,9 @@ pub fn write_mesh_from_log(
     n: usize,
 ) -> Result<()> {
     let quads = rings.saturating_sub(1) * n;
-    let read = || -> Result<std::io::Lines<std::io::BufReader<File>>> {
-        let f = File::open(log).map_err(|e| Error::io(log, e))?;
-        Ok(std::io::BufRead::lines(std::io::BufReader::new(f)))
-    };
-    let parse = |line: std::io::Result<String>| -> Result<Vec<[f64; 3]>> {
-        let line = line.map_err(|e| Error::io(log, e))?;
-        let r =
-            decode_line(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))?;
+    let read = || log_rings(log, rings);
+    let parse = |r: Result<RingLine>| -> Result<Vec<[f64; 3]>> {
+        let r = r?;
         if r.nodes.len() != n {
             return Err(Error::bad_file(
                 log,
@@ -247,7 +242,7 @@ pub fn write_mesh_from_log(
         writeln!(w, "lumenmesh quad mesh ({rings} rings x {n} nodes, mm)")?;
         writeln!(w, "ASCII\nDATASET POLYDATA")?;
         writeln!(w, "POINTS {} double", rings * n)?;
-        for line in read().map_err(std::io::Error::other)?.take(rings) {
+        for line in read().map_err(std::io::Error::other)? {
             for v in parse(line).map_err(std::io::Error::other)? {
                 writeln!(w, "{:.9} {:.9} {:.9}", v[0], v[1], v[2])?;
             }
@@ -275,7 +270,7 @@ pub fn write_mesh_from_log(
         w.write_all(&header)?;
         w.write_all(&((2 * quads) as u32).to_le_bytes())?;
         let mut prev: Option<Vec<DVec3>> = None;
-        for line in read().map_err(std::io::Error::other)?.take(rings) {
+        for line in read().map_err(std::io::Error::other)? {
             let cur: Vec<DVec3> = parse(line)
                 .map_err(std::io::Error::other)?
                 .into_iter()
@@ -302,39 +297,50 @@ pub fn write_mesh_from_log(
     })
 }
 
+/// The first `count` rings of a ring log, one line at a time, each checked.
+pub fn log_rings(log: &Path, count: usize) -> Result<impl Iterator<Item = Result<RingLine>> + '_> {
+    let f = File::open(log).map_err(|e| Error::io(log, e))?;
+    Ok(std::io::BufRead::lines(std::io::BufReader::new(f))
+        .take(count)
+        .map(move |line| {
+            let line = line.map_err(|e| Error::io(log, e))?;
+            decode_line(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))
+        }))
+}
+
 /// The centerline through the ring centres, with area and equivalent
-/// diameter as point data.
-pub fn write_centerline_vtk(path: &Path, rings: &[RingEntry]) -> Result<()> {
+/// diameter as point data: from the first `count` rings of the ring log,
+/// streamed (memory independent of the study's length).
+pub fn write_centerline_vtk(path: &Path, log: &Path, count: usize) -> Result<()> {
+    let each = |w: &mut dyn Write, f: &dyn Fn(&RingEntry) -> String| -> std::io::Result<()> {
+        for r in log_rings(log, count).map_err(std::io::Error::other)? {
+            let r = r.map_err(std::io::Error::other)?;
+            writeln!(w, "{}", f(&r.ring))?;
+        }
+        Ok(())
+    };
     write_atomic(path, |w| {
         writeln!(w, "# vtk DataFile Version 3.0")?;
         writeln!(w, "lumenmesh centerline (ring centres, mm)")?;
         writeln!(w, "ASCII\nDATASET POLYDATA")?;
-        writeln!(w, "POINTS {} double", rings.len())?;
-        for r in rings {
-            writeln!(
-                w,
-                "{:.9} {:.9} {:.9}",
-                r.center[0], r.center[1], r.center[2]
-            )?;
-        }
-        writeln!(w, "LINES 1 {}", rings.len() + 1)?;
-        write!(w, "{}", rings.len())?;
-        for k in 0..rings.len() {
+        writeln!(w, "POINTS {count} double")?;
+        each(w, &|r| {
+            format!("{:.9} {:.9} {:.9}", r.center[0], r.center[1], r.center[2])
+        })?;
+        writeln!(w, "LINES 1 {}", count + 1)?;
+        write!(w, "{count}")?;
+        for k in 0..count {
             write!(w, " {k}")?;
         }
         writeln!(w)?;
-        writeln!(w, "POINT_DATA {}", rings.len())?;
+        writeln!(w, "POINT_DATA {count}")?;
         writeln!(w, "SCALARS area_mm2 double 1\nLOOKUP_TABLE default")?;
-        for r in rings {
-            writeln!(w, "{:.9}", r.area_mm2)?;
-        }
+        each(w, &|r| format!("{:.9}", r.area_mm2))?;
         writeln!(
             w,
             "SCALARS equivalent_diameter_mm double 1\nLOOKUP_TABLE default"
         )?;
-        for r in rings {
-            writeln!(w, "{:.9}", r.equivalent_diameter_mm)?;
-        }
+        each(w, &|r| format!("{:.9}", r.equivalent_diameter_mm))?;
         Ok(())
     })
 }

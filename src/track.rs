@@ -62,6 +62,9 @@ enum State {
 /// Counters for the report.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct TrackStats {
+    /// The first slice with lumen, where the tracking started (the slices
+    /// before it hold none); `None` if no slice did.
+    pub start_slice: Option<usize>,
     pub nodes: usize,
     pub snake_iterations: u64,
     pub gvf_boxes: usize,
@@ -272,6 +275,7 @@ impl Tracker {
         self.nodes.push(start);
         self.placed_tangents.push(dir);
         self.stats.nodes = 1;
+        self.stats.start_slice = Some(next_slice);
         self.state = State::Tracking;
         true
     }

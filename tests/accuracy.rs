@@ -359,3 +359,69 @@ fn lumen_touching_the_image_border() {
     }
     out.result.mesh.sanity_check().expect("mesh topology");
 }
+
+/// Slices without lumen before the tube starts and after it ends (a tube
+/// closed at both ends inside the volume): the tracking starts on the first
+/// slice with lumen, says so, and ends where the lumen does.
+#[test]
+fn slices_without_lumen_before_and_after_the_tube() {
+    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    let mut spec = PhantomSpec::new(Preset::Straight);
+    spec.spacing_mm = MID;
+    spec.width = 64;
+    spec.height = 64;
+    spec.slices = 80;
+    let (z0, z1, r) = (15.0, 60.0, 3.0);
+    let c = 0.5 * (spec.width - 1) as f64 * MID[0] + 0.2;
+    let pts: Vec<glam::DVec3> = (0..=2400)
+        .map(|i| glam::DVec3::new(c, c - 0.1, -20.0 + 0.05 * i as f64))
+        .collect();
+    // Full radius between z0 and z1, closing over 1 mm beyond each.
+    let radii: Vec<(f64, f64)> = pts
+        .iter()
+        .map(|p| {
+            let out = (z0 - p.z).max(p.z - z1).max(0.0);
+            let f = (1.0 - out).max(0.0);
+            (r * f, r * f)
+        })
+        .collect();
+    let truth = TubeTruth::from_path(&spec, &pts, &radii);
+    let dir = tempfile::tempdir().unwrap();
+    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
+    let out = run_batch(
+        &dir.path().join("series"),
+        &dir.path().join("out"),
+        &Config::default(),
+    )
+    .expect("mesh");
+    let start = out.report.tracking.start_slice.expect("a start slice");
+    // the first slice with lumen: the closing end reaches z0 - 1 mm
+    let first_with_lumen = ((z0 - 1.0) / MID[2]).ceil() as usize;
+    assert!(
+        start.abs_diff(first_with_lumen) <= 1,
+        "started at slice {start}, lumen from {first_with_lumen}"
+    );
+    assert!(
+        out.report.ended.contains("lumen ends"),
+        "{}",
+        out.report.ended
+    );
+    let zs: Vec<f64> = out.result.rings.iter().map(|r| r.center.z).collect();
+    let (lo, hi) = (zs[0], *zs.last().unwrap());
+    assert!(lo <= z0 + 2.0 && lo >= z0 - 1.5, "first ring at z {lo:.1}");
+    assert!(hi >= z1 - 2.0 && hi <= z1 + 1.5, "last ring at z {hi:.1}");
+    assert!(out.report.gaps.is_empty());
+    // full-size rings meet the area bound
+    for ring in &out.result.rings {
+        if ring.center.z > z0 + 1.0 && ring.center.z < z1 - 1.0 {
+            let rel = (ring.area_mm2 - std::f64::consts::PI * r * r).abs()
+                / (std::f64::consts::PI * r * r);
+            assert!(
+                rel <= 0.05,
+                "ring {} area off {:.1} %",
+                ring.index,
+                100.0 * rel
+            );
+        }
+    }
+}
