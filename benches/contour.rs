@@ -36,7 +36,9 @@ fn bench(c: &mut Criterion) {
     c.bench_function("section_centroid", |b| {
         b.iter(|| {
             k = (k + 1) % planes.len();
-            sect.centroid(&w, &planes[k], 0.0).map(|c| c.1).unwrap_or(0.0)
+            sect.centroid(&w, &planes[k], 0.0)
+                .map(|c| c.1)
+                .unwrap_or(0.0)
         })
     });
 }
