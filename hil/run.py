@@ -2,7 +2,8 @@
 """Simulated acquisition on two cores: runs `lumenmesh simulate` (the scanner)
 and `lumenmesh watch` (the mesher) together, both pinned to cores 0 and 1 with
 taskset, for each scenario file, and writes a latency report (JSON) and a plot
-of latency over the acquisition (SVG) per scenario into hil/out/NAME/.
+of latency over the acquisition and of the watch process's resident memory
+over time (SVG) per scenario into hil/out/NAME/.
 
     python3 hil/run.py                       # every scenario in hil/scenarios
     python3 hil/run.py hil/scenarios/clinical_50.toml
@@ -11,18 +12,23 @@ of latency over the acquisition (SVG) per scenario into hil/out/NAME/.
 Only the Python standard library; builds the release binary first.
 """
 import argparse
+import bisect
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = ROOT / "target" / "release" / "lumenmesh"
+# How often the watch process's VmRSS is sampled, s.
+RSS_SAMPLE_S = 0.1
 
 
 def pinned(cmd):
@@ -36,35 +42,141 @@ def pct(xs, q):
     return xs[round((len(xs) - 1) * q)]
 
 
-def svg_plot(path, title, series, y_label):
-    """A dependency-free line plot: series = [(label, colour, [(x, y), ...])]."""
-    w, h, m = 900, 360, 55
+def svg_panel(top, title, series, x_label, y_label, w=900, h=360, m=55):
+    """One line plot, its top edge at y = top: series = [(label, colour, [(x, y), ...])]."""
     pts = [p for _, _, s in series for p in s]
     if not pts:
-        return
+        return []
     xmax = max(p[0] for p in pts) or 1
     ymax = max(p[1] for p in pts) * 1.1 or 1
     sx = lambda x: m + (w - 2 * m) * x / xmax
-    sy = lambda y: h - m - (h - 2 * m) * y / ymax
-    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">',
-           f'<rect width="{w}" height="{h}" fill="white"/>',
-           f'<text x="{w/2}" y="20" text-anchor="middle" font-size="14">{title}</text>',
-           f'<line x1="{m}" y1="{h-m}" x2="{w-m}" y2="{h-m}" stroke="black"/>',
-           f'<line x1="{m}" y1="{m}" x2="{m}" y2="{h-m}" stroke="black"/>',
-           f'<text x="{w/2}" y="{h-15}" text-anchor="middle">slice index</text>',
-           f'<text x="15" y="{h/2}" transform="rotate(-90 15 {h/2})" text-anchor="middle">{y_label}</text>']
+    sy = lambda y: top + h - m - (h - 2 * m) * y / ymax
+    out = [f'<text x="{w/2}" y="{top+20}" text-anchor="middle" font-size="14">{title}</text>',
+           f'<line x1="{m}" y1="{top+h-m}" x2="{w-m}" y2="{top+h-m}" stroke="black"/>',
+           f'<line x1="{m}" y1="{top+m}" x2="{m}" y2="{top+h-m}" stroke="black"/>',
+           f'<text x="{w/2}" y="{top+h-15}" text-anchor="middle">{x_label}</text>',
+           f'<text x="15" y="{top+h/2}" transform="rotate(-90 15 {top+h/2})" text-anchor="middle">{y_label}</text>']
     for i in range(6):
         yv = ymax * i / 5
         out.append(f'<text x="{m-5}" y="{sy(yv)+4:.1f}" text-anchor="end">{yv:.1f}</text>')
         out.append(f'<line x1="{m}" y1="{sy(yv):.1f}" x2="{w-m}" y2="{sy(yv):.1f}" stroke="#ddd"/>')
         xv = xmax * i / 5
-        out.append(f'<text x="{sx(xv):.1f}" y="{h-m+15}" text-anchor="middle">{xv:.0f}</text>')
+        out.append(f'<text x="{sx(xv):.1f}" y="{top+h-m+15}" text-anchor="middle">{xv:.{0 if xmax >= 10 else 1}f}</text>')
     for n, (label, colour, s) in enumerate(series):
         d = " ".join(f"{sx(x):.1f},{sy(y):.1f}" for x, y in s)
         out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="1.2" points="{d}"/>')
-        out.append(f'<text x="{w-m-5}" y="{m+15*n}" text-anchor="end" fill="{colour}">{label}</text>')
-    out.append("</svg>")
+        out.append(f'<text x="{w-m-5}" y="{top+m+15*n}" text-anchor="end" fill="{colour}">{label}</text>')
+    return out
+
+
+def svg_plot(path, panels, w=900, h=360):
+    """A dependency-free SVG of line plots stacked vertically: panels =
+    [(title, series, x_label, y_label)], see svg_panel."""
+    top, body = 0, []
+    for title, series, x_label, y_label in panels:
+        part = svg_panel(top, title, series, x_label, y_label, w, h)
+        if part:
+            body += part
+            top += h
+    if not body:
+        return
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{top}" font-family="sans-serif" font-size="12">',
+           f'<rect width="{w}" height="{top}" fill="white"/>'] + body + ["</svg>"]
     Path(path).write_text("\n".join(out))
+
+
+def sample_rss(pid, samples, stop, t0):
+    """Appends (seconds since t0, VmRSS MiB) of process pid every RSS_SAMPLE_S
+    until stop is set or the process is gone."""
+    status = Path(f"/proc/{pid}/status")
+    while not stop.is_set():
+        try:
+            text = status.read_text()
+        except OSError:
+            return
+        line = next((l for l in text.splitlines() if l.startswith("VmRSS:")), None)
+        if line is None:  # a zombie: exited, not yet reaped
+            return
+        samples.append((time.monotonic() - t0, int(line.split()[1]) / 1024))
+        stop.wait(RSS_SAMPLE_S)
+
+
+def rss_over_time(samples, emitted_ms):
+    """Summary of the RSS samples: extremes (all, and `steady`: the samples
+    while 10 % to 90 % of the rings were out, start-up and the final report
+    left out); the largest RSS of the second half of the run against the first
+    half's (`growth`: 1.0 is flat, memory that grows with the study makes it
+    larger); and the least-squares slope of the steady samples' RSS against
+    the rings emitted so far, MiB per 1,000 rings."""
+    if not samples:
+        return None
+    half = samples[-1][0] / 2
+    first = [r for t, r in samples if t <= half] or [samples[0][1]]
+    second = [r for t, r in samples if t > half] or [samples[-1][1]]
+    emitted = sorted(emitted_ms)
+    n = len(emitted)
+    pts = [(bisect.bisect_right(emitted, t * 1e3), r) for t, r in samples]
+    pts = [(k, r) for k, r in pts if 0.1 * n <= k <= 0.9 * n]
+    slope = None
+    if len(pts) >= 3:
+        mk, mr = sum(k for k, _ in pts) / len(pts), sum(r for _, r in pts) / len(pts)
+        var = sum((k - mk) ** 2 for k, _ in pts)
+        if var > 0:
+            slope = 1e3 * sum((k - mk) * (r - mr) for k, r in pts) / var
+    return {"interval_s": RSS_SAMPLE_S, "samples": len(samples),
+            "min_mib": min(r for _, r in samples), "max_mib": max(r for _, r in samples),
+            "first_half_max_mib": max(first), "second_half_max_mib": max(second),
+            "steady_min_mib": min((r for _, r in pts), default=None),
+            "steady_max_mib": max((r for _, r in pts), default=None),
+            "growth": max(second) / max(first), "mib_per_1000_rings": slope}
+
+
+def completeness(sc, rep, live, out, sim_written):
+    """Whether every slice the simulator wrote was consumed by watch and every
+    ring reported is in the ring log exactly once, indices 0..n-1."""
+    n = sc["slices"]
+    arrivals = rep["slice_arrival_ms"]
+    problems = []
+    files = sum(1 for _ in live.glob("slice_*.raw"))
+    if sim_written is not None and sim_written != n:
+        problems.append(f"simulator wrote {sim_written} slices, scenario has {n}")
+    if files != n:
+        problems.append(f"{files} slice files in the live folder, scenario has {n}")
+    if rep["slices"] != n:
+        problems.append(f"report.json slices {rep['slices']} != {n}")
+    if len(arrivals) != n:
+        problems.append(f"{len(arrivals)} slice arrivals != {n}")
+    missing = [k for k, a in enumerate(arrivals) if a is None]
+    if missing:
+        problems.append(f"{len(missing)} slices never arrived (first {missing[0]})")
+    # The ring log: one JSON object per line; only `index` is used (lines may
+    # gain fields, e.g. a checksum).
+    log_idx, bad = [], 0
+    with open(out / "rings.jsonl", encoding="utf-8") as f:
+        for line in f:
+            try:
+                log_idx.append(json.loads(line)["index"])
+            except (ValueError, KeyError, TypeError):
+                bad += 1
+    rings = len(rep["rings"])
+    if bad:
+        problems.append(f"{bad} unreadable ring log lines")
+    if len(log_idx) + bad != rings:
+        problems.append(f"ring log holds {len(log_idx) + bad} lines, report.json {rings} rings")
+    dups = len(log_idx) - len(set(log_idx))
+    if dups:
+        problems.append(f"{dups} duplicate ring indices in the log")
+    if set(log_idx) != set(range(len(set(log_idx)))):
+        gaps = sorted(set(range(max(log_idx, default=-1) + 1)) - set(log_idx))
+        problems.append(f"ring indices not contiguous from 0 ({len(gaps)} missing, first {gaps[:1]})")
+    if log_idx != sorted(log_idx):
+        problems.append("ring log not in index order")
+    if [r["index"] for r in rep["rings"]] != list(range(rings)):
+        problems.append("report.json ring indices are not 0..n-1")
+    return {"slice_files": files, "simulator_written": sim_written, "slices_consumed": rep["slices"],
+            "slice_arrivals": len(arrivals) - len(missing), "rings_report": rings,
+            "ring_log_lines": len(log_idx) + bad, "ring_index_max": max(log_idx, default=None),
+            "problems": problems}
 
 
 def run_scenario(sc, out_root, rate=None, keep=False):
@@ -79,45 +191,74 @@ def run_scenario(sc, out_root, rate=None, keep=False):
     watch = subprocess.Popen(pinned([str(BIN), "watch", str(live), "--out", str(out)] + cfg),
                              stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
+    # taskset execs the command: watch.pid is lumenmesh's own pid.
+    rss, rss_stop = [], threading.Event()
+    sampler = threading.Thread(target=sample_rss, args=(watch.pid, rss, rss_stop, t0), daemon=True)
+    sampler.start()
     sim = subprocess.run(pinned([str(BIN), "simulate", "--from", str(src), "--to", str(live), "--rate", str(rate),
                                  "--jitter-ms", str(sc.get("jitter_ms", 0.0))]), stderr=subprocess.PIPE, text=True)
-    _, watch_err = watch.communicate(timeout=600)
+    try:
+        _, watch_err = watch.communicate(timeout=600)
+    finally:
+        rss_stop.set()
+        sampler.join()
     wall = time.monotonic() - t0
     if watch.returncode != 0 or sim.returncode != 0:
         raise RuntimeError(f"{name}: watch exit {watch.returncode}, simulate exit {sim.returncode}\n{watch_err}\n{sim.stderr}")
     rep = json.loads((out / "report.json").read_text())
     arrivals = rep["slice_arrival_ms"]
+    arrived = [a for a in arrivals if a is not None]
     lat = rep["slice_latency_ms"]
     samples = [x for x in lat if x is not None]
-    span_s = (max(arrivals) - min(arrivals)) / 1e3 if len(arrivals) > 1 else 0
+    span_s = (max(arrived) - min(arrived)) / 1e3 if len(arrived) > 1 else 0
+    # The mesher's own pace: slices from the first arrival to the last ring
+    # emitted (at full speed the arrivals are the simulator's pace, not this).
+    last_emit = max((r["emitted_ms"] for r in rep["rings"]), default=None)
+    mesh_span_s = (last_emit - min(arrived)) / 1e3 if arrived and last_emit is not None else 0
+    sim_line = sim.stderr.strip().splitlines()[-1] if sim.stderr.strip() else ""
+    m = re.match(r"simulate: (\d+) slices in ([\d.]+) ms \(([\d.]+) slices/s\)", sim_line)
+    sim_written = int(m.group(1)) if m else None
+    complete = completeness(sc, rep, live, out, sim_written)
     summary = {
         "scenario": name,
         "rate_slices_per_s": rate,
         "slices_in": rep["slices"],
         "slices_expected": sc["slices"],
         "rings": len(rep["rings"]),
+        "discarded": len(rep["discarded"]),
+        "ended": rep["ended"],
         "latency_ms": {"p50": pct(samples, 0.5), "p90": pct(samples, 0.9), "p99": pct(samples, 0.99),
                        "max": max(samples) if samples else None},
         "lag_slices": rep["lag_slices"],
-        "throughput_slices_per_s": (len(arrivals) - 1) / span_s if span_s > 0 else None,
+        "throughput_slices_per_s": (len(arrived) - 1) / span_s if span_s > 0 else None,
+        "mesh_throughput_slices_per_s": len(arrived) / mesh_span_s if mesh_span_s > 0 else None,
+        "simulator_slices_per_s": float(m.group(3)) if m else None,
         "tail_ms": rep["tail_ms"],
         "stage_total_ms": rep["stage_ms"],
         "stage_per_slice_ms": rep["stage_per_slice_ms"],
         "cpu_ms": rep["cpu_ms"],
         "peak_rss_mib": rep["peak_rss_mib"],
+        "rss_over_time": rss_over_time(rss, [r["emitted_ms"] for r in rep["rings"]]),
+        "complete": complete,
+        "total_ms": rep["total_ms"],
         "wall_s": wall,
-        "simulator": sim.stderr.strip().splitlines()[-1] if sim.stderr.strip() else "",
+        "simulator": sim_line,
     }
     dest = out_root / name
     dest.mkdir(parents=True, exist_ok=True)
     (dest / "latency.json").write_text(json.dumps({"summary": summary, "slice_latency_ms": lat,
-                                                   "slice_arrival_ms": arrivals}, indent=1))
+                                                   "slice_arrival_ms": arrivals,
+                                                   "rss_mib": [[round(t, 3), r] for t, r in rss]}, indent=1))
     pts = [(k, v) for k, v in enumerate(lat) if v is not None]
     stages = rep.get("slice_stage_ms", [])
     smooth = [(k, v[0]) for k, v in enumerate(stages)]
     track = [(k, v[1]) for k, v in enumerate(stages)]
-    svg_plot(dest / "latency.svg", f"{name}: per-slice latency (arrival → last ring emitted) and stage times", [
-        ("latency ms", "#1f5fbf", pts), ("tracking ms", "#d62728", track), ("smoothing ms", "#2ca02c", smooth)], "ms")
+    svg_plot(dest / "latency.svg", [
+        (f"{name}: per-slice latency (arrival → last ring emitted) and stage times",
+         [("latency ms", "#1f5fbf", pts), ("tracking ms", "#d62728", track), ("smoothing ms", "#2ca02c", smooth)],
+         "slice index", "ms"),
+        (f"{name}: resident memory of watch (VmRSS every {RSS_SAMPLE_S:g} s; peak {rep['peak_rss_mib'] or 0:.1f} MiB)",
+         [("RSS MiB", "#9467bd", rss)], "time since watch started, s", "MiB")])
     if not keep:
         shutil.rmtree(work, ignore_errors=True)
     return summary
@@ -136,12 +277,19 @@ def check(sc, s, done):
         fails.append(f"lag {s['lag_slices']} > {exp['lag_slices']}")
     if "tail_ms" in exp and s["tail_ms"] > exp["tail_ms"]:
         fails.append(f"tail {s['tail_ms']:.0f} ms > {exp['tail_ms']}")
-    if "rss_within_of" in exp and exp["rss_within_of"] in done:
-        base = done[exp["rss_within_of"]]["peak_rss_mib"]
-        ratio = s["peak_rss_mib"] / base
-        s["rss_ratio_to_" + exp["rss_within_of"]] = ratio
-        if ratio > exp.get("rss_ratio_max", 1.1):
-            fails.append(f"peak RSS {s['peak_rss_mib']:.0f} MiB is {ratio:.2f}× {exp['rss_within_of']}")
+    if "rss_within_of" in exp:
+        if exp["rss_within_of"] in done:
+            base = done[exp["rss_within_of"]]["peak_rss_mib"]
+            ratio = s["peak_rss_mib"] / base
+            s["rss_ratio_to_" + exp["rss_within_of"]] = ratio
+            if ratio > exp.get("rss_ratio_max", 1.1):
+                fails.append(f"peak RSS {s['peak_rss_mib']:.1f} MiB is {ratio:.2f}× {exp['rss_within_of']}'s "
+                             f"{base:.1f} MiB (max {exp.get('rss_ratio_max', 1.1)})")
+        else:
+            print(f"{sc['name']}: warning: baseline {exp['rss_within_of']} not run, RSS ratio not checked",
+                  file=sys.stderr)
+    if exp.get("complete"):
+        fails += s["complete"]["problems"]
     return fails
 
 
@@ -153,16 +301,22 @@ def main():
     args = ap.parse_args()
     subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
     files = [Path(p) for p in args.scenarios] or sorted((ROOT / "hil" / "scenarios").glob("*.toml"))
-    # memory baselines first
-    files.sort(key=lambda p: (0 if "150." in p.name else 1, p.name))
+    scenarios = [tomllib.loads(f.read_text()) for f in files]
+    # memory baselines (what an rss_within_of names) first
+    baselines = {sc.get("expect", {}).get("rss_within_of") for sc in scenarios}
+    scenarios.sort(key=lambda sc: (0 if sc["name"] in baselines else 1, sc["name"]))
     out_root = Path(args.out)
     done, failed = {}, False
-    for f in files:
-        sc = tomllib.loads(f.read_text())
+    for sc in scenarios:
         s = run_scenario(sc, out_root)
         done[sc["name"]] = s
         fails = check(sc, s, done)
         s["failures"] = fails
+        # the summary in latency.json with what the checks added
+        lj = out_root / s["scenario"] / "latency.json"
+        d = json.loads(lj.read_text())
+        d["summary"] = s
+        lj.write_text(json.dumps(d, indent=1))
         failed |= bool(fails)
         print(json.dumps(s, indent=1))
         print(f"{sc['name']}: {'PASS' if not fails else 'FAIL: ' + '; '.join(fails)}", file=sys.stderr)

@@ -507,8 +507,7 @@ pub fn run(
     let mut st = sink_res??;
     mesher_r?;
     let intake_error = intake_r.err();
-    let times = mesher.times().clone();
-    let result = match mesher.into_result() {
+    let mut result = match mesher.into_result() {
         Ok(r) => r,
         Err(e) => {
             // A bad slice explains an empty result better than "no lumen".
@@ -519,7 +518,11 @@ pub fn run(
         }
     };
     // Latency is this run's: of the rings it computed.
-    let arrival: Vec<f64> = st.arrival_ms.clone();
+    // (Per-slice series are moved into the report, not copied: the end of
+    // a long study must not double them.)
+    let arrival: Vec<f64> = std::mem::take(&mut st.arrival_ms);
+    let per_slice_ms = std::mem::take(&mut result.times.per_slice_ms);
+    let times = &result.times;
     let slice_latency = st.summary.slice_latency(&arrival);
     let resumed = resume.then(|| report::ResumeEntry {
         rings_recovered: recovered.entries.len(),
@@ -545,8 +548,8 @@ pub fn run(
 
     let lat = report::latency_of(slice_latency.iter().flatten().copied().collect());
     let per_slice = report::StagePerSlice {
-        window: report::latency_of(times.per_slice_ms.iter().map(|p| p.0 as f64).collect()),
-        track: report::latency_of(times.per_slice_ms.iter().map(|p| p.1 as f64).collect()),
+        window: report::latency_of(per_slice_ms.iter().map(|p| p.0 as f64).collect()),
+        track: report::latency_of(per_slice_ms.iter().map(|p| p.1 as f64).collect()),
     };
     let last_arrival = arrival.iter().cloned().fold(0.0, f64::max);
     let mut report = Report {
@@ -587,9 +590,9 @@ pub fn run(
             write_ms,
         },
         stage_per_slice_ms: per_slice,
-        slice_stage_ms: times.per_slice_ms.iter().map(|p| [p.0, p.1]).collect(),
+        slice_stage_ms: per_slice_ms,
         slice_latency_ms: slice_latency,
-        slice_arrival_ms: arrival.clone(),
+        slice_arrival_ms: arrival,
         cpu_ms: report::cpu_time_ms(),
         peak_rss_mib: report::peak_rss_mib(),
         total_ms: 0.0,

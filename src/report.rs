@@ -275,7 +275,7 @@ pub struct Report {
     /// Per-slice time in each mesher stage, ms.
     pub stage_per_slice_ms: StagePerSlice,
     /// Per slice: `[window, track]` time spent on it, ms.
-    pub slice_stage_ms: Vec<[f32; 2]>,
+    pub slice_stage_ms: Vec<(f32, f32)>,
     /// Per slice (by index): its latency, ms, or null if it finalised no ring.
     pub slice_latency_ms: Vec<Option<f64>>,
     /// Arrival of each slice since the run started, ms.

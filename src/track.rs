@@ -78,7 +78,10 @@ pub struct Tracker {
     sect: Sectioner,
     /// Placed centerline nodes and their tangent estimate at placement.
     nodes: Vec<DVec3>,
-    placed_tangents: Vec<DVec3>,
+    /// (The tangents of the last [`KEPT_TANGENTS`] nodes only, from node
+    /// `tangent_base` on: memory does not grow with the study.)
+    placed_tangents: std::collections::VecDeque<DVec3>,
+    tangent_base: usize,
     /// Arc length of the centerline at the last node, mm.
     placed_arc_mm: f64,
     /// Section radius at the last nodes placed (mm): the size the lumen is
@@ -127,7 +130,8 @@ impl Tracker {
             state: State::Searching { next_slice: 0 },
             sect: Sectioner::new(cfg, spacing_mm),
             nodes: Vec::new(),
-            placed_tangents: Vec::new(),
+            placed_tangents: std::collections::VecDeque::new(),
+            tangent_base: 0,
             placed_arc_mm: 0.0,
             recent_radii: std::collections::VecDeque::new(),
             segment_starts: vec![0],
@@ -273,7 +277,7 @@ impl Tracker {
         };
         self.radius_mm = (b.area_mm2 / std::f64::consts::PI).sqrt();
         self.nodes.push(start);
-        self.placed_tangents.push(dir);
+        self.push_tangent(dir);
         self.stats.nodes = 1;
         self.stats.start_slice = Some(next_slice);
         self.state = State::Tracking;
@@ -315,7 +319,7 @@ impl Tracker {
             Ok(Some((q, t))) => {
                 self.placed_arc_mm += (q - self.nodes[n - 1]).length();
                 self.nodes.push(q);
-                self.placed_tangents.push(t);
+                self.push_tangent(t);
                 self.stats.nodes = self.nodes.len();
                 if self.recent_radii.len() == RECENT_RADII {
                     self.recent_radii.pop_front();
@@ -351,7 +355,7 @@ impl Tracker {
         let n = self.nodes.len();
         let l = self.cfg.snake.spacing_mm;
         let last = self.nodes[n - 1];
-        let t_last = self.placed_tangents[n - 1];
+        let t_last = self.placed_tangent(n - 1);
         let mut q = last + t_last * l;
         if !Self::in_volume(win, q)? {
             self.end("the lumen leaves the scanned volume".into());
@@ -438,6 +442,23 @@ impl Tracker {
         Ok(Some((q, end_tangent(&recent).unwrap_or(t))))
     }
 
+    fn push_tangent(&mut self, t: DVec3) {
+        if self.placed_tangents.len() == KEPT_TANGENTS {
+            self.placed_tangents.pop_front();
+            self.tangent_base += 1;
+        }
+        self.placed_tangents.push_back(t);
+    }
+
+    /// The direction node `i` was placed along (one of the last nodes; an
+    /// older one's is no longer kept, and the chord to it stands in).
+    fn placed_tangent(&self, i: usize) -> DVec3 {
+        match i.checked_sub(self.tangent_base) {
+            Some(k) => self.placed_tangents[k],
+            None => (self.nodes[i] - self.nodes[i.saturating_sub(1)]).normalize_or(DVec3::Z),
+        }
+    }
+
     /// The radius the lumen had lately (mm): the largest over the last nodes.
     fn ref_radius_mm(&self) -> f64 {
         self.recent_radii
@@ -478,7 +499,7 @@ impl Tracker {
     fn across_gap(&mut self, win: &SliceWindow) -> Result<Option<(DVec3, DVec3)>, NotReady> {
         let n = self.nodes.len();
         let last = self.nodes[n - 1];
-        let t = self.placed_tangents[n - 1];
+        let t = self.placed_tangent(n - 1);
         let l = self.cfg.snake.spacing_mm;
         let r_ref = self.ref_radius_mm();
         let full = std::f64::consts::PI * r_ref * r_ref;
@@ -583,7 +604,7 @@ impl Tracker {
             let t = if b > a {
                 snake::tangents(&self.nodes[a..=b], hw)[i - a]
             } else {
-                self.placed_tangents[i]
+                self.placed_tangent(i)
             };
             let p = self.nodes[i];
             let e1 = match self.frame {
@@ -764,6 +785,9 @@ struct LastNode {
 
 /// Nodes in the fit that predicts the direction ahead of the last node.
 const TANGENT_FIT_NODES: usize = 6;
+/// Placement directions kept (of the last nodes): far more than the rings
+/// ever lag behind the placed nodes.
+const KEPT_TANGENTS: usize = 256;
 /// Nodes whose section radius sets the size expected after a gap.
 const RECENT_RADII: usize = 16;
 
