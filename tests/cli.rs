@@ -549,3 +549,35 @@ fn out_cannot_be_created() {
     assert!(!err.contains("panicked"), "{err}");
     assert!(err.contains("plain_file/sub"), "{err}");
 }
+
+/// Live: the scanner stops sending (30 of 40 promised slices): after
+/// `stream.slice_timeout_ms` an error names the slice waited for, the exit
+/// is non-zero, and what arrived is meshed and written.
+#[test]
+fn live_time_out_waiting_for_the_next_slice() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let live = dir.path().join("live");
+    fs::create_dir(&live).unwrap();
+    fs::copy(series.join("series.toml"), live.join("series.toml")).unwrap();
+    for k in 0..30 {
+        let name = format!("slice_{k:05}.raw");
+        fs::copy(series.join(&name), live.join(&name)).unwrap();
+    }
+    let cfg = dir.path().join("short_wait.toml");
+    fs::write(&cfg, "[stream]\nslice_timeout_ms = 300\n").unwrap();
+    let out = dir.path().join("out");
+    let o = lumenmesh(&["watch", p(&live), "--out", p(&out), "--config", p(&cfg)]);
+    let err = stderr(&o);
+    assert!(!o.status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    for m in ["slice_00030.raw", "no new slice", "stream.slice_timeout_ms"] {
+        assert!(err.contains(m), "stderr does not mention {m:?}:\n{err}");
+    }
+    let report: Value =
+        serde_json::from_str(&fs::read_to_string(out.join("report.json")).expect("report"))
+            .unwrap();
+    assert_eq!(report["slices"], 30);
+    assert!(report["rings"].as_array().unwrap().len() > 15);
+    assert!(out.join("mesh.vtk").is_file());
+}
