@@ -9,6 +9,11 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 
+/// Ceiling of `input.max_slice_pixels` (65536 × 65536): intake allocates a
+/// slice's membership before reading it, and a limit near `u64::MAX` let a
+/// `series.toml` ask for an allocation that aborts the program.
+pub const MAX_SLICE_PIXELS: u64 = 1 << 32;
+
 /// The whole configuration of a run.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -55,7 +60,7 @@ impl Default for StreamConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct InputConfig {
     /// Largest accepted slice, in pixels (width × height); larger series are
-    /// refused before anything is allocated.
+    /// refused before anything is allocated. At most [`MAX_SLICE_PIXELS`].
     pub max_slice_pixels: u64,
     /// Lumen threshold for intensity series, overriding `series.toml`'s
     /// `threshold` (lumen where value ≥ threshold). `None`: use the series'.
@@ -275,8 +280,8 @@ impl Config {
     /// Checks every value's range. Called before any thread starts.
     pub fn validate(&self) -> Result<()> {
         check(
-            self.input.max_slice_pixels > 0,
-            "input.max_slice_pixels must be > 0",
+            (1..=MAX_SLICE_PIXELS).contains(&self.input.max_slice_pixels),
+            "input.max_slice_pixels must be in 1..=4294967296 (65536 × 65536)",
         )?;
         if let Some(t) = self.input.threshold {
             check(t.is_finite(), "input.threshold must be finite")?;

@@ -58,6 +58,11 @@ pub struct SeriesInfo {
     decoder: Decoder,
 }
 
+/// Finest voxel spacing accepted, mm (1 µm). The smoothing's kernels and
+/// its window of pending slices grow as σ / spacing: a spacing of 1e-300 mm
+/// made the first stage ask for an impossible allocation.
+pub const MIN_SPACING_MM: f64 = 1e-3;
+
 /// Name of slice `k` inside a series folder.
 pub fn slice_name(k: usize) -> String {
     format!("slice_{k:05}.raw")
@@ -68,13 +73,27 @@ impl SeriesInfo {
     ///
     /// # Errors
     /// Missing or unreadable file, malformed TOML, unknown keys, zero or
-    /// oversized dimensions, non-positive or non-finite spacing.
+    /// oversized dimensions, non-finite spacing or one below
+    /// [`MIN_SPACING_MM`].
     pub fn open(dir: &Path, input: &InputConfig) -> Result<Self> {
         let path = dir.join("series.toml");
         let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+        Self::from_toml(dir, &bytes, input)
+    }
+
+    /// Parses and validates the bytes of `DIR/series.toml` without touching
+    /// the disk (`dir` names the folder in errors and is where the slices
+    /// are looked for later). [`SeriesInfo::open`] reads the file and calls
+    /// this; fuzzers call it directly.
+    ///
+    /// # Errors
+    /// As [`SeriesInfo::open`], except I/O: every error names
+    /// `DIR/series.toml`.
+    pub fn from_toml(dir: &Path, bytes: &[u8], input: &InputConfig) -> Result<Self> {
+        let path = dir.join("series.toml");
         let text =
-            String::from_utf8(bytes).map_err(|_| Error::bad_file(&path, "not UTF-8 text"))?;
-        let raw: SeriesToml = toml::from_str(&text)
+            std::str::from_utf8(bytes).map_err(|_| Error::bad_file(&path, "not UTF-8 text"))?;
+        let raw: SeriesToml = toml::from_str(text)
             .map_err(|e| Error::bad_file(&path, format!("invalid series description: {e}")))?;
         let bad = |m: String| Error::bad_file(&path, m);
         if raw.width == 0 || raw.height == 0 {
@@ -83,17 +102,30 @@ impl SeriesInfo {
                 raw.width, raw.height
             )));
         }
-        let pixels = raw.width.saturating_mul(raw.height);
-        if pixels > input.max_slice_pixels {
+        // checked, not saturating: a limit of u64::MAX must not let an
+        // overflowing width × height through
+        let pixels = raw.width.checked_mul(raw.height);
+        if pixels.is_none_or(|p| p > input.max_slice_pixels) {
             return Err(bad(format!(
                 "a {} × {} slice exceeds the limit of {} pixels (input.max_slice_pixels)",
                 raw.width, raw.height, input.max_slice_pixels
             )));
         }
+        let slice_bytes = usize::try_from(raw.width)
+            .ok()
+            .zip(usize::try_from(raw.height).ok())
+            .and_then(|(w, h)| w.checked_mul(h))
+            .and_then(|p| p.checked_mul(raw.dtype.bytes()));
+        if slice_bytes.is_none() {
+            return Err(bad(format!(
+                "a {} × {} {:?} slice is too large to address",
+                raw.width, raw.height, raw.dtype
+            )));
+        }
         for (axis, s) in ["x", "y", "z"].iter().zip(raw.spacing) {
-            if !(s.is_finite() && s > 0.0) {
+            if !(s.is_finite() && s >= MIN_SPACING_MM) {
                 return Err(bad(format!(
-                    "spacing along {axis} must be a positive number of mm (got {s})"
+                    "spacing along {axis} must be a number of mm ≥ {MIN_SPACING_MM} (got {s})"
                 )));
             }
         }
@@ -148,21 +180,37 @@ impl SeriesInfo {
         let path = self.slice_path(k);
         let file = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let len = file.metadata().map_err(|e| Error::io(&path, e))?.len();
+        self.check_slice_len(&path, len)?;
+        // SAFETY: the series contract says a `.raw` file is complete once it
+        // exists (writers write `*.tmp` and rename) and is never modified
+        // afterwards, so the mapping is not changed under us.
+        let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(&path, e))?;
+        self.decode_slice_bytes(&path, &map, out)
+    }
+
+    /// Decodes the bytes of one slice file (`path` names it in errors) into
+    /// lumen membership as [`SeriesInfo::read_slice`] does, without the
+    /// disk; fuzzers call it directly.
+    ///
+    /// # Errors
+    /// `bytes` is not exactly one slice long.
+    pub fn decode_slice_bytes(&self, path: &Path, bytes: &[u8], out: &mut [u8]) -> Result<()> {
+        self.check_slice_len(path, bytes.len() as u64)?;
+        self.decoder.decode(bytes, out);
+        Ok(())
+    }
+
+    fn check_slice_len(&self, path: &Path, len: u64) -> Result<()> {
         let want = self.slice_bytes() as u64;
         if len != want {
             return Err(Error::bad_file(
-                &path,
+                path,
                 format!(
                     "slice is {len} bytes, expected {want} ({} × {} {:?})",
                     self.width, self.height, self.dtype
                 ),
             ));
         }
-        // SAFETY: the series contract says a `.raw` file is complete once it
-        // exists (writers write `*.tmp` and rename) and is never modified
-        // afterwards, so the mapping is not changed under us.
-        let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(&path, e))?;
-        self.decoder.decode(&map, out);
         Ok(())
     }
 }
