@@ -5,6 +5,7 @@ pub mod config;
 pub mod contour;
 pub mod error;
 pub mod evaluate;
+pub mod export;
 pub mod frame;
 pub mod gvf;
 pub mod mesh;

@@ -1,0 +1,126 @@
+//! `--export LIST`: the formats beyond the default outputs, written at the
+//! end of a run from the ring log (so in the output frame, mm, unless a
+//! format says otherwise): the hexahedral O-grid volume mesh for CFD
+//! (`openfoam`, `plot3d`, `vtu`), the quad surface (`vts`, `vtp`, `ply`,
+//! `obj`), the per-ring table (`csv`) and the area profile (`plot`).
+
+use std::path::Path;
+use std::str::FromStr;
+
+use glam::DVec3;
+
+use crate::error::{Error, Result};
+use crate::report::RingLine;
+
+/// One export format of `--export`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Export {
+    OpenFoam,
+    Plot3d,
+    Vtu,
+    Vts,
+    Vtp,
+    Ply,
+    Obj,
+    Csv,
+    Plot,
+}
+
+impl Export {
+    pub const ALL: [Export; 9] = [
+        Export::OpenFoam,
+        Export::Plot3d,
+        Export::Vtu,
+        Export::Vts,
+        Export::Vtp,
+        Export::Ply,
+        Export::Obj,
+        Export::Csv,
+        Export::Plot,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Export::OpenFoam => "openfoam",
+            Export::Plot3d => "plot3d",
+            Export::Vtu => "vtu",
+            Export::Vts => "vts",
+            Export::Vtp => "vtp",
+            Export::Ply => "ply",
+            Export::Obj => "obj",
+            Export::Csv => "csv",
+            Export::Plot => "plot",
+        }
+    }
+
+    /// Whether the format needs the hexahedral volume mesh.
+    pub fn needs_hex(self) -> bool {
+        matches!(self, Export::OpenFoam | Export::Plot3d | Export::Vtu)
+    }
+}
+
+impl FromStr for Export {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Export::ALL
+            .into_iter()
+            .find(|e| e.name() == s.trim())
+            .ok_or_else(|| {
+                let names: Vec<&str> = Export::ALL.iter().map(|e| e.name()).collect();
+                Error::Config(format!(
+                    "--export: unknown format {s:?} (known: {})",
+                    names.join(", ")
+                ))
+            })
+    }
+}
+
+/// Parses a comma-separated `--export` list (duplicates dropped, order kept).
+pub fn parse_list(list: &str) -> Result<Vec<Export>> {
+    let mut out = Vec::new();
+    for item in list.split(',').filter(|s| !s.trim().is_empty()) {
+        let e: Export = item.parse()?;
+        if !out.contains(&e) {
+            out.push(e);
+        }
+    }
+    Ok(out)
+}
+
+/// The finished rings, read back from the ring log: ring `r`, node `i` of
+/// the quad surface (DESIGN §3's topology), with each ring's figures.
+#[derive(Debug)]
+pub struct RingSet {
+    pub nodes_per_ring: usize,
+    pub rings: Vec<RingLine>,
+}
+
+impl RingSet {
+    /// The first `count` rings of a ring log, each of `n` nodes.
+    pub fn from_log(log: &Path, count: usize, n: usize) -> Result<Self> {
+        let mut rings = Vec::with_capacity(count);
+        for r in crate::sink::log_rings(log, count)? {
+            let r = r?;
+            if r.nodes.len() != n {
+                return Err(Error::bad_file(
+                    log,
+                    format!(
+                        "ring {} has {} nodes, expected {n}",
+                        r.ring.index,
+                        r.nodes.len()
+                    ),
+                ));
+            }
+            rings.push(r);
+        }
+        Ok(RingSet {
+            nodes_per_ring: n,
+            rings,
+        })
+    }
+
+    /// Node `i` of ring `r`, mm.
+    pub fn node(&self, r: usize, i: usize) -> DVec3 {
+        DVec3::from_array(self.rings[r].nodes[i])
+    }
+}
