@@ -124,3 +124,66 @@ impl RingSet {
         DVec3::from_array(self.rings[r].nodes[i])
     }
 }
+
+/// One file (or folder) `--export` wrote.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ExportEntry {
+    pub format: &'static str,
+    pub path: String,
+    pub ms: f64,
+}
+
+impl Export {
+    /// What the format is written as, inside the output folder.
+    pub fn file_name(self) -> &'static str {
+        match self {
+            Export::OpenFoam => "openfoam",
+            Export::Plot3d => "mesh.p3d",
+            Export::Vtu => "mesh.vtu",
+            Export::Vts => "surface.vts",
+            Export::Vtp => "surface.vtp",
+            Export::Ply => "surface.ply",
+            Export::Obj => "surface.obj",
+            Export::Csv => "rings.csv",
+            Export::Plot => "area_profile.svg",
+        }
+    }
+}
+
+/// Writes every export of the list into `out_dir` from the first `count`
+/// rings of the ring log (`n` nodes each); the hexahedral mesh is built
+/// once for the formats that need it.
+pub fn write_all(
+    exports: &[Export],
+    log: &Path,
+    count: usize,
+    n: usize,
+    out_dir: &Path,
+    cfg: &crate::Config,
+) -> Result<Vec<ExportEntry>> {
+    if exports.is_empty() {
+        return Ok(Vec::new());
+    }
+    let set = RingSet::from_log(log, count, n)?;
+    let mut done = Vec::new();
+    for &e in exports {
+        let t = std::time::Instant::now();
+        let path = out_dir.join(e.file_name());
+        write_one(e, &set, cfg, &path)?;
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        tracing::info!("export {}: {} in {ms:.0} ms", e.name(), path.display());
+        done.push(ExportEntry {
+            format: e.name(),
+            path: path.display().to_string(),
+            ms,
+        });
+    }
+    Ok(done)
+}
+
+fn write_one(e: Export, _set: &RingSet, _cfg: &crate::Config, _path: &Path) -> Result<()> {
+    Err(Error::Config(format!(
+        "--export {}: not available in this build yet",
+        e.name()
+    )))
+}

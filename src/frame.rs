@@ -53,6 +53,30 @@ impl WorldFrame {
     }
 }
 
+impl WorldFrame {
+    /// A ring in this frame: nodes, centre and plane mapped; a mirroring
+    /// frame also reverses the node order (node 0 kept first), so that the
+    /// quads' normals still point out of the lumen.
+    pub fn ring(&self, r: &crate::ring::Ring) -> crate::ring::Ring {
+        let mut out = r.clone();
+        if self.is_identity() {
+            return out;
+        }
+        out.nodes = r.nodes.iter().map(|&p| self.point(p)).collect();
+        if self.mirrors() && out.nodes.len() > 1 {
+            out.nodes[1..].reverse();
+        }
+        out.center = self.point(r.center);
+        out.plane = crate::section::Plane {
+            origin: self.point(r.plane.origin),
+            normal: self.direction(r.plane.normal),
+            e1: self.direction(r.plane.e1),
+            e2: self.direction(r.plane.e2),
+        };
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

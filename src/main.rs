@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use lumenmesh::config::Config;
 use lumenmesh::phantom::{self, PhantomSpec, Preset};
 use lumenmesh::pipeline::{self, Mode};
@@ -69,38 +69,49 @@ struct PhantomArgs {
     seed: u64,
 }
 
+/// What `mesh` and `watch` share.
+#[derive(Args)]
+struct RunArgs {
+    /// Output folder (created if needed).
+    #[arg(long)]
+    out: PathBuf,
+    /// TOML config overriding config/default.toml's values.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Continue an interrupted run into the same OUT: keep the complete
+    /// rings of OUT/rings.jsonl (a torn last line is dropped), go on with
+    /// the slices already there and those still arriving, append only what
+    /// follows.
+    #[arg(long)]
+    resume: bool,
+    /// Formats to write beyond the default outputs, comma-separated:
+    /// openfoam, plot3d, vtu (the hexahedral volume mesh), vts, vtp, ply,
+    /// obj (the surface), csv (one row per ring), plot (area profile, SVG).
+    #[arg(long, value_name = "LIST")]
+    export: Option<String>,
+    /// Lumen threshold of an intensity series (lumen where value ≥ it; HU
+    /// for DICOM), overriding the config's and the series'.
+    #[arg(long, value_name = "VALUE")]
+    threshold: Option<f64>,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// Mesh a complete series folder (series.toml + slice_NNNNN.raw).
     Mesh {
         series: PathBuf,
-        /// Output folder (created if needed).
-        #[arg(long)]
-        out: PathBuf,
-        /// TOML config overriding config/default.toml's values.
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Continue an interrupted run into the same OUT: keep the complete
-        /// rings of OUT/rings.jsonl (a torn last line is dropped) and append
-        /// only what follows.
-        #[arg(long)]
-        resume: bool,
+        #[command(flatten)]
+        run: RunArgs,
     },
     /// Mesh a series folder while a scanner writes it: rings are appended to
     /// OUT/rings.jsonl as they become final; at the end (the promised slice
-    /// count, an END file, or Ctrl-C) the same outputs as `mesh`.
+    /// count, an END file, or Ctrl-C) the same outputs as `mesh`. With
+    /// --resume, continue a run that was killed (power loss, SIGKILL): the
+    /// mesh ends as a run without the interruption would give.
     Watch {
         series: PathBuf,
-        #[arg(long)]
-        out: PathBuf,
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Continue a run that was killed (power loss, SIGKILL): keep the
-        /// complete rings of OUT/rings.jsonl, drop a torn last line, go on
-        /// with the slices already there and those still arriving. The mesh
-        /// ends as a run without the interruption would give.
-        #[arg(long)]
-        resume: bool,
+        #[command(flatten)]
+        run: RunArgs,
     },
     /// Write an analytic phantom series folder plus truth.json.
     Phantom {
@@ -211,13 +222,24 @@ fn stop_flag() -> Arc<AtomicBool> {
 /// (the demo's accuracy check), otherwise they live only in the ring log.
 fn mesh(
     series: &Path,
-    out: &Path,
-    config: Option<&Path>,
+    run: &RunArgs,
     mode: Mode,
     keep: bool,
-    resume: bool,
 ) -> lumenmesh::Result<pipeline::RunOutcome> {
-    let cfg = load_config(config)?;
+    let mut cfg = load_config(run.config.as_deref())?;
+    if let Some(t) = run.threshold {
+        if !t.is_finite() {
+            return Err(lumenmesh::Error::Config(
+                "--threshold must be finite".into(),
+            ));
+        }
+        cfg.input.threshold = Some(t);
+    }
+    let exports = match &run.export {
+        Some(list) => lumenmesh::export::parse_list(list)?,
+        None => Vec::new(),
+    };
+    let out = run.out.as_path();
     if mode == Mode::Batch {
         eprintln!("lumenmesh: meshing {}", series.display());
     } else {
@@ -232,7 +254,8 @@ fn mesh(
         // the status line: progress of long batch runs, the live view
         status: true,
         keep_result: keep,
-        resume,
+        resume: run.resume,
+        exports,
     };
     let o = pipeline::run(series, out, &cfg, &opts)?;
     let r = &o.report;
@@ -263,18 +286,8 @@ fn mesh(
 
 fn run(cli: Cli) -> lumenmesh::Result<()> {
     match cli.cmd {
-        Cmd::Mesh {
-            series,
-            out,
-            config,
-            resume,
-        } => mesh(&series, &out, config.as_deref(), Mode::Batch, false, resume).map(|_| ()),
-        Cmd::Watch {
-            series,
-            out,
-            config,
-            resume,
-        } => mesh(&series, &out, config.as_deref(), Mode::Live, false, resume).map(|_| ()),
+        Cmd::Mesh { series, run } => mesh(&series, &run, Mode::Batch, false).map(|_| ()),
+        Cmd::Watch { series, run } => mesh(&series, &run, Mode::Live, false).map(|_| ()),
         Cmd::Phantom { preset, out, args } => {
             let spec = spec_from(preset, &args);
             write_phantom(&spec, &out)?;
@@ -343,14 +356,14 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             spec.slices = 151;
             let series = out.join("series");
             let truth = write_phantom(&spec, &series)?;
-            let o = mesh(
-                &series,
-                &out.join("mesh"),
-                config.as_deref(),
-                Mode::Batch,
-                true,
-                false,
-            )?;
+            let run = RunArgs {
+                out: out.join("mesh"),
+                config,
+                resume: false,
+                export: None,
+                threshold: None,
+            };
+            let o = mesh(&series, &run, Mode::Batch, true)?;
             let acc = lumenmesh::evaluate::evaluate(&o.result, &truth);
             let text = serde_json::to_string_pretty(&acc).unwrap_or_default();
             println!("accuracy against the phantom's analytic truth:\n{text}");

@@ -84,6 +84,8 @@ pub struct RunOptions {
     /// that each recomputed ring equals the logged one) and append only the
     /// rings that follow.
     pub resume: bool,
+    /// Formats to write beyond the default outputs (`--export`).
+    pub exports: Vec<crate::export::Export>,
 }
 
 impl RunOptions {
@@ -94,6 +96,7 @@ impl RunOptions {
             status: false,
             keep_result: false,
             resume: false,
+            exports: Vec::new(),
         }
     }
 }
@@ -235,15 +238,33 @@ struct SinkState {
 /// Latency samples the live status line summarises (the last few hundred).
 const STATUS_SAMPLES: usize = 512;
 
+/// What the sink needs besides its channel and the log.
+struct SinkSetup<'a> {
+    /// Rings already in the log (`--resume`).
+    recovered: &'a sink::Recovered,
+    /// The frame every written point is in.
+    frame: &'a crate::frame::WorldFrame,
+    sz_mm: f64,
+    t0: Instant,
+    /// Print the live status line.
+    status: bool,
+    /// Keep every ring (voxel frame) for the caller.
+    keep: bool,
+}
+
 fn run_sink(
     rx: Receiver<SinkMsg>,
     log: &mut sink::RingLog,
-    recovered: &sink::Recovered,
-    sz_mm: f64,
-    t0: Instant,
-    status: bool,
-    keep: bool,
+    setup: SinkSetup<'_>,
 ) -> Result<SinkState> {
+    let SinkSetup {
+        recovered,
+        frame,
+        sz_mm,
+        t0,
+        status,
+        keep,
+    } = setup;
     let mut st = SinkState {
         summary: report::RingSummary::new(sz_mm),
         rings: Vec::new(),
@@ -270,12 +291,16 @@ fn run_sink(
                 let _span = tracing::debug_span!("sink", ring = r.index).entered();
                 let ts = Instant::now();
                 r.emitted_ms = t0.elapsed().as_secs_f64() * 1e3;
+                // The log, the report and every mesh file are in the
+                // input's frame; `keep` holds the method's own (voxel) frame.
+                let world = frame.ring(&r);
                 match recovered.node_crcs.get(r.index) {
                     // Resuming: the log has this ring already; it must be
                     // the one this run computes, or the log belongs to
                     // another series or configuration.
                     Some(&crc) => {
-                        let nodes: Vec<[f64; 3]> = r.nodes.iter().map(|p| p.to_array()).collect();
+                        let nodes: Vec<[f64; 3]> =
+                            world.nodes.iter().map(|p| p.to_array()).collect();
                         if sink::nodes_crc(&nodes) != crc {
                             return Err(Error::bad_file(
                                 log.path(),
@@ -287,7 +312,7 @@ fn run_sink(
                         }
                         st.verified += 1;
                     }
-                    None => log.append(&r)?,
+                    None => log.append(&world)?,
                 }
                 st.busy_ms += ts.elapsed().as_secs_f64() * 1e3;
                 if let Some(a) = st.arrival_ms.get(r.finalized_by_slice) {
@@ -296,7 +321,7 @@ fn run_sink(
                     }
                     recent.push_back(r.emitted_ms - a);
                 }
-                st.summary.add(&RingEntry::new(&r), true);
+                st.summary.add(&RingEntry::new(&world), true);
                 last_final = r.finalized_by_slice + 1;
                 if keep {
                     st.rings.push(r);
@@ -309,7 +334,11 @@ fn run_sink(
                     g.to_arc_mm - g.from_arc_mm,
                     g.from_arc_mm
                 );
-                st.summary.add_gap(&g)
+                st.summary.add_gap(&crate::track::Gap {
+                    from: frame.point(g.from),
+                    to: frame.point(g.to),
+                    ..g
+                })
             }
         }
         if status && last_status.elapsed() > Duration::from_millis(250) {
@@ -353,6 +382,7 @@ pub fn run(
         status,
         keep_result,
         resume,
+        ref exports,
     } = *opts;
     cfg.validate()?;
     let t0 = Instant::now();
@@ -470,15 +500,15 @@ pub fn run(
         let sink_h = std::thread::Builder::new()
             .name("sink".into())
             .spawn_scoped(s, move || {
-                run_sink(
-                    sink_rx,
-                    log_ref,
-                    recovered_ref,
-                    spacing.z,
+                let setup = SinkSetup {
+                    recovered: recovered_ref,
+                    frame: &info_ref.frame,
+                    sz_mm: spacing.z,
                     t0,
                     status,
-                    keep_result,
-                )
+                    keep: keep_result,
+                };
+                run_sink(sink_rx, log_ref, setup)
             });
         let join = |e: &str| Error::Study(format!("the {e} thread failed"));
         let i = intake_h
@@ -544,6 +574,7 @@ pub fn run(
         n,
     )?;
     sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &log_path, ring_count)?;
+    let exported = crate::export::write_all(exports, &log_path, ring_count, n, out_dir, cfg)?;
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
 
     let lat = report::latency_of(slice_latency.iter().flatten().copied().collect());
@@ -556,7 +587,7 @@ pub fn run(
         version: env!("CARGO_PKG_VERSION"),
         series: series_dir.display().to_string(),
         mode: mode.name(),
-        frame: "voxel frame: (i*sx, j*sy, k*sz) mm",
+        frame: info.frame.name.clone(),
         slices: arrival.len(),
         spacing_mm: info.spacing_mm,
         nodes_per_ring: n,
@@ -570,12 +601,16 @@ pub fn run(
             .discarded
             .iter()
             .map(|d| DiscardEntry {
-                center: d.center.to_array(),
+                center: info.frame.point(d.center).to_array(),
                 reason: d.reason.clone(),
             })
             .collect(),
         gaps: std::mem::take(&mut st.summary.gaps),
-        centerline: result.centerline.iter().map(|p| p.to_array()).collect(),
+        centerline: result
+            .centerline
+            .iter()
+            .map(|p| info.frame.point(*p).to_array())
+            .collect(),
         minimum_area: st.summary.minimum_area.take(),
         centerline_length_mm: crate::snake::length(&result.centerline),
         ended: result.ended.clone(),
@@ -598,6 +633,7 @@ pub fn run(
         total_ms: 0.0,
         tail_ms: 0.0,
         resumed,
+        exports: exported,
     };
     report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
     report.tail_ms = report.total_ms - last_arrival;

@@ -243,8 +243,9 @@ pub struct Report {
     pub series: String,
     /// `batch` (lumenmesh mesh) or `live` (lumenmesh watch): one pipeline.
     pub mode: &'static str,
-    /// Coordinate frame of every point: DESIGN §1's voxel frame, mm.
-    pub frame: &'static str,
+    /// Coordinate frame of every point (mm): DESIGN §3's voxel frame for a
+    /// raw series, the input's physical frame for DICOM and NIfTI.
+    pub frame: String,
     pub slices: usize,
     pub spacing_mm: [f64; 3],
     pub nodes_per_ring: usize,
@@ -287,6 +288,8 @@ pub struct Report {
     pub total_ms: f64,
     /// From the last slice's arrival to every output written, ms.
     pub tail_ms: f64,
+    /// The `--export` files written, with the time each took.
+    pub exports: Vec<crate::export::ExportEntry>,
     /// Present when the run resumed an interrupted one (`--resume`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub resumed: Option<ResumeEntry>,

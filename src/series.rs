@@ -55,6 +55,9 @@ pub struct SeriesInfo {
     pub threshold: Option<f64>,
     /// Partial-volume ramp width around the threshold (0 = hard).
     pub ramp_width: f64,
+    /// The frame the outputs are written in (the voxel frame for a raw
+    /// series).
+    pub frame: crate::frame::WorldFrame,
     decoder: Decoder,
 }
 
@@ -144,6 +147,7 @@ impl SeriesInfo {
             slices: raw.slices.map(|s| s as usize),
             threshold: input.threshold.or(raw.threshold),
             ramp_width: input.ramp_width,
+            frame: crate::frame::WorldFrame::voxel(),
             decoder: Decoder::new(
                 raw.dtype,
                 input.threshold.or(raw.threshold),
