@@ -425,3 +425,71 @@ fn slices_without_lumen_before_and_after_the_tube() {
         }
     }
 }
+
+/// A kink far tighter than the lumen is wide (60° at a bend radius of
+/// 0.6 mm, lumen radius 3 mm), leaving the volume through its side: every
+/// discarded section is in `report.json` with its reason, and no two
+/// accepted rings cross (eq. 8 holds over the whole mesh).
+#[test]
+fn discarded_sections_are_reported_and_no_rings_cross_at_a_kink() {
+    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    let mut spec = PhantomSpec::new(Preset::Straight);
+    spec.spacing_mm = [0.5, 0.5, 0.5];
+    spec.width = 100;
+    spec.height = 64;
+    spec.slices = 90;
+    let (r, bend) = (3.0, 0.6);
+    const TURN_DEG: f64 = 60.0;
+    let e = spec.extent_mm();
+    // down z, a turn by `turn` of radius `bend` about y, then straight on
+    let (x0, y0, z_turn) = (0.3 * e.x, 0.5 * e.y + 0.1, 0.45 * e.z);
+    let turn = TURN_DEG.to_radians();
+    let mut pts = Vec::new();
+    let mut z = -10.0;
+    while z < z_turn {
+        pts.push(glam::DVec3::new(x0, y0, z));
+        z += 0.05;
+    }
+    let steps = (turn * bend / 0.05) as usize;
+    for k in 0..=steps {
+        let a = k as f64 / steps as f64 * turn;
+        pts.push(glam::DVec3::new(
+            x0 + bend * (1.0 - a.cos()),
+            y0,
+            z_turn + bend * a.sin(),
+        ));
+    }
+    let (mut p, d) = (
+        *pts.last().unwrap(),
+        glam::DVec3::new(turn.sin(), 0.0, turn.cos()),
+    );
+    while p.z < e.z + 10.0 && p.x < e.x + 10.0 {
+        p += d * 0.05;
+        pts.push(p);
+    }
+    let truth = TubeTruth::from_path(&spec, &pts, &vec![(r, r); pts.len()]);
+    let dir = tempfile::tempdir().unwrap();
+    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
+    let out = run_batch(
+        &dir.path().join("series"),
+        &dir.path().join("out"),
+        &Config::default(),
+    )
+    .expect("mesh");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("out/report.json")).unwrap())
+            .unwrap();
+    let discarded = report["discarded"].as_array().unwrap();
+    assert!(
+        !discarded.is_empty(),
+        "nothing discarded: the test proves nothing"
+    );
+    for d in discarded {
+        let reason = d["reason"].as_str().unwrap();
+        assert!(!reason.is_empty() && d["center"].as_array().unwrap().len() == 3);
+    }
+    assert_eq!(discarded.len(), out.result.discarded.len());
+    let a = evaluate(&out.result, &truth);
+    assert_eq!(a.crossings, 0, "accepted rings cross: {a:#?}");
+    out.result.mesh.sanity_check().expect("mesh topology");
+}
