@@ -65,6 +65,9 @@ pub struct InputConfig {
     /// Lumen threshold for intensity series, overriding `series.toml`'s
     /// `threshold` (lumen where value ≥ threshold). `None`: use the series'.
     pub threshold: Option<f64>,
+    /// Of a DICOM folder holding several series, the SeriesInstanceUID to
+    /// mesh (`--series-uid`). `None`: the series with the most files.
+    pub series_uid: Option<String>,
     /// Partial-volume ramp for intensity series, in the series' intensity
     /// units: lumen membership rises linearly from 0 at `threshold − w/2` to
     /// 1 at `threshold + w/2`, so that voxels on the wall keep their
@@ -171,6 +174,7 @@ impl Default for InputConfig {
         InputConfig {
             max_slice_pixels: 4096 * 4096,
             threshold: None,
+            series_uid: None,
             ramp_width: 200.0,
             min_start_area_mm2: 3.0,
         }

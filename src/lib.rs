@@ -3,6 +3,7 @@
 
 pub mod config;
 pub mod contour;
+pub mod dicom;
 pub mod error;
 pub mod evaluate;
 pub mod export;
@@ -10,6 +11,7 @@ pub mod frame;
 pub mod gvf;
 pub mod mesh;
 pub mod mesher;
+pub mod nifti;
 pub mod phantom;
 pub mod pipeline;
 pub mod report;

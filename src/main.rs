@@ -93,6 +93,17 @@ struct RunArgs {
     /// for DICOM), overriding the config's and the series'.
     #[arg(long, value_name = "VALUE")]
     threshold: Option<f64>,
+    /// Of a DICOM folder holding several series, the SeriesInstanceUID to
+    /// mesh (default: the series with the most files).
+    #[arg(long, value_name = "UID")]
+    series_uid: Option<String>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum FormatArg {
+    Raw,
+    Dicom,
+    Nifti,
 }
 
 #[derive(Subcommand)]
@@ -117,8 +128,19 @@ enum Cmd {
     Phantom {
         #[arg(value_enum)]
         preset: Preset,
+        /// Output folder (for --format nifti: the .nii or .nii.gz file's
+        /// folder, the file being OUT/phantom.nii.gz).
         #[arg(long)]
         out: PathBuf,
+        /// raw: series.toml + slice_NNNNN.raw; dicom: one .dcm per slice
+        /// (CT, Explicit VR LE, RescaleIntercept −1024, shuffled file
+        /// names, the origin below); nifti: OUT/phantom.nii.gz (i16 HU or
+        /// a u8 mask, sform and qform: i → −x, j → −y, the origin below).
+        #[arg(long, value_enum, default_value = "raw")]
+        format: FormatArg,
+        /// World position of voxel (0, 0, 0) for --format dicom and nifti, mm.
+        #[arg(long, default_value = "-120.5,-95.25,310.0", value_parser = parse_spacing_any)]
+        origin_mm: [f64; 3],
         #[command(flatten)]
         args: PhantomArgs,
     },
@@ -168,6 +190,18 @@ fn parse_spacing(s: &str) -> Result<[f64; 3], String> {
     match v.as_slice() {
         [a, b, c] if [a, b, c].iter().all(|x| x.is_finite() && **x > 0.0) => Ok([*a, *b, *c]),
         _ => Err("spacing must be three positive numbers sx,sy,sz (mm)".into()),
+    }
+}
+
+/// Three finite numbers x,y,z (mm), any sign.
+fn parse_spacing_any(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [a, b, c] if [a, b, c].iter().all(|x| x.is_finite()) => Ok([*a, *b, *c]),
+        _ => Err("give three finite numbers x,y,z (mm)".into()),
     }
 }
 
@@ -235,6 +269,9 @@ fn mesh(
         }
         cfg.input.threshold = Some(t);
     }
+    if let Some(uid) = &run.series_uid {
+        cfg.input.series_uid = Some(uid.clone());
+    }
     let exports = match &run.export {
         Some(list) => lumenmesh::export::parse_list(list)?,
         None => Vec::new(),
@@ -288,13 +325,52 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
     match cli.cmd {
         Cmd::Mesh { series, run } => mesh(&series, &run, Mode::Batch, false).map(|_| ()),
         Cmd::Watch { series, run } => mesh(&series, &run, Mode::Live, false).map(|_| ()),
-        Cmd::Phantom { preset, out, args } => {
+        Cmd::Phantom {
+            preset,
+            out,
+            format,
+            origin_mm,
+            args,
+        } => {
             let spec = spec_from(preset, &args);
-            write_phantom(&spec, &out)?;
-            eprintln!(
-                "phantom: wrote {} (series.toml, slices, truth.json)",
-                out.display()
-            );
+            match format {
+                FormatArg::Raw => {
+                    write_phantom(&spec, &out)?;
+                    eprintln!(
+                        "phantom: wrote {} (series.toml, slices, truth.json)",
+                        out.display()
+                    );
+                }
+                FormatArg::Dicom => {
+                    if spec.dtype == Dtype::U8 {
+                        return Err(lumenmesh::Error::Config(
+                            "--format dicom writes CT: give --dtype i16 or u16".into(),
+                        ));
+                    }
+                    let truth = phantom::TubeTruth::new(&spec);
+                    lumenmesh::dicom::write_phantom(&spec, &truth, &out, origin_mm)?;
+                    let frame = lumenmesh::frame::WorldFrame {
+                        name: "DICOM patient LPS, mm".into(),
+                        rotation: glam::DMat3::IDENTITY,
+                        origin_mm: glam::DVec3::from_array(origin_mm),
+                    };
+                    phantom::write_truth(&spec, &truth, &out, &frame)?;
+                    eprintln!(
+                        "phantom: wrote {} ({} .dcm files, truth.json)",
+                        out.display(),
+                        spec.slices
+                    );
+                }
+                FormatArg::Nifti => {
+                    std::fs::create_dir_all(&out).map_err(|e| lumenmesh::Error::io(&out, e))?;
+                    let truth = phantom::TubeTruth::new(&spec);
+                    let file = out.join("phantom.nii.gz");
+                    lumenmesh::nifti::write_phantom(&spec, &truth, &file, origin_mm)?;
+                    let frame = lumenmesh::nifti::read(&file)?.frame;
+                    phantom::write_truth(&spec, &truth, &out, &frame)?;
+                    eprintln!("phantom: wrote {} and truth.json", file.display());
+                }
+            }
             Ok(())
         }
         Cmd::Simulate {
@@ -362,6 +438,7 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                 resume: false,
                 export: None,
                 threshold: None,
+                series_uid: None,
             };
             let o = mesh(&series, &run, Mode::Batch, true)?;
             let acc = lumenmesh::evaluate::evaluate(&o.result, &truth);

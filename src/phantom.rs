@@ -646,6 +646,9 @@ pub fn study(
 #[derive(Debug, Serialize)]
 pub struct TruthFile<'a> {
     pub spec: &'a PhantomSpec,
+    /// The frame every point below is in (the series' own: the outputs of
+    /// meshing it are in the same frame).
+    pub frame: &'a str,
     /// Centerline inside the volume, every 0.5 mm, mm.
     pub centerline: Vec<[f64; 3]>,
     /// Equivalent radius sqrt(a·b) per centerline point, mm.
@@ -698,6 +701,17 @@ pub fn write_series_of(
         std::fs::rename(&tmp, &fin).map_err(|e| Error::io(&fin, e))?;
         progress(k);
     }
+    write_truth(spec, truth, dir, &crate::frame::WorldFrame::voxel())
+}
+
+/// Writes `DIR/truth.json`: the phantom's dense analytic truth, its points
+/// mapped into `frame` (the frame the phantom's series is written in).
+pub fn write_truth(
+    spec: &PhantomSpec,
+    truth: &TubeTruth,
+    dir: &Path,
+    frame: &crate::frame::WorldFrame,
+) -> Result<()> {
     let (s0, s1) = truth.inside_s_mm;
     let mut centerline = Vec::new();
     let mut radius = Vec::new();
@@ -708,18 +722,19 @@ pub fn write_series_of(
         .filter(|t| t.s_mm >= s0 && t.s_mm <= s1)
         .step_by(10)
     {
-        centerline.push(t.pos.to_array());
+        centerline.push(frame.point(t.pos).to_array());
         radius.push((t.a_mm * t.b_mm).sqrt());
         semi_axes.push([t.a_mm, t.b_mm]);
     }
     let nw = truth.narrowest();
     let file = TruthFile {
         spec,
+        frame: &frame.name,
         centerline,
         radius,
         semi_axes,
         narrowest: Narrowest {
-            point: truth.samples[nw].pos.to_array(),
+            point: frame.point(truth.samples[nw].pos).to_array(),
             area_mm2: truth.area_at(nw),
         },
     };

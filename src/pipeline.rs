@@ -266,7 +266,7 @@ fn run_sink(
         keep,
     } = setup;
     let mut st = SinkState {
-        summary: report::RingSummary::new(sz_mm),
+        summary: report::RingSummary::new(sz_mm, frame),
         rings: Vec::new(),
         discarded: Vec::new(),
         arrival_ms: Vec::new(),

@@ -118,12 +118,16 @@ pub struct RingSummary {
     last_emit_ms: Vec<f64>,
     last_arc_mm: Option<(usize, f64)>,
     sz_mm: f64,
+    /// The rings' frame, to find the slice a ring centre lies in.
+    frame: crate::frame::WorldFrame,
 }
 
 impl RingSummary {
-    pub fn new(sz_mm: f64) -> Self {
+    /// For rings in `frame`, of a series with slice spacing `sz_mm`.
+    pub fn new(sz_mm: f64, frame: &crate::frame::WorldFrame) -> Self {
         RingSummary {
             sz_mm,
+            frame: frame.clone(),
             ..Default::default()
         }
     }
@@ -145,7 +149,9 @@ impl RingSummary {
                 equivalent_diameter_mm: r.equivalent_diameter_mm,
             });
         }
-        let centre_slice = (r.center[2] / self.sz_mm).round().max(0.0) as usize;
+        let voxel = self.frame.rotation.transpose()
+            * (glam::DVec3::from_array(r.center) - self.frame.origin_mm);
+        let centre_slice = (voxel.z / self.sz_mm).round().max(0.0) as usize;
         self.lag_slices = self
             .lag_slices
             .max(r.finalized_by_slice.saturating_sub(centre_slice));

@@ -58,7 +58,31 @@ pub struct SeriesInfo {
     /// The frame the outputs are written in (the voxel frame for a raw
     /// series).
     pub frame: crate::frame::WorldFrame,
+    /// Where the slices come from.
+    pub source: Source,
     decoder: Decoder,
+}
+
+/// Where a series' slices come from.
+#[derive(Debug, Clone)]
+pub enum Source {
+    /// `series.toml` + `slice_NNNNN.raw` (DESIGN §3).
+    Raw,
+    /// A DICOM CT series, one file per slice, sorted along the normal;
+    /// values in HU.
+    Dicom(std::sync::Arc<crate::dicom::DicomSeries>),
+    /// A NIfTI volume (`.nii`, `.nii.gz`), read whole.
+    Nifti(std::sync::Arc<crate::nifti::NiftiVolume>),
+}
+
+impl Source {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Source::Raw => "raw series",
+            Source::Dicom(_) => "DICOM series",
+            Source::Nifti(_) => "NIfTI volume",
+        }
+    }
 }
 
 /// Finest voxel spacing accepted, mm (1 µm). The smoothing's kernels and
@@ -79,7 +103,13 @@ impl SeriesInfo {
     /// oversized dimensions, non-finite spacing or one below
     /// [`MIN_SPACING_MM`].
     pub fn open(dir: &Path, input: &InputConfig) -> Result<Self> {
+        if dir.is_file() && Self::is_nifti(dir) {
+            return Self::open_nifti(dir, input);
+        }
         let path = dir.join("series.toml");
+        if !path.exists() && Self::holds_dicom(dir) {
+            return Self::open_dicom(dir, input, input.series_uid.as_deref());
+        }
         let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
         Self::from_toml(dir, &bytes, input)
     }
@@ -148,6 +178,7 @@ impl SeriesInfo {
             threshold: input.threshold.or(raw.threshold),
             ramp_width: input.ramp_width,
             frame: crate::frame::WorldFrame::voxel(),
+            source: Source::Raw,
             decoder: Decoder::new(
                 raw.dtype,
                 input.threshold.or(raw.threshold),
@@ -156,18 +187,112 @@ impl SeriesInfo {
         })
     }
 
+    /// Whether a folder without `series.toml` holds DICOM files.
+    pub fn holds_dicom(dir: &Path) -> bool {
+        crate::dicom::holds_dicom(dir)
+    }
+
+    /// Whether a path names a NIfTI file (`.nii`, `.nii.gz`).
+    pub fn is_nifti(path: &Path) -> bool {
+        let name = path.to_string_lossy().to_ascii_lowercase();
+        name.ends_with(".nii") || name.ends_with(".nii.gz")
+    }
+
+    /// A NIfTI volume: a mask (u8 values; without a threshold any non-zero
+    /// value is lumen) or an intensity volume (CT in HU: the threshold
+    /// comes from `input.threshold`, `--threshold`).
+    ///
+    /// # Errors
+    /// As [`crate::nifti::read`]; an intensity volume without a threshold.
+    pub fn open_nifti(path: &Path, input: &InputConfig) -> Result<Self> {
+        let v = crate::nifti::read(path)?;
+        let mask = v.stored == crate::nifti::NiftiDtype::U8;
+        if input.threshold.is_none() && !mask {
+            return Err(Error::bad_file(
+                path,
+                format!(
+                    "an intensity volume ({:?}): give the lumen threshold with --threshold VALUE (HU for CT) or input.threshold",
+                    v.stored
+                ),
+            ));
+        }
+        let [nx, ny, nz] = v.dims;
+        if (nx as u64).saturating_mul(ny as u64) > input.max_slice_pixels {
+            return Err(Error::bad_file(
+                path,
+                format!("{nx} × {ny} pixels per slice exceeds input.max_slice_pixels"),
+            ));
+        }
+        Ok(SeriesInfo {
+            dir: path.to_path_buf(),
+            width: nx,
+            height: ny,
+            spacing_mm: v.spacing_mm,
+            dtype: Dtype::I16,
+            slices: Some(nz),
+            threshold: input.threshold,
+            ramp_width: input.ramp_width,
+            frame: v.frame.clone(),
+            decoder: Decoder::new(Dtype::I16, input.threshold, input.ramp_width),
+            source: Source::Nifti(std::sync::Arc::new(v)),
+        })
+    }
+
+    /// A folder of DICOM files: the series `series_uid`, or the largest.
+    /// Its values are HU: the lumen threshold comes from
+    /// `input.threshold` (`--threshold`).
+    ///
+    /// # Errors
+    /// As [`crate::dicom::scan`]; no threshold given.
+    pub fn open_dicom(dir: &Path, input: &InputConfig, series_uid: Option<&str>) -> Result<Self> {
+        let Some(threshold) = input.threshold else {
+            return Err(Error::bad_file(
+                dir,
+                "a DICOM series holds CT values (HU): give the lumen threshold with --threshold HU (or input.threshold in the config)",
+            ));
+        };
+        let d = crate::dicom::scan(dir, series_uid)?;
+        Ok(SeriesInfo {
+            dir: dir.to_path_buf(),
+            width: d.width,
+            height: d.height,
+            spacing_mm: d.spacing_mm,
+            dtype: Dtype::I16,
+            slices: Some(d.files.len()),
+            threshold: Some(threshold),
+            ramp_width: input.ramp_width,
+            frame: d.frame.clone(),
+            source: Source::Dicom(std::sync::Arc::new(d)),
+            decoder: Decoder::new(Dtype::I16, Some(threshold), input.ramp_width),
+        })
+    }
+
     /// Bytes of one slice file.
     pub fn slice_bytes(&self) -> usize {
         self.width * self.height * self.dtype.bytes()
     }
 
+    /// The file slice `k` is read from.
     pub fn slice_path(&self, k: usize) -> PathBuf {
-        self.dir.join(slice_name(k))
+        match &self.source {
+            Source::Raw => self.dir.join(slice_name(k)),
+            Source::Dicom(d) => d
+                .files
+                .get(k)
+                .cloned()
+                .unwrap_or_else(|| self.dir.join(format!("(slice {k})"))),
+            Source::Nifti(_) => self.dir.clone(),
+        }
     }
 
     /// Number of consecutive slices present from slice 0, and whether a
     /// later slice exists past a gap (a missing slice in the numbering).
     pub fn count_present(&self) -> usize {
+        match &self.source {
+            Source::Dicom(d) => return d.files.len(),
+            Source::Nifti(v) => return v.dims[2],
+            Source::Raw => {}
+        }
         let mut k = 0;
         while self.slice_path(k).is_file() {
             k += 1;
@@ -181,6 +306,30 @@ impl SeriesInfo {
     /// # Errors
     /// The file is missing, unreadable, or not exactly one slice long.
     pub fn read_slice(&self, k: usize, out: &mut [u8]) -> Result<()> {
+        let (t, w) = (self.threshold, self.ramp_width);
+        match &self.source {
+            Source::Dicom(d) => {
+                let mut hu = Vec::new();
+                d.read_hu(k, &mut hu)?;
+                for (o, &v) in out.iter_mut().zip(&hu) {
+                    *o = membership(v as f64, t, w);
+                }
+                return Ok(());
+            }
+            Source::Nifti(v) => {
+                if k >= v.dims[2] {
+                    return Err(Error::bad_file(
+                        &self.dir,
+                        format!("slice {k} requested of {}", v.dims[2]),
+                    ));
+                }
+                for (o, &x) in out.iter_mut().zip(v.slice(k)) {
+                    *o = membership(x as f64, t, w);
+                }
+                return Ok(());
+            }
+            Source::Raw => {}
+        }
         let path = self.slice_path(k);
         let file = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let len = file.metadata().map_err(|e| Error::io(&path, e))?.len();
@@ -246,35 +395,38 @@ pub struct Decoder {
     lut: Vec<u8>,
 }
 
+/// The lumen membership of one value (see [`decode_slice`]).
+pub fn membership(v: f64, threshold: Option<f64>, ramp_width: f64) -> u8 {
+    match threshold {
+        None => {
+            if v != 0.0 {
+                FULL
+            } else {
+                0
+            }
+        }
+        Some(t) if ramp_width > 0.0 => {
+            let m = (0.5 + (v - t) / ramp_width).clamp(0.0, 1.0);
+            // at the threshold itself membership is exactly HALF
+            if v >= t {
+                ((m * 254.0).round() as u8 + 1).max(HALF)
+            } else {
+                ((m * 254.0).round() as u8).min(HALF - 1)
+            }
+        }
+        Some(t) => {
+            if v >= t {
+                FULL
+            } else {
+                0
+            }
+        }
+    }
+}
+
 impl Decoder {
     pub fn new(dtype: Dtype, threshold: Option<f64>, ramp_width: f64) -> Self {
-        let member = |v: f64| -> u8 {
-            match threshold {
-                None => {
-                    if v != 0.0 {
-                        FULL
-                    } else {
-                        0
-                    }
-                }
-                Some(t) if ramp_width > 0.0 => {
-                    let m = (0.5 + (v - t) / ramp_width).clamp(0.0, 1.0);
-                    // at the threshold itself membership is exactly HALF
-                    if v >= t {
-                        ((m * 254.0).round() as u8 + 1).max(HALF)
-                    } else {
-                        ((m * 254.0).round() as u8).min(HALF - 1)
-                    }
-                }
-                Some(t) => {
-                    if v >= t {
-                        FULL
-                    } else {
-                        0
-                    }
-                }
-            }
-        };
+        let member = |v: f64| membership(v, threshold, ramp_width);
         let lut = match dtype {
             Dtype::U8 => (0..=255u32).map(|v| member(v as f64)).collect(),
             Dtype::U16 => (0..=65535u32).map(|v| member(v as f64)).collect(),

@@ -1,0 +1,201 @@
+//! Scanner formats in: a phantom written as DICOM gives the mesh of the
+//! same phantom as a raw series, mapped into the DICOM patient frame; bad
+//! DICOM input is a clear error naming the file.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn lumenmesh(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_lumenmesh"))
+        .args(args)
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .expect("run lumenmesh")
+}
+
+fn ok(args: &[&str]) {
+    let o = lumenmesh(args);
+    assert!(
+        o.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+/// The POINTS of a legacy VTK file.
+fn vtk_points(path: &Path) -> Vec<[f64; 3]> {
+    let text = std::fs::read_to_string(path).expect("mesh.vtk");
+    let mut lines = text.lines();
+    let header = lines.by_ref().find(|l| l.starts_with("POINTS")).unwrap();
+    let n: usize = header.split_whitespace().nth(1).unwrap().parse().unwrap();
+    lines
+        .take(n)
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect()
+}
+
+const ORIGIN: [f64; 3] = [-120.5, -95.25, 310.0];
+
+#[test]
+fn dicom_phantom_gives_the_raw_mesh_in_the_patient_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let (raw, dcm) = (dir.path().join("raw"), dir.path().join("dcm"));
+    let common = [
+        "--dtype", "i16", "--width", "72", "--height", "72", "--slices", "60",
+    ];
+    let mut a = vec!["phantom", "curved", "--out", p(&raw)];
+    a.extend_from_slice(&common);
+    ok(&a);
+    let origin = format!("--origin-mm={},{},{}", ORIGIN[0], ORIGIN[1], ORIGIN[2]);
+    let mut a = vec![
+        "phantom",
+        "curved",
+        "--format",
+        "dicom",
+        &origin,
+        "--out",
+        p(&dcm),
+    ];
+    a.extend_from_slice(&common);
+    ok(&a);
+    // file names say nothing of the order
+    let mut names: Vec<String> = std::fs::read_dir(&dcm)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".dcm"))
+        .collect();
+    assert_eq!(names.len(), 60);
+    names.sort();
+    assert!(!names.iter().any(|n| n.contains("slice")));
+
+    let (out_raw, out_dcm) = (dir.path().join("out_raw"), dir.path().join("out_dcm"));
+    ok(&["mesh", p(&raw), "--out", p(&out_raw)]);
+    // the raw series' threshold is the phantom's; DICOM's comes from the user
+    let thr = lumenmesh::phantom::CT_THRESHOLD_HU.to_string();
+    ok(&["mesh", p(&dcm), "--out", p(&out_dcm), "--threshold", &thr]);
+    let (a, b) = (
+        vtk_points(&out_raw.join("mesh.vtk")),
+        vtk_points(&out_dcm.join("mesh.vtk")),
+    );
+    assert_eq!(a.len(), b.len());
+    assert!(a.len() > 4000);
+    for (r, d) in a.iter().zip(&b) {
+        for k in 0..3 {
+            assert!(
+                (r[k] + ORIGIN[k] - d[k]).abs() <= 1e-4,
+                "{r:?} + origin vs {d:?}"
+            );
+        }
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dcm.join("report.json")).unwrap())
+            .unwrap();
+    assert!(
+        report["frame"].as_str().unwrap().contains("LPS"),
+        "{}",
+        report["frame"]
+    );
+    assert_eq!(report["slices"], 60);
+}
+
+#[test]
+fn dicom_without_threshold_and_truncated_file_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let dcm = dir.path().join("dcm");
+    ok(&[
+        "phantom",
+        "straight",
+        "--format",
+        "dicom",
+        "--dtype",
+        "i16",
+        "--width",
+        "48",
+        "--height",
+        "48",
+        "--slices",
+        "20",
+        "--out",
+        p(&dcm),
+    ]);
+    let out = dir.path().join("out");
+    let o = lumenmesh(&["mesh", p(&dcm), "--out", p(&out)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && !err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("--threshold") && err.contains(p(&dcm)),
+        "{err}"
+    );
+
+    // cut one file in half
+    let victim = std::fs::read_dir(&dcm)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "dcm"))
+        .unwrap();
+    let bytes = std::fs::read(&victim).unwrap();
+    std::fs::write(&victim, &bytes[..bytes.len() / 2]).unwrap();
+    let o = lumenmesh(&["mesh", p(&dcm), "--out", p(&out), "--threshold", "165"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && !err.contains("panicked"), "{err}");
+    let name = victim.file_name().unwrap().to_string_lossy().into_owned();
+    assert!(err.contains(&name), "error does not name {name}: {err}");
+}
+
+/// A NIfTI phantom (CT in HU as `.nii.gz`, and a u8 mask) gives the mesh of
+/// the raw series, mapped by its sform (i → −x, j → −y, origin as written).
+#[test]
+fn nifti_phantoms_give_the_raw_mesh_in_their_frame() {
+    for (dtype, threshold) in [("i16", Some("165")), ("u8", None)] {
+        let dir = tempfile::tempdir().unwrap();
+        let (raw, nii) = (dir.path().join("raw"), dir.path().join("nii"));
+        let common = [
+            "--dtype", dtype, "--width", "64", "--height", "64", "--slices", "50",
+        ];
+        let mut a = vec!["phantom", "oblique", "--out", p(&raw)];
+        a.extend_from_slice(&common);
+        ok(&a);
+        let origin = format!("--origin-mm={},{},{}", ORIGIN[0], ORIGIN[1], ORIGIN[2]);
+        let mut a = vec![
+            "phantom",
+            "oblique",
+            "--format",
+            "nifti",
+            &origin,
+            "--out",
+            p(&nii),
+        ];
+        a.extend_from_slice(&common);
+        ok(&a);
+        let file = nii.join("phantom.nii.gz");
+        let (out_raw, out_nii) = (dir.path().join("out_raw"), dir.path().join("out_nii"));
+        ok(&["mesh", p(&raw), "--out", p(&out_raw)]);
+        let mut a = vec!["mesh", p(&file), "--out", p(&out_nii)];
+        if let Some(t) = threshold {
+            a.extend_from_slice(&["--threshold", t]);
+        }
+        ok(&a);
+        let (r, n) = (
+            vtk_points(&out_raw.join("mesh.vtk")),
+            vtk_points(&out_nii.join("mesh.vtk")),
+        );
+        assert_eq!(r.len(), n.len(), "{dtype}");
+        assert!(r.len() > 3000);
+        for (a, b) in r.iter().zip(&n) {
+            let want = [ORIGIN[0] - a[0], ORIGIN[1] - a[1], ORIGIN[2] + a[2]];
+            for k in 0..3 {
+                assert!(
+                    (want[k] - b[k]).abs() <= 1e-4,
+                    "{dtype}: {a:?} → {want:?} vs {b:?}"
+                );
+            }
+        }
+    }
+}
