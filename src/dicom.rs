@@ -137,27 +137,9 @@ struct Entry {
 /// names the file (or the folder).
 pub fn scan(dir: &Path, series_uid: Option<&str>) -> Result<DicomSeries> {
     let _span = tracing::debug_span!("dicom_scan", dir = %dir.display()).entered();
-    let mut names: Vec<PathBuf> = Vec::new();
-    let listing = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
-    for item in listing {
-        let item = item.map_err(|e| Error::io(dir, e))?;
-        let path = item.path();
-        let is_file =
-            item.file_type().map_err(|e| Error::io(&path, e))?.is_file() || path.is_file();
-        if is_file && !has_extension(&path, "tmp") {
-            names.push(path);
-        }
-    }
-    names.sort();
     let mut entries = Vec::new();
-    for path in names {
-        let bytes = if has_extension(&path, "dcm") {
-            std::fs::read(&path).map_err(|e| Error::io(&path, e))?
-        } else if has_preamble(&path)? {
-            std::fs::read(&path).map_err(|e| Error::io(&path, e))?
-        } else {
-            continue;
-        };
+    for path in dicom_files(dir)? {
+        let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
         entries.push(parse_entry(&path, &bytes)?);
     }
     if entries.is_empty() {
@@ -255,6 +237,298 @@ impl DicomSeries {
         }
         decode_pixels(path, &obj, &meta, out)
     }
+}
+
+// ---------------------------------------------------------------------------
+// Per-file intake, for a folder that fills while it is read
+
+/// One DICOM slice read on its own by [`read_slice_file`]: its geometry
+/// and its values in HU.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DicomSlice {
+    pub path: PathBuf,
+    /// SeriesInstanceUID (never empty).
+    pub series_uid: String,
+    /// Columns (pixels along i).
+    pub width: usize,
+    /// Rows (pixels along j).
+    pub height: usize,
+    /// `[sx, sy]` mm: column spacing (PixelSpacing's second value), row
+    /// spacing (its first value).
+    pub pixel_spacing_mm: [f64; 2],
+    /// Unit direction of increasing column index i (ImageOrientationPatient,
+    /// normalised).
+    pub row_dir: DVec3,
+    /// Unit direction of increasing row index j.
+    pub col_dir: DVec3,
+    /// ImagePositionPatient, mm: the centre of pixel (0, 0).
+    pub position: DVec3,
+    /// `width × height` values, row-major (i fastest), rescale applied (see
+    /// [`DicomSeries::read_hu`]).
+    pub hu: Vec<f32>,
+}
+
+impl DicomSlice {
+    fn grid(&self) -> SliceGrid {
+        let [sx, sy] = self.pixel_spacing_mm;
+        SliceGrid {
+            rows: self.height,
+            columns: self.width,
+            pixel_spacing: [sy, sx],
+            row_dir: self.row_dir,
+            col_dir: self.col_dir,
+        }
+    }
+}
+
+/// Reads one DICOM file as a slice, with every check [`scan`] makes of a
+/// file of the series it reads, for intake of a folder that fills while it
+/// is read (use [`dicom_files`] to list the candidates; `path` is read
+/// whatever its name).
+///
+/// # Errors
+/// The file is unreadable, not DICOM, truncated (in its header or its
+/// PixelData); a compressed or unknown transfer syntax (named); a missing
+/// or invalid required tag (SeriesInstanceUID and those listed at
+/// [`scan`]); SamplesPerPixel ≠ 1, BitsAllocated other than 8 or 16, a
+/// multi-frame file. Every message names the file.
+pub fn read_slice_file(path: &Path) -> Result<DicomSlice> {
+    // dynamic allocation: once per slice (the file's bytes, its parsed data
+    // set and the HU buffer)
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let (obj, ts) = open_object(path, &bytes, true)?;
+    let series_uid = series_uid_of(&obj);
+    let m = checked_meta(path, &obj, &ts, &series_uid)?;
+    let mut hu = Vec::new();
+    decode_pixels(path, &obj, &m, &mut hu)?;
+    let [sy, sx] = m.pixel_spacing;
+    Ok(DicomSlice {
+        path: path.to_path_buf(),
+        series_uid,
+        width: m.columns,
+        height: m.rows,
+        pixel_spacing_mm: [sx, sy],
+        row_dir: m.row_dir,
+        col_dir: m.col_dir,
+        position: m.position,
+        hu,
+    })
+}
+
+/// The voxel frame of a series that arrives slice by slice in acquisition
+/// order, fixed by its first two slices ([`LiveGeometry::from_first_two`])
+/// and checked against each further one ([`LiveGeometry::check_next`]).
+#[derive(Debug, Clone)]
+pub struct LiveGeometry {
+    /// Columns (pixels along i).
+    pub width: usize,
+    /// Rows (pixels along j).
+    pub height: usize,
+    /// `[sx, sy, sz]` mm: column and row spacing, and the distance between
+    /// the first two slices along the slice normal (always > 0).
+    pub spacing_mm: [f64; 3],
+    /// Voxel frame → patient frame (LPS, mm): origin = ImagePositionPatient
+    /// of the first slice; rotation columns = row direction, column
+    /// direction, and the direction of acquisition: the slice normal
+    /// row × column when the second slice lies ahead of the first along
+    /// it (right-handed, as [`scan`] gives), else −normal. Slices are not
+    /// re-sorted while they arrive, so a series acquired against its normal
+    /// gets a left-handed frame ([`WorldFrame::mirrors`] is true; the mesh
+    /// writer then reverses the ring order to keep outward normals). The
+    /// same series read whole by [`scan`] has the right-handed frame
+    /// with the slices in reverse order.
+    pub frame: WorldFrame,
+    /// SeriesInstanceUID of the series.
+    pub series_uid: String,
+    /// Unit slice normal row × column (right-handed, whatever the order).
+    normal: DVec3,
+    first_position: DVec3,
+    first_path: PathBuf,
+    first_grid: SliceGrid,
+}
+
+impl LiveGeometry {
+    /// The geometry of a series from its first two slices in acquisition
+    /// order, `a` (slice 0) and `b` (slice 1).
+    ///
+    /// # Errors
+    /// `b` has another SeriesInstanceUID, grid (Rows, Columns,
+    /// PixelSpacing) or orientation than `a`; `b` lies at `a`'s position
+    /// along the normal, or off the line along the normal through `a`
+    /// (tolerances of [`SPACING_TOLERANCE_REL`]). Messages name `b`'s file
+    /// and `a`'s.
+    pub fn from_first_two(a: &DicomSlice, b: &DicomSlice) -> Result<LiveGeometry> {
+        let first_grid = a.grid();
+        check_uid(b, &a.series_uid, &a.path)?;
+        b.grid()
+            .check_same(&b.path, &first_grid, &a.path, "(first slice of the series)")?;
+        let (row, col, normal) = first_grid.axes();
+        let [sx, sy] = a.pixel_spacing_mm;
+        let off = b.position - a.position;
+        let along = off.dot(normal);
+        let drift = (off - normal * along).length();
+        let drift_tol = drift_tolerance_mm(sx, sy);
+        if drift > drift_tol {
+            return Err(Error::bad_file(
+                &b.path,
+                format!(
+                    "slice position {} is {drift:.4} mm off the line along the slice normal through \
+                     {} of {} (tolerance {drift_tol:.4} mm): a tilted-gantry or non-stacked series",
+                    fmt_mm(b.position),
+                    fmt_mm(a.position),
+                    file_name(&a.path)
+                ),
+            ));
+        }
+        let sz = along.abs();
+        if sz < MIN_SPACING_MM.max(SPACING_TOLERANCE_MM) {
+            return Err(Error::bad_file(
+                &b.path,
+                format!(
+                    "at the slice position of {} ({along:.4} mm apart along the normal): \
+                     a duplicate slice, the slice spacing is unknown",
+                    file_name(&a.path)
+                ),
+            ));
+        }
+        let direction = if along > 0.0 { normal } else { -normal };
+        Ok(LiveGeometry {
+            width: a.width,
+            height: a.height,
+            spacing_mm: [sx, sy, sz],
+            frame: WorldFrame {
+                name: FRAME_NAME.into(),
+                rotation: DMat3::from_cols(row, col, direction),
+                origin_mm: a.position,
+            },
+            series_uid: a.series_uid.clone(),
+            normal,
+            first_position: a.position,
+            first_path: a.path.clone(),
+            first_grid,
+        })
+    }
+
+    /// Whether the slices arrive against the slice normal row × column (the
+    /// frame is then left-handed, see [`LiveGeometry::frame`]).
+    pub fn reversed(&self) -> bool {
+        self.frame.mirrors()
+    }
+
+    /// Where ImagePositionPatient of slice `k` is expected, mm.
+    pub fn expected_position(&self, k: usize) -> DVec3 {
+        self.frame
+            .point(DVec3::new(0.0, 0.0, k as f64 * self.spacing_mm[2]))
+    }
+
+    /// Checks that `s` is slice `k` (0-based, in acquisition order) of this
+    /// series: same SeriesInstanceUID, grid and orientation as slice 0, and
+    /// its position within the tolerances of [`SPACING_TOLERANCE_REL`] of
+    /// [`LiveGeometry::expected_position`]`(k)`, both along the normal and
+    /// across it.
+    ///
+    /// The expected positions step by the spacing of the first two slices,
+    /// so a slice's error against them grows with `k` by `k` times the
+    /// error of that spacing (mm rounding of the stored positions).
+    ///
+    /// # Errors
+    /// Another series, grid or orientation; a position too far from the
+    /// expected one along the normal (a missing, duplicate or out-of-order
+    /// slice: the message says which slice index the position fits) or off
+    /// the line along the normal. Messages name the file and the expected
+    /// position.
+    pub fn check_next(&self, k: usize, s: &DicomSlice) -> Result<()> {
+        check_uid(s, &self.series_uid, &self.first_path)?;
+        s.grid().check_same(
+            &s.path,
+            &self.first_grid,
+            &self.first_path,
+            "(first slice of the series)",
+        )?;
+        let [sx, sy, sz] = self.spacing_mm;
+        let expected = self.expected_position(k);
+        let off = s.position - expected;
+        let along = off.dot(self.normal);
+        let drift = (off - self.normal * along).length();
+        let drift_tol = drift_tolerance_mm(sx, sy);
+        if drift > drift_tol {
+            return Err(Error::bad_file(
+                &s.path,
+                format!(
+                    "slice position {} is {drift:.4} mm off the line along the slice normal \
+                     (slice {k} expected at {}, tolerance {drift_tol:.4} mm): a shifted or \
+                     tilted slice",
+                    fmt_mm(s.position),
+                    fmt_mm(expected)
+                ),
+            ));
+        }
+        let gap_tol = gap_tolerance_mm(sz);
+        if along.abs() > gap_tol {
+            let fits = (s.position - self.first_position).dot(self.frame.rotation.z_axis) / sz;
+            return Err(Error::bad_file(
+                &s.path,
+                format!(
+                    "slice position {} is {along:+.4} mm along the slice normal from where slice \
+                     {k} is expected, {} (tolerance ±{gap_tol:.4} mm, spacing {sz:.4} mm); it \
+                     lies at slice index {fits:.2} of the series begun by {}: a missing, \
+                     duplicate or out-of-order slice?",
+                    fmt_mm(s.position),
+                    fmt_mm(expected),
+                    file_name(&self.first_path)
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Checks that `s` belongs to the series `uid` of `first_path`.
+fn check_uid(s: &DicomSlice, uid: &str, first_path: &Path) -> Result<()> {
+    if s.series_uid == uid {
+        return Ok(());
+    }
+    Err(Error::bad_file(
+        &s.path,
+        format!(
+            "SeriesInstanceUID {} differs from {} of {} (first slice of the series): \
+             another series in the folder",
+            uid_label(&s.series_uid),
+            uid_label(uid),
+            file_name(first_path)
+        ),
+    ))
+}
+
+/// The DICOM file candidates of `dir`, sorted by name, as [`scan`] picks
+/// them: regular files (or links to them) ending in `.dcm` (any case), and
+/// any other file but `*.tmp` that carries the DICM preamble. Subfolders
+/// are not searched. The files are not parsed: a `.dcm` that is not DICOM
+/// is listed, and refused by [`read_slice_file`].
+///
+/// # Errors
+/// The folder cannot be listed, or a file without the `.dcm` extension
+/// cannot be opened to read its preamble.
+pub fn dicom_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut names: Vec<PathBuf> = Vec::new();
+    let listing = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    for item in listing {
+        let item = item.map_err(|e| Error::io(dir, e))?;
+        let path = item.path();
+        let is_file =
+            item.file_type().map_err(|e| Error::io(&path, e))?.is_file() || path.is_file();
+        if is_file && !has_extension(&path, "tmp") {
+            names.push(path);
+        }
+    }
+    names.sort();
+    let mut files = Vec::with_capacity(names.len());
+    for path in names {
+        if has_extension(&path, "dcm") || has_preamble(&path)? {
+            files.push(path);
+        }
+    }
+    Ok(files)
 }
 
 /// Whether [`scan`] would read `path` as a DICOM file: a `.dcm` name (any
@@ -420,23 +694,34 @@ fn parse_entry(path: &Path, bytes: &[u8]) -> Result<Entry> {
         },
     };
     let uid = series_uid_of(&obj);
-    let meta = if uid.is_empty() {
-        Err(missing(
-            path,
-            tags::SERIES_INSTANCE_UID,
-            "SeriesInstanceUID",
-        ))
-    } else {
-        slice_meta(path, &obj, &ts).and_then(|m| {
-            // a full parse succeeded: check that the pixels are all there
-            pixel_count(path, &obj, &m).map(|_| m)
-        })
-    };
+    let meta = checked_meta(path, &obj, &ts, &uid);
     Ok(Entry {
         path: path.to_path_buf(),
         uid,
         meta,
     })
+}
+
+/// The checks of one fully parsed file (pixel data included) that [`scan`]
+/// makes of every file of the series it reads: a SeriesInstanceUID (`uid`,
+/// as [`series_uid_of`] gives it), the tags of [`slice_meta`], and all the
+/// pixels there.
+fn checked_meta(
+    path: &Path,
+    obj: &InMemDicomObject,
+    ts: &SyntaxInfo,
+    uid: &str,
+) -> Result<SliceMeta> {
+    if uid.is_empty() {
+        return Err(missing(
+            path,
+            tags::SERIES_INSTANCE_UID,
+            "SeriesInstanceUID",
+        ));
+    }
+    let m = slice_meta(path, obj, ts)?;
+    pixel_count(path, obj, &m)?;
+    Ok(m)
 }
 
 fn series_uid_of(obj: &InMemDicomObject) -> String {
@@ -762,6 +1047,103 @@ fn file_name(p: &Path) -> String {
         .unwrap_or_else(|| p.display().to_string())
 }
 
+/// Largest deviation of a slice gap from the spacing `sz_mm` accepted, mm
+/// (see [`SPACING_TOLERANCE_REL`]).
+fn gap_tolerance_mm(sz_mm: f64) -> f64 {
+    (SPACING_TOLERANCE_REL * sz_mm).max(SPACING_TOLERANCE_MM)
+}
+
+/// Largest in-plane drift of a slice position off the line along the
+/// normal accepted, mm (see [`SPACING_TOLERANCE_REL`]).
+fn drift_tolerance_mm(sx_mm: f64, sy_mm: f64) -> f64 {
+    (SPACING_TOLERANCE_REL * sx_mm.min(sy_mm)).max(SPACING_TOLERANCE_MM)
+}
+
+/// What every slice of one stack shares: its grid and orientation.
+#[derive(Debug, Clone)]
+struct SliceGrid {
+    rows: usize,
+    columns: usize,
+    /// As stored: [row spacing (sy), column spacing (sx)].
+    pixel_spacing: [f64; 2],
+    row_dir: DVec3,
+    col_dir: DVec3,
+}
+
+impl SliceMeta {
+    fn grid(&self) -> SliceGrid {
+        SliceGrid {
+            rows: self.rows,
+            columns: self.columns,
+            pixel_spacing: self.pixel_spacing,
+            row_dir: self.row_dir,
+            col_dir: self.col_dir,
+        }
+    }
+}
+
+impl SliceGrid {
+    /// Checks that the slice of `path` (with this grid) stacks with the one
+    /// of `first_path`; the error names `path`, then `first_path` followed
+    /// by `context`.
+    fn check_same(
+        &self,
+        path: &Path,
+        first: &SliceGrid,
+        first_path: &Path,
+        context: &str,
+    ) -> Result<()> {
+        let differs = |what: &str, a: String, b: String| {
+            Error::bad_file(
+                path,
+                format!(
+                    "{what} {a} differs from {b} in {} {context}",
+                    file_name(first_path)
+                ),
+            )
+        };
+        if (self.rows, self.columns) != (first.rows, first.columns) {
+            return Err(differs(
+                "Rows × Columns",
+                format!("{} × {}", self.rows, self.columns),
+                format!("{} × {}", first.rows, first.columns),
+            ));
+        }
+        let tol = |a: f64| 1e-6 * a.abs().max(1.0);
+        if (0..2).any(|q| {
+            (self.pixel_spacing[q] - first.pixel_spacing[q]).abs() > tol(first.pixel_spacing[q])
+        }) {
+            return Err(differs(
+                "PixelSpacing",
+                format!("{:?}", self.pixel_spacing),
+                format!("{:?}", first.pixel_spacing),
+            ));
+        }
+        if (self.row_dir - first.row_dir).abs().max_element() > ORIENTATION_TOLERANCE
+            || (self.col_dir - first.col_dir).abs().max_element() > ORIENTATION_TOLERANCE
+        {
+            return Err(differs(
+                "ImageOrientationPatient",
+                format!("{:?} {:?}", self.row_dir, self.col_dir),
+                format!("{:?} {:?}", first.row_dir, first.col_dir),
+            ));
+        }
+        Ok(())
+    }
+
+    /// An exactly orthonormal, right-handed set from this orientation:
+    /// (row direction, column direction, slice normal = row × column).
+    fn axes(&self) -> (DVec3, DVec3, DVec3) {
+        let row = self.row_dir;
+        let col = (self.col_dir - row * row.dot(self.col_dir)).normalize();
+        (row, col, row.cross(col))
+    }
+}
+
+fn fmt_mm(p: DVec3) -> String {
+    format!("({:.3}, {:.3}, {:.3}) mm", p.x, p.y, p.z)
+}
+
 /// Sorts the slices of one series along the normal and checks that they
 /// stack into one voxel grid.
 fn assemble(
@@ -773,47 +1155,12 @@ fn assemble(
     let Some((first_path, first)) = slices.first().cloned() else {
         return Err(Error::bad_file(dir, "the series has no files"));
     };
+    let first_grid = first.grid();
     for (path, m) in &slices[1..] {
-        let differs = |what: &str, a: String, b: String| {
-            Error::bad_file(
-                path,
-                format!(
-                    "{what} {a} differs from {b} in {} (same series)",
-                    file_name(&first_path)
-                ),
-            )
-        };
-        if (m.rows, m.columns) != (first.rows, first.columns) {
-            return Err(differs(
-                "Rows × Columns",
-                format!("{} × {}", m.rows, m.columns),
-                format!("{} × {}", first.rows, first.columns),
-            ));
-        }
-        let tol = |a: f64| 1e-6 * a.abs().max(1.0);
-        if (0..2).any(|q| {
-            (m.pixel_spacing[q] - first.pixel_spacing[q]).abs() > tol(first.pixel_spacing[q])
-        }) {
-            return Err(differs(
-                "PixelSpacing",
-                format!("{:?}", m.pixel_spacing),
-                format!("{:?}", first.pixel_spacing),
-            ));
-        }
-        if (m.row_dir - first.row_dir).abs().max_element() > ORIENTATION_TOLERANCE
-            || (m.col_dir - first.col_dir).abs().max_element() > ORIENTATION_TOLERANCE
-        {
-            return Err(differs(
-                "ImageOrientationPatient",
-                format!("{:?} {:?}", m.row_dir, m.col_dir),
-                format!("{:?} {:?}", first.row_dir, first.col_dir),
-            ));
-        }
+        m.grid()
+            .check_same(path, &first_grid, &first_path, "(same series)")?;
     }
-    // an exactly orthonormal, right-handed frame from the first file's IOP
-    let row = first.row_dir;
-    let col = (first.col_dir - row * row.dot(first.col_dir)).normalize();
-    let normal = row.cross(col);
+    let (row, col, normal) = first_grid.axes();
     let along = |m: &SliceMeta| m.position.dot(normal);
     slices.sort_by(|a, b| along(&a.1).total_cmp(&along(&b.1)));
     let [sy, sx] = first.pixel_spacing;
@@ -839,8 +1186,8 @@ fn assemble(
         .collect();
     gaps.sort_by(f64::total_cmp);
     let typical = gaps.get(gaps.len() / 2).copied().unwrap_or(sz);
-    let gap_tol = (SPACING_TOLERANCE_REL * typical).max(SPACING_TOLERANCE_MM);
-    let drift_tol = (SPACING_TOLERANCE_REL * sx.min(sy)).max(SPACING_TOLERANCE_MM);
+    let gap_tol = gap_tolerance_mm(typical);
+    let drift_tol = drift_tolerance_mm(sx, sy);
     let p0 = slices[0].1.position;
     for w in slices.windows(2) {
         let (pa, a) = (&w[0].0, &w[0].1);
@@ -1752,5 +2099,239 @@ mod tests {
             let back: f64 = s.parse().unwrap();
             assert!((back - v).abs() <= 1e-9 * v.abs().max(1.0), "{v} → {s}");
         }
+    }
+
+    /// A phantom written to a temp dir, its scan, and its slices read one
+    /// by one in position order.
+    fn live_phantom(
+        slices: usize,
+        origin: [f64; 3],
+    ) -> (tempfile::TempDir, PhantomSpec, DicomSeries, Vec<DicomSlice>) {
+        let dir = tempfile::tempdir().unwrap();
+        let mut spec = small_spec(Dtype::I16);
+        spec.slices = slices;
+        let truth = TubeTruth::new(&spec);
+        write_phantom(&spec, &truth, dir.path(), origin).unwrap();
+        let series = scan(dir.path(), None).unwrap();
+        let read: Vec<DicomSlice> = series
+            .files
+            .iter()
+            .map(|p| read_slice_file(p).unwrap())
+            .collect();
+        (dir, spec, series, read)
+    }
+
+    fn err_text<T: std::fmt::Debug>(r: Result<T>) -> String {
+        match r {
+            Ok(v) => panic!("accepted: {v:?}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn slices_read_one_by_one_rebuild_the_scanned_geometry_and_hu() {
+        let (_dir, spec, series, slices) = live_phantom(8, ORIGIN);
+        let mut hu = Vec::new();
+        for (k, s) in slices.iter().enumerate() {
+            series.read_hu(k, &mut hu).unwrap();
+            assert_eq!(s.hu, hu, "slice {k}");
+            assert_eq!((s.width, s.height), (series.width, series.height));
+            assert_eq!(s.series_uid, series.series_uid);
+            assert_eq!(s.path, series.files[k]);
+            assert_eq!(
+                s.pixel_spacing_mm,
+                [series.spacing_mm[0], series.spacing_mm[1]]
+            );
+        }
+        let g = LiveGeometry::from_first_two(&slices[0], &slices[1]).unwrap();
+        assert!(!g.reversed() && !g.frame.mirrors());
+        assert_eq!((g.width, g.height), (series.width, series.height));
+        assert_eq!(g.series_uid, series.series_uid);
+        for q in 0..3 {
+            assert!((g.spacing_mm[q] - spec.spacing_mm[q]).abs() < 1e-9, "{g:?}");
+        }
+        assert!(g.frame.rotation.abs_diff_eq(series.frame.rotation, 1e-12));
+        assert!((g.frame.origin_mm - series.frame.origin_mm).length() < 1e-9);
+        assert_eq!(g.frame.name, FRAME_NAME);
+        for (k, s) in slices.iter().enumerate() {
+            g.check_next(k, s).unwrap();
+            assert!((g.expected_position(k) - s.position).length() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn a_slice_at_the_wrong_index_or_shifted_is_refused_naming_the_file() {
+        let (_dir, _spec, _series, slices) = live_phantom(8, ORIGIN);
+        let g = LiveGeometry::from_first_two(&slices[0], &slices[1]).unwrap();
+        // slice 6 arriving as slice 5 (slice 5 missing)
+        let msg = err_text(g.check_next(5, &slices[6]));
+        assert!(msg.contains(&name_of(&slices[6].path)), "{msg}");
+        assert!(msg.contains("slice 5 is expected"), "{msg}");
+        assert!(msg.contains(&fmt_mm(g.expected_position(5))), "{msg}");
+        assert!(msg.contains("slice index 6.00"), "{msg}");
+        // a duplicate of slice 4 arriving as slice 5
+        let msg = err_text(g.check_next(5, &slices[4]));
+        assert!(msg.contains("slice index 4.00"), "{msg}");
+        // shifted in-plane by 1 mm: off the line
+        let mut shifted = slices[5].clone();
+        shifted.position.x += 1.0;
+        let msg = err_text(g.check_next(5, &shifted));
+        assert!(msg.contains(&name_of(&shifted.path)), "{msg}");
+        assert!(msg.contains("off the line"), "{msg}");
+        assert!(msg.contains(&fmt_mm(g.expected_position(5))), "{msg}");
+        // within the tolerance passes
+        shifted.position = slices[5].position + DVec3::new(0.002, 0.0, 0.004);
+        g.check_next(5, &shifted).unwrap();
+        // another grid or orientation
+        let mut other = slices[5].clone();
+        other.width += 1;
+        let msg = err_text(g.check_next(5, &other));
+        assert!(msg.contains("Rows × Columns"), "{msg}");
+        assert!(msg.contains(&name_of(&slices[0].path)), "{msg}");
+        let mut tilted = slices[5].clone();
+        tilted.row_dir = DVec3::new(1.0, 0.1, 0.0).normalize();
+        let msg = err_text(g.check_next(5, &tilted));
+        assert!(msg.contains("ImageOrientationPatient"), "{msg}");
+        // the first two: duplicate or off-line second slice
+        let msg = err_text(LiveGeometry::from_first_two(&slices[0], &slices[0]));
+        assert!(msg.contains("duplicate"), "{msg}");
+        let mut off = slices[1].clone();
+        off.position.y -= 0.5;
+        let msg = err_text(LiveGeometry::from_first_two(&slices[0], &off));
+        assert!(
+            msg.contains(&name_of(&off.path)) && msg.contains("off the line"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn a_series_arriving_against_the_normal_gets_a_reversed_direction() {
+        let (_dir, spec, series, slices) = live_phantom(8, ORIGIN);
+        let n = slices.len();
+        // slice 1 then slice 0
+        let g = LiveGeometry::from_first_two(&slices[1], &slices[0]).unwrap();
+        assert!(g.spacing_mm[2] > 0.0);
+        assert!((g.spacing_mm[2] - spec.spacing_mm[2]).abs() < 1e-9);
+        assert!(g.reversed() && g.frame.mirrors());
+        let normal = series.frame.rotation.z_axis;
+        assert!((g.frame.rotation.z_axis + normal).length() < 1e-12);
+        assert!((g.frame.rotation.x_axis - series.frame.rotation.x_axis).length() < 1e-12);
+        assert!((g.frame.origin_mm - slices[1].position).length() < 1e-9);
+        g.check_next(0, &slices[1]).unwrap();
+        g.check_next(1, &slices[0]).unwrap();
+        // slice 2 lies ahead along the normal, i.e. behind in this order
+        let msg = err_text(g.check_next(2, &slices[2]));
+        assert!(msg.contains(&name_of(&slices[2].path)), "{msg}");
+        assert!(msg.contains("slice index -1.00"), "{msg}");
+        // the whole series in reverse order is consistent
+        let g = LiveGeometry::from_first_two(&slices[n - 1], &slices[n - 2]).unwrap();
+        assert!(g.reversed());
+        for k in 0..n {
+            g.check_next(k, &slices[n - 1 - k]).unwrap();
+            // voxel (0, 0, k) maps onto the k-th acquired slice's position
+            let p = g
+                .frame
+                .point(DVec3::new(0.0, 0.0, k as f64 * g.spacing_mm[2]));
+            assert!((p - slices[n - 1 - k].position).length() < 1e-6);
+        }
+        // …and its frame is scan's with the slice axis flipped at the far end
+        let far = series
+            .frame
+            .point(DVec3::new(0.0, 0.0, (n - 1) as f64 * spec.spacing_mm[2]));
+        assert!((g.frame.origin_mm - far).length() < 1e-6);
+    }
+
+    #[test]
+    fn a_slice_of_another_series_is_refused_naming_both_files() {
+        let (_dir, _spec, _series, slices) = live_phantom(4, ORIGIN);
+        let (_dir2, _spec2, series2, other) = live_phantom(4, [0.0, 0.0, 50.0]);
+        assert_ne!(series2.series_uid, slices[0].series_uid);
+        let g = LiveGeometry::from_first_two(&slices[0], &slices[1]).unwrap();
+        let msg = err_text(g.check_next(2, &other[2]));
+        assert!(msg.contains(&name_of(&other[2].path)), "{msg}");
+        assert!(msg.contains("SeriesInstanceUID"), "{msg}");
+        assert!(msg.contains(&series2.series_uid), "{msg}");
+        assert!(msg.contains(&name_of(&slices[0].path)), "{msg}");
+        let msg = err_text(LiveGeometry::from_first_two(&slices[0], &other[1]));
+        assert!(msg.contains(&name_of(&other[1].path)), "{msg}");
+        assert!(msg.contains("SeriesInstanceUID"), "{msg}");
+    }
+
+    #[test]
+    fn a_slice_file_is_checked_like_scan_checks_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut spec = small_spec(Dtype::I16);
+        spec.slices = 3;
+        let truth = TubeTruth::new(&spec);
+        let files = write_series(
+            &spec,
+            &truth,
+            dir.path(),
+            &identity_frame(),
+            uids::EXPLICIT_VR_LITTLE_ENDIAN,
+            &mut |k, obj| {
+                if k == 1 {
+                    obj.remove_element(tags::SERIES_INSTANCE_UID);
+                }
+                if k == 2 {
+                    obj.remove_element(tags::IMAGE_POSITION_PATIENT);
+                }
+            },
+        )
+        .unwrap();
+        let msg = err_text(read_slice_file(&files[1]));
+        assert!(
+            msg.contains(&name_of(&files[1])) && msg.contains("SeriesInstanceUID"),
+            "{msg}"
+        );
+        let msg = err_text(read_slice_file(&files[2]));
+        assert!(
+            msg.contains(&name_of(&files[2])) && msg.contains("ImagePositionPatient"),
+            "{msg}"
+        );
+        let bytes = std::fs::read(&files[0]).unwrap();
+        std::fs::write(&files[0], &bytes[..bytes.len() - 1000]).unwrap();
+        let msg = err_text(read_slice_file(&files[0]));
+        assert!(
+            msg.contains(&name_of(&files[0])) && msg.contains("truncated"),
+            "{msg}"
+        );
+        std::fs::write(&files[0], b"hello").unwrap();
+        let msg = err_text(read_slice_file(&files[0]));
+        assert!(
+            msg.contains(&name_of(&files[0])) && msg.contains("DICM"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn dicom_files_lists_the_candidates_by_name_as_scan_does() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut spec = small_spec(Dtype::I16);
+        spec.slices = 3;
+        let truth = TubeTruth::new(&spec);
+        write_phantom(&spec, &truth, dir.path(), ORIGIN).unwrap();
+        let written = dicom_files(dir.path()).unwrap();
+        assert_eq!(written.len(), 3);
+        let mut dcm = written.clone();
+        let d = dir.path();
+        std::fs::rename(&dcm[0], d.join("IM_0001")).unwrap();
+        std::fs::rename(&dcm[1], d.join("B.DCM")).unwrap();
+        // a slice still being written, and files that are not DICOM
+        std::fs::copy(&dcm[2], d.join("C.dcm.tmp")).unwrap();
+        std::fs::write(d.join("README"), "not DICOM").unwrap();
+        std::fs::create_dir(d.join("sub.dcm")).unwrap();
+        dcm = dicom_files(d).unwrap();
+        let names: Vec<String> = dcm.iter().map(|p| name_of(p)).collect();
+        let mut want = vec!["B.DCM".to_string(), "IM_0001".into(), name_of(&written[2])];
+        want.sort();
+        assert_eq!(names, want);
+        let scanned: std::collections::BTreeSet<_> =
+            scan(d, None).unwrap().files.into_iter().collect();
+        assert_eq!(scanned, dcm.iter().cloned().collect());
+        for p in &dcm {
+            read_slice_file(p).unwrap();
+        }
+        assert!(dicom_files(&d.join("absent")).is_err());
     }
 }

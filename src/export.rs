@@ -181,9 +181,18 @@ pub fn write_all(
     Ok(done)
 }
 
-fn write_one(e: Export, _set: &RingSet, _cfg: &crate::Config, _path: &Path) -> Result<()> {
-    Err(Error::Config(format!(
-        "--export {}: not available in this build yet",
-        e.name()
-    )))
+fn write_one(e: Export, set: &RingSet, _cfg: &crate::Config, path: &Path) -> Result<()> {
+    use crate::surface;
+    match e {
+        Export::Vts => surface::write_vts(set, path),
+        Export::Vtp => surface::write_vtp(set, path),
+        Export::Ply => surface::write_ply(set, path),
+        Export::Obj => surface::write_obj(set, path),
+        Export::Csv => surface::write_csv(set, path),
+        Export::Plot => surface::write_plot(set, path),
+        Export::OpenFoam | Export::Plot3d | Export::Vtu => Err(Error::Config(format!(
+            "--export {}: not available in this build yet",
+            e.name()
+        ))),
+    }
 }

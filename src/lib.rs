@@ -21,6 +21,7 @@ pub mod series;
 pub mod simulate;
 pub mod sink;
 pub mod snake;
+pub mod surface;
 pub mod track;
 pub mod volume;
 pub mod window;

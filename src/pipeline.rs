@@ -173,7 +173,7 @@ fn intake(
         if stop.load(Ordering::Relaxed) {
             return Ok(IntakeEnd::Stopped);
         }
-        let path = info.slice_path(k);
+        let mut path = info.slice_path(k);
         if mode == Mode::Live {
             let wait_start = Instant::now();
             while !path.is_file() {
@@ -193,6 +193,7 @@ fn intake(
                     ));
                 }
                 std::thread::sleep(poll);
+                path = info.slice_path(k);
             }
         }
         let ts = Instant::now();
@@ -654,18 +655,33 @@ pub fn run(
 fn wait_for_series(dir: &Path, cfg: &Config, stop: &AtomicBool) -> Result<SeriesInfo> {
     let t = Instant::now();
     let path = dir.join("series.toml");
-    while !path.is_file() {
+    loop {
+        if path.is_file() {
+            return SeriesInfo::open(dir, &cfg.input);
+        }
+        // A DICOM series has no description: its first two files (the
+        // earliest written) give its grid, spacing and frame.
+        if let Ok(mut files) = crate::dicom::dicom_files(dir)
+            && files.len() >= 2
+        {
+            let mtime = |p: &std::path::PathBuf| {
+                std::fs::metadata(p)
+                    .and_then(|m| m.modified())
+                    .unwrap_or(std::time::SystemTime::UNIX_EPOCH)
+            };
+            files.sort_by_key(|p| (mtime(p), p.clone()));
+            return SeriesInfo::open_dicom_live(dir, &files[0], &files[1], &cfg.input);
+        }
         if stop.load(Ordering::Relaxed)
             || t.elapsed() > Duration::from_millis(cfg.stream.slice_timeout_ms)
         {
             return Err(Error::bad_file(
                 &path,
-                "missing: no series description appeared",
+                "missing: no series description (nor two DICOM files) appeared",
             ));
         }
         std::thread::sleep(Duration::from_millis(cfg.stream.poll_ms));
     }
-    SeriesInfo::open(dir, &cfg.input)
 }
 
 /// `lumenmesh mesh`: the pipeline on a complete series folder.

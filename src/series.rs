@@ -73,6 +73,43 @@ pub enum Source {
     Dicom(std::sync::Arc<crate::dicom::DicomSeries>),
     /// A NIfTI volume (`.nii`, `.nii.gz`), read whole.
     Nifti(std::sync::Arc<crate::nifti::NiftiVolume>),
+    /// A DICOM series arriving file by file (`lumenmesh watch`).
+    DicomLive(std::sync::Arc<std::sync::Mutex<LiveDicom>>),
+}
+
+/// The files of a live DICOM series found so far, by slice index.
+#[derive(Debug)]
+pub struct LiveDicom {
+    geom: crate::dicom::LiveGeometry,
+    seen: std::collections::HashSet<PathBuf>,
+    found: std::collections::BTreeMap<usize, crate::dicom::DicomSlice>,
+}
+
+impl LiveDicom {
+    /// Reads the files that appeared since the last call and files each
+    /// under its slice index (from its position along the normal).
+    fn refresh(&mut self, dir: &Path) -> Result<()> {
+        for path in crate::dicom::dicom_files(dir)? {
+            if self.seen.contains(&path) {
+                continue;
+            }
+            let s = crate::dicom::read_slice_file(&path)?;
+            let f = &self.geom.frame;
+            let along = (s.position - f.origin_mm).dot(f.rotation.z_axis);
+            let k = (along / self.geom.spacing_mm[2]).round();
+            if k < 0.0 {
+                return Err(Error::bad_file(
+                    &path,
+                    "lies before the series' first slice along its normal",
+                ));
+            }
+            let k = k as usize;
+            self.geom.check_next(k, &s)?;
+            self.seen.insert(path);
+            self.found.insert(k, s);
+        }
+        Ok(())
+    }
 }
 
 impl Source {
@@ -81,6 +118,7 @@ impl Source {
             Source::Raw => "raw series",
             Source::Dicom(_) => "DICOM series",
             Source::Nifti(_) => "NIfTI volume",
+            Source::DicomLive(_) => "DICOM series (live)",
         }
     }
 }
@@ -282,7 +320,58 @@ impl SeriesInfo {
                 .cloned()
                 .unwrap_or_else(|| self.dir.join(format!("(slice {k})"))),
             Source::Nifti(_) => self.dir.clone(),
+            Source::DicomLive(live) => {
+                // looked up afresh: a live series grows between calls
+                let mut l = live.lock().unwrap_or_else(|e| e.into_inner());
+                let _ = l.refresh(&self.dir);
+                l.found
+                    .get(&k)
+                    .map(|s| s.path.clone())
+                    .unwrap_or_else(|| self.dir.join(format!("(slice {k}: not arrived)")))
+            }
         }
+    }
+
+    /// A live DICOM series from its first two files (consecutive slices, in
+    /// acquisition order): the grid, spacing and frame they give.
+    ///
+    /// # Errors
+    /// As [`crate::dicom::read_slice_file`] and
+    /// [`crate::dicom::LiveGeometry::from_first_two`]; no threshold given.
+    pub fn open_dicom_live(
+        dir: &Path,
+        first: &Path,
+        second: &Path,
+        input: &InputConfig,
+    ) -> Result<Self> {
+        let Some(threshold) = input.threshold else {
+            return Err(Error::bad_file(
+                dir,
+                "a DICOM series holds CT values (HU): give the lumen threshold with --threshold HU (or input.threshold in the config)",
+            ));
+        };
+        let (a, b) = (
+            crate::dicom::read_slice_file(first)?,
+            crate::dicom::read_slice_file(second)?,
+        );
+        let geom = crate::dicom::LiveGeometry::from_first_two(&a, &b)?;
+        Ok(SeriesInfo {
+            dir: dir.to_path_buf(),
+            width: geom.width,
+            height: geom.height,
+            spacing_mm: geom.spacing_mm,
+            dtype: Dtype::I16,
+            slices: None,
+            threshold: Some(threshold),
+            ramp_width: input.ramp_width,
+            frame: geom.frame.clone(),
+            decoder: Decoder::new(Dtype::I16, Some(threshold), input.ramp_width),
+            source: Source::DicomLive(std::sync::Arc::new(std::sync::Mutex::new(LiveDicom {
+                geom,
+                seen: Default::default(),
+                found: Default::default(),
+            }))),
+        })
     }
 
     /// Number of consecutive slices present from slice 0, and whether a
@@ -291,6 +380,10 @@ impl SeriesInfo {
         match &self.source {
             Source::Dicom(d) => return d.files.len(),
             Source::Nifti(v) => return v.dims[2],
+            Source::DicomLive(live) => {
+                let l = live.lock().unwrap_or_else(|e| e.into_inner());
+                return (0..).take_while(|k| l.found.contains_key(k)).count();
+            }
             Source::Raw => {}
         }
         let mut k = 0;
@@ -325,6 +418,20 @@ impl SeriesInfo {
                 }
                 for (o, &x) in out.iter_mut().zip(v.slice(k)) {
                     *o = membership(x as f64, t, w);
+                }
+                return Ok(());
+            }
+            Source::DicomLive(live) => {
+                let mut l = live.lock().unwrap_or_else(|e| e.into_inner());
+                l.refresh(&self.dir)?;
+                let Some(s) = l.found.remove(&k) else {
+                    return Err(Error::bad_file(
+                        &self.dir,
+                        format!("slice {k} of the live DICOM series has not arrived"),
+                    ));
+                };
+                for (o, &v) in out.iter_mut().zip(&s.hu) {
+                    *o = membership(v as f64, t, w);
                 }
                 return Ok(());
             }

@@ -69,6 +69,18 @@ pub fn run(
         Source::Series(info) => info.slices.unwrap_or_else(|| info.count_present()),
     };
     let n = pace.count.unwrap_or(available).min(available);
+    // A DICOM source is copied file by file, under the files' own names
+    // (slice order: along the normal); a raw one gets its description first.
+    let dicom = matches!(source, Source::Series(info) if matches!(info.source, crate::series::Source::Dicom(_)));
+    let name_of = |k: usize| -> String {
+        match source {
+            Source::Series(info) if dicom => info
+                .slice_path(k)
+                .file_name()
+                .map_or_else(|| slice_name(k), |n| n.to_string_lossy().into_owned()),
+            _ => slice_name(k),
+        }
+    };
     // The series description first, as a scanner announces the study.
     let toml = match source {
         Source::Phantom(spec) => {
@@ -76,6 +88,7 @@ pub fn run(
             s.slices = n;
             phantom::series_toml(&s)
         }
+        Source::Series(_) if dicom => String::new(),
         Source::Series(info) => {
             let src = info.dir.join("series.toml");
             let text = std::fs::read_to_string(&src).map_err(|e| Error::io(&src, e))?;
@@ -88,7 +101,9 @@ pub fn run(
             lines.join("\n") + "\n"
         }
     };
-    write_atomic(to, "series.toml", toml.as_bytes())?;
+    if !dicom {
+        write_atomic(to, "series.toml", toml.as_bytes())?;
+    }
     let (tx, rx) = crossbeam_channel::bounded::<Result<Vec<u8>>>(32);
     let period = 1.0 / pace.slices_per_s;
     let mut rng = pace.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
@@ -141,7 +156,7 @@ pub fn run(
             } else {
                 max_behind = max_behind.max((now - due) * 1e3);
             }
-            write_atomic(to, &slice_name(k), &bytes)?;
+            write_atomic(to, &name_of(k), &bytes)?;
             progress(k);
         }
         write_atomic(to, "END", b"")?;

@@ -199,3 +199,136 @@ fn nifti_phantoms_give_the_raw_mesh_in_their_frame() {
         }
     }
 }
+
+/// `watch` on a DICOM folder while the simulated scanner copies a DICOM
+/// series into it file by file: the live mesh is the batch mesh.
+#[test]
+fn watch_on_a_dicom_folder_equals_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    let (dcm, live) = (dir.path().join("dcm"), dir.path().join("live"));
+    ok(&[
+        "phantom",
+        "urethra",
+        "--format",
+        "dicom",
+        "--dtype",
+        "i16",
+        "--width",
+        "64",
+        "--height",
+        "64",
+        "--slices",
+        "60",
+        "--out",
+        p(&dcm),
+    ]);
+    let (out_live, out_batch) = (dir.path().join("out_live"), dir.path().join("out_batch"));
+    let watcher = Command::new(env!("CARGO_BIN_EXE_lumenmesh"))
+        .args([
+            "watch",
+            p(&live),
+            "--out",
+            p(&out_live),
+            "--threshold",
+            "165",
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    ok(&[
+        "simulate",
+        "--from",
+        p(&dcm),
+        "--to",
+        p(&live),
+        "--rate",
+        "80",
+    ]);
+    let o = watcher.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    ok(&[
+        "mesh",
+        p(&dcm),
+        "--out",
+        p(&out_batch),
+        "--threshold",
+        "165",
+    ]);
+    let (a, b) = (
+        vtk_points(&out_live.join("mesh.vtk")),
+        vtk_points(&out_batch.join("mesh.vtk")),
+    );
+    assert!(a.len() > 3000);
+    assert_eq!(a, b, "live DICOM mesh = batch DICOM mesh");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_live.join("report.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["slices"], 60);
+    assert_eq!(report["mode"], "live");
+}
+
+/// `--export` of the surface formats and the per-ring table: each file is
+/// there, with the counts of the mesh.
+#[test]
+fn surface_exports_have_the_mesh_counts() {
+    let dir = tempfile::tempdir().unwrap();
+    let (raw, out) = (dir.path().join("raw"), dir.path().join("out"));
+    ok(&[
+        "phantom",
+        "curved",
+        "--width",
+        "64",
+        "--height",
+        "64",
+        "--slices",
+        "50",
+        "--out",
+        p(&raw),
+    ]);
+    ok(&[
+        "mesh",
+        p(&raw),
+        "--out",
+        p(&out),
+        "--export",
+        "vts,vtp,ply,obj,csv,plot",
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let rings = report["rings"].as_array().unwrap().len();
+    let n = report["nodes_per_ring"].as_u64().unwrap() as usize;
+    let exports = report["exports"].as_array().unwrap();
+    assert_eq!(exports.len(), 6);
+    let text = |f: &str| std::fs::read_to_string(out.join(f)).unwrap();
+    let ply = text("surface.ply");
+    assert!(
+        ply.contains(&format!("element vertex {}", rings * n)),
+        "ply header"
+    );
+    assert!(
+        ply.contains(&format!("element face {}", (rings - 1) * n)),
+        "ply header"
+    );
+    let obj = text("surface.obj");
+    assert_eq!(
+        obj.lines().filter(|l| l.starts_with("v ")).count(),
+        rings * n
+    );
+    assert_eq!(
+        obj.lines().filter(|l| l.starts_with("f ")).count(),
+        (rings - 1) * n
+    );
+    let csv = text("rings.csv");
+    assert_eq!(csv.lines().count(), rings + 1, "header + one row per ring");
+    assert!(csv.lines().next().unwrap().contains("area_mm2"));
+    for f in ["surface.vts", "surface.vtp"] {
+        assert!(text(f).contains("<VTKFile"), "{f}");
+    }
+    assert!(text("area_profile.svg").contains("<svg"));
+    let o = lumenmesh(&["mesh", p(&raw), "--out", p(&out), "--export", "vtp,stl2"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("stl2") && !err.contains("panicked"),
+        "{err}"
+    );
+}
