@@ -26,6 +26,8 @@ pub struct Config {
     pub contour: ContourConfig,
     pub ring: RingConfig,
     pub stream: StreamConfig,
+    /// The hexahedral O-grid of `--export openfoam,plot3d,vtu`.
+    pub hex: crate::hexmesh::HexParams,
 }
 
 /// The streaming pipeline (both `mesh` and `watch` run it).
@@ -369,7 +371,7 @@ impl Config {
             (1..=1000).contains(&self.stream.poll_ms),
             "stream.poll_ms must be in 1..=1000",
         )?;
-        Ok(())
+        self.hex.validate()
     }
 }
 

@@ -166,10 +166,18 @@ pub fn write_all(
     }
     let set = RingSet::from_log(log, count, n)?;
     let mut done = Vec::new();
+    let mut hex = None;
     for &e in exports {
         let t = std::time::Instant::now();
         let path = out_dir.join(e.file_name());
-        write_one(e, &set, cfg, &path)?;
+        if e.needs_hex() && hex.is_none() {
+            hex = Some(crate::hexmesh::build(&set, &cfg.hex)?);
+            tracing::info!(
+                "hex mesh built in {:.0} ms",
+                t.elapsed().as_secs_f64() * 1e3
+            );
+        }
+        write_one(e, &set, hex.as_ref(), &path)?;
         let ms = t.elapsed().as_secs_f64() * 1e3;
         tracing::info!("export {}: {} in {ms:.0} ms", e.name(), path.display());
         done.push(ExportEntry {
@@ -181,8 +189,14 @@ pub fn write_all(
     Ok(done)
 }
 
-fn write_one(e: Export, set: &RingSet, _cfg: &crate::Config, path: &Path) -> Result<()> {
-    use crate::surface;
+fn write_one(
+    e: Export,
+    set: &RingSet,
+    hex: Option<&crate::hexmesh::HexMesh>,
+    path: &Path,
+) -> Result<()> {
+    use crate::{cfd, surface};
+    let hex = || hex.ok_or_else(|| Error::Study("the hexahedral mesh was not built".into()));
     match e {
         Export::Vts => surface::write_vts(set, path),
         Export::Vtp => surface::write_vtp(set, path),
@@ -190,9 +204,8 @@ fn write_one(e: Export, set: &RingSet, _cfg: &crate::Config, path: &Path) -> Res
         Export::Obj => surface::write_obj(set, path),
         Export::Csv => surface::write_csv(set, path),
         Export::Plot => surface::write_plot(set, path),
-        Export::OpenFoam | Export::Plot3d | Export::Vtu => Err(Error::Config(format!(
-            "--export {}: not available in this build yet",
-            e.name()
-        ))),
+        Export::OpenFoam => cfd::write_openfoam(hex()?, path),
+        Export::Plot3d => cfd::write_plot3d(hex()?, path),
+        Export::Vtu => cfd::write_vtu(hex()?, path),
     }
 }

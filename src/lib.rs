@@ -1,6 +1,7 @@
 //! lumenmesh: structured quad meshes of tubular lumens (the urethra first)
 //! from CT slices, by the GVF-snake method. See `ARCHITECTURE.md`.
 
+pub mod cfd;
 pub mod config;
 pub mod contour;
 pub mod dicom;
@@ -9,6 +10,7 @@ pub mod evaluate;
 pub mod export;
 pub mod frame;
 pub mod gvf;
+pub mod hexmesh;
 pub mod mesh;
 pub mod mesher;
 pub mod nifti;

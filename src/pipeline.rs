@@ -386,6 +386,12 @@ pub fn run(
         ref exports,
     } = *opts;
     cfg.validate()?;
+    if exports.iter().any(|e| e.needs_hex()) && cfg.ring.nodes_per_ring % 4 != 0 {
+        return Err(Error::Config(format!(
+            "--export openfoam/plot3d/vtu: the O-grid needs ring.nodes_per_ring divisible by 4 (it is {})",
+            cfg.ring.nodes_per_ring
+        )));
+    }
     let t0 = Instant::now();
     let t0_wall = std::time::SystemTime::now();
     let info = match mode {

@@ -332,3 +332,71 @@ fn surface_exports_have_the_mesh_counts() {
         "{err}"
     );
 }
+
+/// `--export openfoam,plot3d,vtu`: the OpenFOAM case, the Plot3D grid and
+/// the VTU hex mesh are written (checkMesh and plot3dToFoam judge them in
+/// `tests/cfd/check_openfoam.sh`, run by CI).
+#[test]
+fn hex_exports_are_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let (raw, out) = (dir.path().join("raw"), dir.path().join("out"));
+    ok(&[
+        "phantom",
+        "straight",
+        "--width",
+        "64",
+        "--height",
+        "64",
+        "--slices",
+        "30",
+        "--out",
+        p(&raw),
+    ]);
+    ok(&[
+        "mesh",
+        p(&raw),
+        "--out",
+        p(&out),
+        "--export",
+        "openfoam,plot3d,vtu",
+    ]);
+    for f in ["points", "faces", "owner", "neighbour", "boundary"] {
+        let path = out.join("openfoam/constant/polyMesh").join(f);
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(text.contains("FoamFile"), "{f} has no FoamFile header");
+    }
+    for f in ["controlDict", "fvSchemes", "fvSolution"] {
+        assert!(out.join("openfoam/system").join(f).is_file(), "{f}");
+    }
+    let boundary =
+        std::fs::read_to_string(out.join("openfoam/constant/polyMesh/boundary")).unwrap();
+    for patch in ["inlet", "outlet", "wall"] {
+        assert!(boundary.contains(patch), "patch {patch}");
+    }
+    let p3d = std::fs::read_to_string(out.join("mesh.p3d")).unwrap();
+    assert_eq!(
+        p3d.split_whitespace().next(),
+        Some("5"),
+        "five O-grid blocks"
+    );
+    let vtu = std::fs::read_to_string(out.join("mesh.vtu")).unwrap();
+    assert!(vtu.contains("UnstructuredGrid"));
+    // 98 nodes per ring do not split into the O-grid's four sides
+    let cfg = dir.path().join("n98.toml");
+    std::fs::write(&cfg, "[ring]\nnodes_per_ring = 98\n").unwrap();
+    let o = lumenmesh(&[
+        "mesh",
+        p(&raw),
+        "--out",
+        p(&out),
+        "--export",
+        "vtu",
+        "--config",
+        p(&cfg),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("divisible by 4") && !err.contains("panicked"),
+        "{err}"
+    );
+}
