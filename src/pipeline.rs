@@ -386,7 +386,7 @@ pub fn run(
         ref exports,
     } = *opts;
     cfg.validate()?;
-    if exports.iter().any(|e| e.needs_hex()) && cfg.ring.nodes_per_ring % 4 != 0 {
+    if exports.iter().any(|e| e.needs_hex()) && !cfg.ring.nodes_per_ring.is_multiple_of(4) {
         return Err(Error::Config(format!(
             "--export openfoam/plot3d/vtu: the O-grid needs ring.nodes_per_ring divisible by 4 (it is {})",
             cfg.ring.nodes_per_ring
