@@ -98,21 +98,7 @@ pub struct RingSet {
 impl RingSet {
     /// The first `count` rings of a ring log, each of `n` nodes.
     pub fn from_log(log: &Path, count: usize, n: usize) -> Result<Self> {
-        let mut rings = Vec::with_capacity(count);
-        for r in crate::sink::log_rings(log, count)? {
-            let r = r?;
-            if r.nodes.len() != n {
-                return Err(Error::bad_file(
-                    log,
-                    format!(
-                        "ring {} has {} nodes, expected {n}",
-                        r.ring.index,
-                        r.nodes.len()
-                    ),
-                ));
-            }
-            rings.push(r);
-        }
+        let rings = crate::sink::log_rings_of(log, count, n)?.collect::<Result<Vec<_>>>()?;
         Ok(RingSet {
             nodes_per_ring: n,
             rings,

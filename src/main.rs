@@ -183,12 +183,8 @@ enum Cmd {
 }
 
 fn parse_spacing(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x}: {e}")))
-        .collect::<Result<_, _>>()?;
-    match v.as_slice() {
-        [a, b, c] if [a, b, c].iter().all(|x| x.is_finite() && **x > 0.0) => Ok([*a, *b, *c]),
+    match parse_spacing_any(s) {
+        Ok(v) if v.iter().all(|x| *x > 0.0) => Ok(v),
         _ => Err("spacing must be three positive numbers sx,sy,sz (mm)".into()),
     }
 }

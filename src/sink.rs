@@ -222,21 +222,8 @@ pub fn write_mesh_from_log(
     n: usize,
 ) -> Result<()> {
     let quads = rings.saturating_sub(1) * n;
-    let read = || log_rings(log, rings);
-    let parse = |r: Result<RingLine>| -> Result<Vec<[f64; 3]>> {
-        let r = r?;
-        if r.nodes.len() != n {
-            return Err(Error::bad_file(
-                log,
-                format!(
-                    "ring {} has {} nodes, expected {n}",
-                    r.ring.index,
-                    r.nodes.len()
-                ),
-            ));
-        }
-        Ok(r.nodes)
-    };
+    let read = || log_rings_of(log, rings, n);
+    let parse = |r: Result<RingLine>| -> Result<Vec<[f64; 3]>> { Ok(r?.nodes) };
     write_atomic(vtk, |w| {
         writeln!(w, "# vtk DataFile Version 3.0")?;
         writeln!(w, "lumenmesh quad mesh ({rings} rings x {n} nodes, mm)")?;
@@ -306,6 +293,28 @@ pub fn log_rings(log: &Path, count: usize) -> Result<impl Iterator<Item = Result
             let line = line.map_err(|e| Error::io(log, e))?;
             decode_line(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))
         }))
+}
+
+/// As [`log_rings`], each ring checked to hold `n` nodes.
+pub fn log_rings_of(
+    log: &Path,
+    count: usize,
+    n: usize,
+) -> Result<impl Iterator<Item = Result<RingLine>> + '_> {
+    Ok(log_rings(log, count)?.map(move |r| {
+        let r = r?;
+        if r.nodes.len() != n {
+            return Err(Error::bad_file(
+                log,
+                format!(
+                    "ring {} has {} nodes, expected {n}",
+                    r.ring.index,
+                    r.nodes.len()
+                ),
+            ));
+        }
+        Ok(r)
+    }))
 }
 
 /// The centerline through the ring centres, with area and equivalent

@@ -130,18 +130,8 @@ fn data_array(
     per_line: usize,
     values: impl Iterator<Item = f64>,
 ) -> io::Result<()> {
-    writeln!(
-        w,
-        "        <DataArray type=\"Float64\"{attrs} NumberOfComponents=\"{components}\" format=\"ascii\">"
-    )?;
-    for (k, v) in values.enumerate() {
-        if k > 0 && k % per_line == 0 {
-            writeln!(w)?;
-        }
-        write!(w, " {v}")?;
-    }
-    writeln!(w)?;
-    writeln!(w, "        </DataArray>")
+    let head = format!("type=\"Float64\"{attrs} NumberOfComponents=\"{components}\"");
+    ascii_array(w, &head, per_line, values)
 }
 
 /// One ASCII VTK XML `DataArray` of `Int64`.
@@ -151,10 +141,22 @@ fn index_array(
     per_line: usize,
     values: impl Iterator<Item = usize>,
 ) -> io::Result<()> {
-    writeln!(
+    ascii_array(
         w,
-        "        <DataArray type=\"Int64\" Name=\"{name}\" format=\"ascii\">"
-    )?;
+        &format!("type=\"Int64\" Name=\"{name}\""),
+        per_line,
+        values,
+    )
+}
+
+/// An ASCII `DataArray` with the attributes `head`, `per_line` values a line.
+fn ascii_array<T: std::fmt::Display>(
+    w: &mut dyn Write,
+    head: &str,
+    per_line: usize,
+    values: impl Iterator<Item = T>,
+) -> io::Result<()> {
+    writeln!(w, "        <DataArray {head} format=\"ascii\">")?;
     for (k, v) in values.enumerate() {
         if k > 0 && k % per_line == 0 {
             writeln!(w)?;

@@ -2,6 +2,9 @@
 //! same phantom as a raw series, mapped into the DICOM patient frame; bad
 //! DICOM input is a clear error naming the file.
 
+mod common;
+use common::vtk_points;
+
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -24,21 +27,6 @@ fn ok(args: &[&str]) {
 
 fn p(path: &Path) -> &str {
     path.to_str().unwrap()
-}
-
-/// The POINTS of a legacy VTK file.
-fn vtk_points(path: &Path) -> Vec<[f64; 3]> {
-    let text = std::fs::read_to_string(path).expect("mesh.vtk");
-    let mut lines = text.lines();
-    let header = lines.by_ref().find(|l| l.starts_with("POINTS")).unwrap();
-    let n: usize = header.split_whitespace().nth(1).unwrap().parse().unwrap();
-    lines
-        .take(n)
-        .map(|l| {
-            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
-            [v[0], v[1], v[2]]
-        })
-        .collect()
 }
 
 const ORIGIN: [f64; 3] = [-120.5, -95.25, 310.0];

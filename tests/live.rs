@@ -4,6 +4,9 @@
 //! acquisition ended, and the live mesh equal to the batch mesh of the same
 //! slices, vertex by vertex.
 
+mod common;
+use common::vtk_points;
+
 use std::path::Path;
 use std::process::{Command, Stdio};
 
@@ -19,24 +22,6 @@ fn run_ok(cmd: &mut Command) {
         cmd,
         String::from_utf8_lossy(&out.stderr)
     );
-}
-
-/// The POINTS of a legacy VTK file.
-fn vtk_points(path: &Path) -> Vec<[f64; 3]> {
-    let text = std::fs::read_to_string(path).expect("mesh.vtk");
-    let mut lines = text.lines();
-    let header = lines
-        .by_ref()
-        .find(|l| l.starts_with("POINTS"))
-        .expect("POINTS");
-    let n: usize = header.split_whitespace().nth(1).unwrap().parse().unwrap();
-    lines
-        .take(n)
-        .map(|l| {
-            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
-            [v[0], v[1], v[2]]
-        })
-        .collect()
 }
 
 fn report(path: &Path) -> serde_json::Value {
