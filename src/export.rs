@@ -105,6 +105,31 @@ impl RingSet {
         })
     }
 
+    /// The rings from the first to the last that is not cut by the image's
+    /// border: a CFD domain starts and ends at a whole section (a ring
+    /// closed along the border is the part the image shows, flattened).
+    pub fn without_cut_ends(&self) -> RingSet {
+        let whole = |r: &RingLine| !r.ring.cut_by_border;
+        let (first, last) = match (
+            self.rings.iter().position(whole),
+            self.rings.iter().rposition(whole),
+        ) {
+            (Some(a), Some(b)) => (a, b + 1),
+            // every ring cut (or none): keep them all
+            _ => (0, self.rings.len()),
+        };
+        RingSet {
+            nodes_per_ring: self.nodes_per_ring,
+            rings: self.rings[first..last]
+                .iter()
+                .map(|r| RingLine {
+                    ring: r.ring.clone(),
+                    nodes: r.nodes.clone(),
+                })
+                .collect(),
+        }
+    }
+
     /// Node `i` of ring `r`, mm.
     pub fn node(&self, r: usize, i: usize) -> DVec3 {
         DVec3::from_array(self.rings[r].nodes[i])
@@ -157,7 +182,7 @@ pub fn write_all(
         let t = std::time::Instant::now();
         let path = out_dir.join(e.file_name());
         if e.needs_hex() && hex.is_none() {
-            hex = Some(crate::hexmesh::build(&set, &cfg.hex)?);
+            hex = Some(crate::hexmesh::build(&set.without_cut_ends(), &cfg.hex)?);
             tracing::info!(
                 "hex mesh built in {:.0} ms",
                 t.elapsed().as_secs_f64() * 1e3
