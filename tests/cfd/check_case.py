@@ -51,7 +51,7 @@ def checkmesh(path):
 
 
 def truth_volume(truth_path, rings_path):
-    """Analytic lumen volume between the first and last ring centres:
+    """Analytic lumen volume between the first and last whole ring centres:
     the integral of pi·a·b along the true centerline, between the arc
     positions of the two centres projected onto it (mm³)."""
     t = json.load(open(truth_path))
@@ -74,8 +74,11 @@ def truth_volume(truth_path, rings_path):
                 best = (dist, s[i] + u * (s[i + 1] - s[i]))
         return best[1]
 
-    lines = [l for l in open(rings_path) if l.endswith("\n")]
-    first, last = json.loads(lines[0]), json.loads(lines[-1])
+    rings = [json.loads(l) for l in open(rings_path) if l.endswith("\n")]
+    # The hex mesh runs between the first and last rings not cut by the
+    # image's border (README: Exports).
+    whole = [r for r in rings if not r.get("cut_by_border", False)] or rings
+    first, last = whole[0], whole[-1]
     s0, s1 = sorted((arc_of(first["center"]), arc_of(last["center"])))
 
     def area_at(x):
