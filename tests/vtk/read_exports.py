@@ -372,11 +372,37 @@ HEX_CORNERS = [(0, 1, 3, 4), (1, 2, 0, 5), (2, 3, 1, 6), (3, 0, 2, 7),
                (4, 7, 5, 0), (5, 4, 6, 1), (6, 5, 7, 2), (7, 6, 4, 3)]
 
 
+def tube_volume(rings):
+    """Enclosed volume of a quad tube (rings × n nodes, in order), its ends
+    capped by fans to each end ring's centroid (mm³, by signed tetrahedra)."""
+    m, n = rings.shape[0], rings.shape[1]
+    tris = []
+    for r in range(m - 1):
+        for i in range(n):
+            a, b = rings[r, i], rings[r, (i + 1) % n]
+            c, d = rings[r + 1, (i + 1) % n], rings[r + 1, i]
+            tris += [(a, b, c), (a, c, d)]
+    for r, flip in ((0, True), (m - 1, False)):
+        c = rings[r].mean(axis=0)
+        for i in range(n):
+            a, b = rings[r, i], rings[r, (i + 1) % n]
+            tris.append((c, b, a) if flip else (c, a, b))
+    t = np.array(tris)
+    return abs(float(np.sum(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])))) / 6.0)
+
+
 def check_vtu(ck, path, st, surface_volume):
+    """The hex mesh: it runs between the first and last rings not cut by
+    the image's border (README: Exports)."""
     grid = read(vtk.vtkXMLUnstructuredGridReader, path, ck)
     if grid is None:
         return
-    m, n = st.m, st.n
+    whole = [k for k, r in enumerate(st.rings) if not r.get("cut_by_border", False)]
+    lo, hi = (whole[0], whole[-1]) if whole else (0, st.m - 1)
+    n = st.n
+    m = hi - lo + 1
+    sub = st.nodes.reshape(st.m, n, 3)[lo : hi + 1]
+    surface_volume = tube_volume(sub) if (lo, hi) != (0, st.m - 1) else surface_volume
     np_, nc = grid.GetNumberOfPoints(), grid.GetNumberOfCells()
     ck("points = rings x points per section", np_ % m == 0, f"{np_} points, {m} rings")
     ck("cells = (rings - 1) x cells per section", m > 1 and nc % (m - 1) == 0 and nc > 0,
@@ -387,7 +413,7 @@ def check_vtu(ck, path, st, surface_volume):
     if np_ % m == 0:
         per = np_ // m
         ring_pts = pts.reshape(m, per, 3)[:, :n].reshape(-1, 3)
-        d = float(np.max(np.abs(ring_pts - st.nodes)))
+        d = float(np.max(np.abs(ring_pts - sub.reshape(-1, 3))))
         ck("section r's first N points = ring r's nodes", d <= 1e-9, f"max |diff| {d:.3g} mm")
     conn = vtk_to_numpy(grid.GetCells().GetConnectivityArray()).reshape(-1, 8)
     h = pts[conn]
