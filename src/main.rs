@@ -108,8 +108,10 @@ enum FormatArg {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Mesh a complete series folder (series.toml + slice_NNNNN.raw).
+    /// Mesh a complete study: a raw series folder (series.toml +
+    /// slice_NNNNN.raw), a DICOM folder, or a NIfTI file (.nii, .nii.gz).
     Mesh {
+        /// The series folder, DICOM folder or NIfTI file.
         series: PathBuf,
         #[command(flatten)]
         run: RunArgs,
@@ -120,6 +122,7 @@ enum Cmd {
     /// --resume, continue a run that was killed (power loss, SIGKILL): the
     /// mesh ends as a run without the interruption would give.
     Watch {
+        /// The folder the scanner writes (a raw series or DICOM files).
         series: PathBuf,
         #[command(flatten)]
         run: RunArgs,
