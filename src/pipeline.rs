@@ -177,8 +177,14 @@ fn intake(
         if mode == Mode::Live {
             let wait_start = Instant::now();
             while !path.is_file() {
-                if end_file.exists() && !path.is_file() {
-                    return Ok(IntakeEnd::Complete);
+                if end_file.exists() {
+                    // A last look: the slice may have landed just before
+                    // END (a live DICOM series finds its files afresh).
+                    path = info.slice_path(k);
+                    if !path.is_file() {
+                        return Ok(IntakeEnd::Complete);
+                    }
+                    break;
                 }
                 if stop.load(Ordering::Relaxed) {
                     return Ok(IntakeEnd::Stopped);
@@ -187,8 +193,10 @@ fn intake(
                     return Err(Error::bad_file(
                         &path,
                         format!(
-                            "no new slice for {} ms (stream.slice_timeout_ms)",
-                            cfg.stream.slice_timeout_ms
+                            "no new slice for {} ms (stream.slice_timeout_ms){}",
+                            cfg.stream.slice_timeout_ms,
+                            info.live_problem()
+                                .map_or(String::new(), |p| format!("; last unreadable file: {p}"))
                         ),
                     ));
                 }

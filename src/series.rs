@@ -83,6 +83,9 @@ pub struct LiveDicom {
     geom: crate::dicom::LiveGeometry,
     seen: std::collections::HashSet<PathBuf>,
     found: std::collections::BTreeMap<usize, crate::dicom::DicomSlice>,
+    /// The last file that could not be read (it may still be being
+    /// written: it is tried again at the next look).
+    problem: Option<String>,
 }
 
 impl LiveDicom {
@@ -93,7 +96,13 @@ impl LiveDicom {
             if self.seen.contains(&path) {
                 continue;
             }
-            let s = crate::dicom::read_slice_file(&path)?;
+            let s = match crate::dicom::read_slice_file(&path) {
+                Ok(s) => s,
+                Err(e) => {
+                    self.problem = Some(e.to_string());
+                    continue;
+                }
+            };
             let f = &self.geom.frame;
             let along = (s.position - f.origin_mm).dot(f.rotation.z_axis);
             let k = (along / self.geom.spacing_mm[2]).round();
@@ -223,6 +232,18 @@ impl SeriesInfo {
                 input.ramp_width,
             ),
         })
+    }
+
+    /// For a live DICOM series, the last file that could not be read.
+    pub fn live_problem(&self) -> Option<String> {
+        match &self.source {
+            Source::DicomLive(live) => live
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .problem
+                .clone(),
+            _ => None,
+        }
     }
 
     /// Whether a folder without `series.toml` holds DICOM files.
@@ -370,6 +391,7 @@ impl SeriesInfo {
                 geom,
                 seen: Default::default(),
                 found: Default::default(),
+                problem: None,
             }))),
         })
     }
@@ -423,7 +445,9 @@ impl SeriesInfo {
             }
             Source::DicomLive(live) => {
                 let mut l = live.lock().unwrap_or_else(|e| e.into_inner());
-                l.refresh(&self.dir)?;
+                if !l.found.contains_key(&k) {
+                    l.refresh(&self.dir)?;
+                }
                 let Some(s) = l.found.remove(&k) else {
                     return Err(Error::bad_file(
                         &self.dir,
