@@ -382,15 +382,9 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             args,
         } => {
             let source = match (preset, from) {
-                (_, Some(dir)) => {
-                    // Copying needs no lumen threshold; a DICOM series asks
-                    // for one when opened, so give it a placeholder.
-                    let mut input = Config::default().input;
-                    input.threshold.get_or_insert(0.0);
-                    lumenmesh::simulate::Source::Series(lumenmesh::series::SeriesInfo::open(
-                        &dir, &input,
-                    )?)
-                }
+                (_, Some(dir)) => lumenmesh::simulate::Source::Series(
+                    lumenmesh::series::SeriesInfo::open(&dir, &Config::default().input)?,
+                ),
                 (Some(p), None) => {
                     let mut spec = spec_from(p, &args);
                     // For a phantom, --count is the length of the study.

@@ -406,6 +406,7 @@ pub fn run(
         Mode::Batch => SeriesInfo::open(series_dir, &cfg.input)?,
         Mode::Live => wait_for_series(series_dir, cfg, stop)?,
     };
+    info.check_threshold()?;
     sink::prepare_out_dir(out_dir)?;
     let log_path = out_dir.join("rings.jsonl");
     let (mut log, recovered) = if resume {

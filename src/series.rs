@@ -234,6 +234,32 @@ impl SeriesInfo {
         })
     }
 
+    /// Whether the series can be turned into lumen membership: CT values
+    /// (DICOM, an intensity NIfTI volume) need a threshold; masks and raw
+    /// series (whose `series.toml` may give one) do not. Checked before
+    /// the first slice is read; opening a series (to copy it, say) does not
+    /// need it.
+    ///
+    /// # Errors
+    /// CT values without a threshold (`--threshold`, `input.threshold`).
+    pub fn check_threshold(&self) -> Result<()> {
+        if self.threshold.is_some() {
+            return Ok(());
+        }
+        let what = match &self.source {
+            Source::Raw => return Ok(()),
+            Source::Nifti(v) if v.stored == crate::nifti::NiftiDtype::U8 => return Ok(()),
+            Source::Nifti(v) => format!("an intensity volume ({:?})", v.stored),
+            Source::Dicom(_) | Source::DicomLive(_) => "a DICOM series holds CT values (HU)".into(),
+        };
+        Err(Error::bad_file(
+            &self.dir,
+            format!(
+                "{what}: give the lumen threshold with --threshold VALUE (HU for CT) or input.threshold in the config"
+            ),
+        ))
+    }
+
     /// For a live DICOM series, the last file that could not be read.
     pub fn live_problem(&self) -> Option<String> {
         match &self.source {
@@ -265,16 +291,6 @@ impl SeriesInfo {
     /// As [`crate::nifti::read`]; an intensity volume without a threshold.
     pub fn open_nifti(path: &Path, input: &InputConfig) -> Result<Self> {
         let v = crate::nifti::read(path)?;
-        let mask = v.stored == crate::nifti::NiftiDtype::U8;
-        if input.threshold.is_none() && !mask {
-            return Err(Error::bad_file(
-                path,
-                format!(
-                    "an intensity volume ({:?}): give the lumen threshold with --threshold VALUE (HU for CT) or input.threshold",
-                    v.stored
-                ),
-            ));
-        }
         let [nx, ny, nz] = v.dims;
         if (nx as u64).saturating_mul(ny as u64) > input.max_slice_pixels {
             return Err(Error::bad_file(
@@ -304,12 +320,7 @@ impl SeriesInfo {
     /// # Errors
     /// As [`crate::dicom::scan`]; no threshold given.
     pub fn open_dicom(dir: &Path, input: &InputConfig, series_uid: Option<&str>) -> Result<Self> {
-        let Some(threshold) = input.threshold else {
-            return Err(Error::bad_file(
-                dir,
-                "a DICOM series holds CT values (HU): give the lumen threshold with --threshold HU (or input.threshold in the config)",
-            ));
-        };
+        let threshold = input.threshold;
         let d = crate::dicom::scan(dir, series_uid)?;
         Ok(SeriesInfo {
             dir: dir.to_path_buf(),
@@ -318,11 +329,11 @@ impl SeriesInfo {
             spacing_mm: d.spacing_mm,
             dtype: Dtype::I16,
             slices: Some(d.files.len()),
-            threshold: Some(threshold),
+            threshold,
             ramp_width: input.ramp_width,
             frame: d.frame.clone(),
             source: Source::Dicom(std::sync::Arc::new(d)),
-            decoder: Decoder::new(Dtype::I16, Some(threshold), input.ramp_width),
+            decoder: Decoder::new(Dtype::I16, threshold, input.ramp_width),
         })
     }
 
@@ -365,12 +376,7 @@ impl SeriesInfo {
         second: &Path,
         input: &InputConfig,
     ) -> Result<Self> {
-        let Some(threshold) = input.threshold else {
-            return Err(Error::bad_file(
-                dir,
-                "a DICOM series holds CT values (HU): give the lumen threshold with --threshold HU (or input.threshold in the config)",
-            ));
-        };
+        let threshold = input.threshold;
         let (a, b) = (
             crate::dicom::read_slice_file(first)?,
             crate::dicom::read_slice_file(second)?,
@@ -383,10 +389,10 @@ impl SeriesInfo {
             spacing_mm: geom.spacing_mm,
             dtype: Dtype::I16,
             slices: None,
-            threshold: Some(threshold),
+            threshold,
             ramp_width: input.ramp_width,
             frame: geom.frame.clone(),
-            decoder: Decoder::new(Dtype::I16, Some(threshold), input.ramp_width),
+            decoder: Decoder::new(Dtype::I16, threshold, input.ramp_width),
             source: Source::DicomLive(std::sync::Arc::new(std::sync::Mutex::new(LiveDicom {
                 geom,
                 seen: Default::default(),
