@@ -192,16 +192,6 @@ pub fn scan(dir: &Path, series_uid: Option<&str>) -> Result<DicomSeries> {
 }
 
 impl DicomSeries {
-    /// Number of slices.
-    pub fn len(&self) -> usize {
-        self.files.len()
-    }
-
-    /// Whether the series has no slice (never, for a series from [`scan`]).
-    pub fn is_empty(&self) -> bool {
-        self.files.is_empty()
-    }
-
     /// Reads slice `k` (in sorted order) into `out` (cleared, then
     /// `width × height` values, row-major: i fastest), in HU: the stored
     /// values (signed or unsigned as PixelRepresentation says, masked to
@@ -1283,12 +1273,17 @@ pub fn write_phantom(
     dir: &Path,
     origin_mm: [f64; 3],
 ) -> Result<()> {
-    let frame = WorldFrame {
+    write_phantom_in(spec, truth, dir, &phantom_frame(origin_mm))
+}
+
+/// The frame [`write_phantom`] writes a phantom in: the patient axes, voxel
+/// (0, 0, 0) at `origin_mm`.
+pub fn phantom_frame(origin_mm: [f64; 3]) -> WorldFrame {
+    WorldFrame {
         name: FRAME_NAME.into(),
         rotation: DMat3::IDENTITY,
         origin_mm: DVec3::from_array(origin_mm),
-    };
-    write_phantom_in(spec, truth, dir, &frame)
+    }
 }
 
 /// As [`write_phantom`], in any right-handed orientation: voxel `(i, j, k)`
@@ -1661,7 +1656,7 @@ mod tests {
         assert!(is_dicom_file(&dir.path().join("IM_0004")));
         assert!(!is_dicom_file(&dir.path().join("README")));
         let s = scan(dir.path(), None).unwrap();
-        assert_eq!(s.len(), 30);
+        assert_eq!(s.files.len(), 30);
         assert_eq!((s.width, s.height), (48, 48));
         for (a, b) in s.spacing_mm.iter().zip(spec.spacing_mm) {
             assert!((a - b).abs() < 1e-9, "{:?}", s.spacing_mm);
@@ -1821,7 +1816,7 @@ mod tests {
 
     fn scan_err(dir: &Path, uid: Option<&str>) -> String {
         match scan(dir, uid) {
-            Ok(s) => panic!("scan accepted a bad series ({} files)", s.len()),
+            Ok(s) => panic!("scan accepted a bad series ({} files)", s.files.len()),
             Err(e) => e.to_string(),
         }
     }
@@ -1954,12 +1949,12 @@ mod tests {
         write_phantom(&a, &ta, dir.path(), ORIGIN).unwrap();
         write_phantom(&b, &tb, dir.path(), [0.0, 0.0, 50.0]).unwrap();
         let s = scan(dir.path(), None).unwrap();
-        assert_eq!(s.len(), 10);
+        assert_eq!(s.files.len(), 10);
         assert_eq!(s.series_found.len(), 2);
         assert_eq!(s.series_found[0], (s.series_uid.clone(), 10));
         let other = s.series_found[1].0.clone();
         let s2 = scan(dir.path(), Some(&other)).unwrap();
-        assert_eq!(s2.len(), 6);
+        assert_eq!(s2.files.len(), 6);
         assert_eq!(s2.series_uid, other);
         assert!((s2.frame.origin_mm - DVec3::new(0.0, 0.0, 50.0)).length() < 1e-9);
         assert_slices_match(&s2, &b, &tb);

@@ -120,13 +120,7 @@ impl RingSet {
         };
         RingSet {
             nodes_per_ring: self.nodes_per_ring,
-            rings: self.rings[first..last]
-                .iter()
-                .map(|r| RingLine {
-                    ring: r.ring.clone(),
-                    nodes: r.nodes.clone(),
-                })
-                .collect(),
+            rings: self.rings[first..last].to_vec(),
         }
     }
 

@@ -63,11 +63,11 @@ impl WorldFrame {
     /// A ring in this frame: nodes, centre and plane mapped; a mirroring
     /// frame also reverses the node order (node 0 kept first), so that the
     /// quads' normals still point out of the lumen.
-    pub fn ring(&self, r: &crate::ring::Ring) -> crate::ring::Ring {
-        let mut out = r.clone();
+    pub fn ring<'a>(&self, r: &'a crate::ring::Ring) -> std::borrow::Cow<'a, crate::ring::Ring> {
         if self.is_identity() {
-            return out;
+            return std::borrow::Cow::Borrowed(r);
         }
+        let mut out = r.clone();
         out.nodes = r.nodes.iter().map(|&p| self.point(p)).collect();
         if self.mirrors() && out.nodes.len() > 1 {
             out.nodes[1..].reverse();
@@ -79,7 +79,7 @@ impl WorldFrame {
             e1: self.direction(r.plane.e1),
             e2: self.direction(r.plane.e2),
         };
-        out
+        std::borrow::Cow::Owned(out)
     }
 }
 

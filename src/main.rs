@@ -348,11 +348,7 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                     }
                     let truth = phantom::TubeTruth::new(&spec);
                     lumenmesh::dicom::write_phantom(&spec, &truth, &out, origin_mm)?;
-                    let frame = lumenmesh::frame::WorldFrame {
-                        name: "DICOM patient LPS, mm".into(),
-                        rotation: glam::DMat3::IDENTITY,
-                        origin_mm: glam::DVec3::from_array(origin_mm),
-                    };
+                    let frame = lumenmesh::dicom::phantom_frame(origin_mm);
                     phantom::write_truth(&spec, &truth, &out, &frame)?;
                     eprintln!(
                         "phantom: wrote {} ({} .dcm files, truth.json)",
@@ -365,7 +361,7 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                     let truth = phantom::TubeTruth::new(&spec);
                     let file = out.join("phantom.nii.gz");
                     lumenmesh::nifti::write_phantom(&spec, &truth, &file, origin_mm)?;
-                    let frame = lumenmesh::nifti::read(&file)?.frame;
+                    let frame = lumenmesh::nifti::phantom_frame(origin_mm);
                     phantom::write_truth(&spec, &truth, &out, &frame)?;
                     eprintln!("phantom: wrote {} and truth.json", file.display());
                 }

@@ -15,7 +15,7 @@ use crate::error::{Error, Result};
 use crate::mesh::QuadMesh;
 use crate::ring::Ring;
 use crate::section::{Plane, Region, SectionMiss, SectionSampler};
-use crate::track::{Gap, Output, TrackStats, Tracker};
+use crate::track::{Output, TrackStats, Tracker};
 use crate::volume::LumenField;
 use crate::window::{Layer, SliceWindow};
 
@@ -62,15 +62,12 @@ pub struct StageTimes {
 pub struct MeshResult {
     pub rings: Vec<Ring>,
     pub discarded: Vec<Discard>,
-    /// Where the lumen vanished and was found again (bridged by the mesh).
-    pub gaps: Vec<Gap>,
     /// The centerline nodes (one per section tried), mm.
     pub centerline: Vec<DVec3>,
     pub mesh: QuadMesh,
     pub stats: TrackStats,
     /// Why the tracking stopped.
     pub ended: String,
-    pub slices: usize,
     pub times: StageTimes,
 }
 
@@ -146,10 +143,6 @@ impl Sectioner {
             correct: cfg.contour.curvature_correction,
             nodes_per_ring: cfg.ring.nodes_per_ring,
         }
-    }
-
-    pub fn pixel_mm(&self) -> f64 {
-        self.sampler.pixel_mm()
     }
 
     fn region<F: LumenField + ?Sized>(
@@ -274,7 +267,6 @@ pub struct Mesher {
     tracker: Tracker,
     rings: Vec<Ring>,
     discarded: Vec<Discard>,
-    gaps: Vec<Gap>,
     mesh: QuadMesh,
     /// Keep every ring in memory (for callers that want them back); a
     /// pipeline run keeps none: its ring log holds them.
@@ -305,7 +297,6 @@ impl Mesher {
             tracker: Tracker::new(cfg, spacing_mm),
             rings: Vec::new(),
             discarded: Vec::new(),
-            gaps: Vec::new(),
             mesh: QuadMesh {
                 nodes_per_ring: cfg.ring.nodes_per_ring,
                 ..Default::default()
@@ -317,14 +308,6 @@ impl Mesher {
             times: StageTimes::default(),
             scratch: Vec::new(),
         }
-    }
-
-    pub fn times(&self) -> &StageTimes {
-        &self.times
-    }
-
-    pub fn rings_out(&self) -> usize {
-        self.rings_out
     }
 
     /// Whether to keep every ring and the mesh in memory (default: yes).
@@ -343,7 +326,8 @@ impl Mesher {
                     }
                 }
                 Output::Discard(d) => self.discarded.push(d.clone()),
-                Output::Gap(g) => self.gaps.push(g.clone()),
+                // the sink reports gaps (`report.json`)
+                Output::Gap(_) => {}
             }
             out.push(o);
         }
@@ -466,7 +450,6 @@ impl Mesher {
         Ok(MeshResult {
             rings: self.rings,
             discarded: self.discarded,
-            gaps: self.gaps,
             centerline: nodes,
             mesh: self.mesh,
             stats: self.tracker.stats,
@@ -475,7 +458,7 @@ impl Mesher {
                 .why_ended()
                 .unwrap_or("the acquisition ended")
                 .to_string(),
-            slices: self.window.arrived(),
+
             times: self.times,
         })
     }

@@ -675,12 +675,17 @@ pub fn write_phantom(
     path: &Path,
     origin_mm: [f64; 3],
 ) -> Result<()> {
-    let frame = WorldFrame {
+    write_phantom_in(spec, truth, path, &phantom_frame(origin_mm))
+}
+
+/// The frame [`write_phantom`] writes a phantom in: i → −x, j → −y (as an
+/// axial DICOM converted to NIfTI usually is), voxel (0, 0, 0) at `origin_mm`.
+pub fn phantom_frame(origin_mm: [f64; 3]) -> WorldFrame {
+    WorldFrame {
         name: "NIfTI sform (RAS+), mm".into(),
         rotation: DMat3::from_diagonal(DVec3::new(-1.0, -1.0, 1.0)),
         origin_mm: DVec3::from_array(origin_mm),
-    };
-    write_phantom_in(spec, truth, path, &frame)
+    }
 }
 
 /// As [`write_phantom`], in any orthonormal frame (left-handed ones too):

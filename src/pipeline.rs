@@ -308,9 +308,7 @@ fn run_sink(
                     // the one this run computes, or the log belongs to
                     // another series or configuration.
                     Some(&crc) => {
-                        let nodes: Vec<[f64; 3]> =
-                            world.nodes.iter().map(|p| p.to_array()).collect();
-                        if sink::nodes_crc(&nodes) != crc {
+                        if sink::nodes_crc(world.nodes.iter().map(|p| p.to_array())) != crc {
                             return Err(Error::bad_file(
                                 log.path(),
                                 format!(

@@ -50,7 +50,7 @@ impl RingEntry {
 }
 
 /// One line of `rings.jsonl`: the ring plus its N aligned nodes.
-#[derive(Debug, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct RingLine {
     #[serde(flatten)]
     pub ring: RingEntry,

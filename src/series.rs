@@ -121,17 +121,6 @@ impl LiveDicom {
     }
 }
 
-impl Source {
-    pub fn name(&self) -> &'static str {
-        match self {
-            Source::Raw => "raw series",
-            Source::Dicom(_) => "DICOM series",
-            Source::Nifti(_) => "NIfTI volume",
-            Source::DicomLive(_) => "DICOM series (live)",
-        }
-    }
-}
-
 /// Finest voxel spacing accepted, mm (1 µm). The smoothing's kernels and
 /// its window of pending slices grow as σ / spacing: a spacing of 1e-300 mm
 /// made the first stage ask for an impossible allocation.

@@ -90,7 +90,7 @@ pub fn decode_line(line: &str) -> std::result::Result<RingLine, String> {
 
 /// A CRC-32 of a ring's node coordinates (their exact bits): what a resumed
 /// run compares its recomputed rings with.
-pub fn nodes_crc<'a>(nodes: impl IntoIterator<Item = &'a [f64; 3]>) -> u32 {
+pub fn nodes_crc(nodes: impl IntoIterator<Item = [f64; 3]>) -> u32 {
     let mut h = crc32fast::Hasher::new();
     for p in nodes {
         for x in p {
@@ -164,7 +164,7 @@ impl RingLog {
             });
             match ring {
                 Ok(r) => {
-                    rec.node_crcs.push(nodes_crc(&r.nodes));
+                    rec.node_crcs.push(nodes_crc(r.nodes.iter().copied()));
                     rec.entries.push(r.ring);
                     good += nl + 1;
                     rest = &rest[nl + 1..];
@@ -448,7 +448,7 @@ mod tests {
         let (_, rec) = RingLog::resume(&path).unwrap();
         assert_eq!(rec.entries.len(), 6);
         assert!(rec.dropped.is_none());
-        assert_eq!(rec.node_crcs[5], nodes_crc(&RingLine::new(&ring(5)).nodes));
+        assert_eq!(rec.node_crcs[5], nodes_crc(RingLine::new(&ring(5)).nodes));
 
         // a damaged line in the middle: it and the rest are cut
         let lines: Vec<&str> = whole.lines().collect();

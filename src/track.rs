@@ -509,13 +509,10 @@ impl Tracker {
         );
         let steps = (self.cfg.snake.max_gap_mm / l).floor() as usize;
         let mut edge = false;
-        for k in 1..=steps.max(1) {
+        for k in 1..=steps {
             let c = last + t * (k as f64 * l);
             if !Self::in_volume(win, c)? {
                 edge = true;
-                break;
-            }
-            if k > steps {
                 break;
             }
             let plane = Plane::normal_to(c, t);
