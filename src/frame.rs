@@ -21,12 +21,6 @@ pub struct WorldFrame {
     pub origin_mm: DVec3,
 }
 
-impl Default for WorldFrame {
-    fn default() -> Self {
-        Self::voxel()
-    }
-}
-
 impl WorldFrame {
     /// The voxel frame itself (raw series).
     pub fn voxel() -> Self {

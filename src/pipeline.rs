@@ -19,7 +19,7 @@ use glam::DVec3;
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::mesher::{Discard, MeshResult, Mesher};
-use crate::report::{self, DiscardEntry, Report, RingEntry, StageTotals};
+use crate::report::{self, DiscardEntry, Report, RingLine, StageTotals};
 use crate::ring::Ring;
 use crate::series::{SeriesInfo, slice_name};
 use crate::sink;
@@ -302,13 +302,13 @@ fn run_sink(
                 r.emitted_ms = t0.elapsed().as_secs_f64() * 1e3;
                 // The log, the report and every mesh file are in the
                 // input's frame; `keep` holds the method's own (voxel) frame.
-                let world = frame.ring(&r);
+                let line = RingLine::new(&frame.ring(&r));
                 match recovered.node_crcs.get(r.index) {
                     // Resuming: the log has this ring already; it must be
                     // the one this run computes, or the log belongs to
                     // another series or configuration.
                     Some(&crc) => {
-                        if sink::nodes_crc(world.nodes.iter().map(|p| p.to_array())) != crc {
+                        if sink::nodes_crc(line.nodes.iter().copied()) != crc {
                             return Err(Error::bad_file(
                                 log.path(),
                                 format!(
@@ -319,7 +319,7 @@ fn run_sink(
                         }
                         st.verified += 1;
                     }
-                    None => log.append(&world)?,
+                    None => log.append(&line)?,
                 }
                 st.busy_ms += ts.elapsed().as_secs_f64() * 1e3;
                 if let Some(a) = st.arrival_ms.get(r.finalized_by_slice) {
@@ -328,7 +328,7 @@ fn run_sink(
                     }
                     recent.push_back(r.emitted_ms - a);
                 }
-                st.summary.add(&RingEntry::new(&world), true);
+                st.summary.add(&line.ring, true);
                 last_final = r.finalized_by_slice + 1;
                 if keep {
                     st.rings.push(r);

@@ -118,8 +118,9 @@ pub struct RingSummary {
     last_emit_ms: Vec<f64>,
     last_arc_mm: Option<(usize, f64)>,
     sz_mm: f64,
-    /// The rings' frame, to find the slice a ring centre lies in.
-    frame: crate::frame::WorldFrame,
+    /// Back from the rings' frame to the voxel frame (the inverse rotation
+    /// and the origin), to find the slice a ring centre lies in.
+    to_voxel: (glam::DMat3, glam::DVec3),
 }
 
 impl RingSummary {
@@ -127,7 +128,7 @@ impl RingSummary {
     pub fn new(sz_mm: f64, frame: &crate::frame::WorldFrame) -> Self {
         RingSummary {
             sz_mm,
-            frame: frame.clone(),
+            to_voxel: (frame.rotation.transpose(), frame.origin_mm),
             ..Default::default()
         }
     }
@@ -149,8 +150,8 @@ impl RingSummary {
                 equivalent_diameter_mm: r.equivalent_diameter_mm,
             });
         }
-        let voxel = self.frame.rotation.transpose()
-            * (glam::DVec3::from_array(r.center) - self.frame.origin_mm);
+        let (inverse, origin) = self.to_voxel;
+        let voxel = inverse * (glam::DVec3::from_array(r.center) - origin);
         let centre_slice = (voxel.z / self.sz_mm).round().max(0.0) as usize;
         self.lag_slices = self
             .lag_slices

@@ -12,7 +12,6 @@ use crate::error::{Error, Result};
 use glam::DVec3;
 
 use crate::report::{RingEntry, RingLine};
-use crate::ring::Ring;
 
 /// The files every run writes into its output folder.
 pub const OUTPUT_FILES: [&str; 5] = [
@@ -200,8 +199,8 @@ impl RingLog {
         &self.path
     }
 
-    pub fn append(&mut self, ring: &Ring) -> Result<()> {
-        let line = encode_line(&RingLine::new(ring));
+    pub fn append(&mut self, ring: &RingLine) -> Result<()> {
+        let line = encode_line(ring);
         self.file
             .write_all(line.as_bytes())
             .and_then(|_| self.file.write_all(b"\n"))
@@ -365,6 +364,7 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ring::Ring;
     use crate::section::Plane;
 
     fn ring(index: usize) -> Ring {
@@ -428,7 +428,7 @@ mod tests {
         let path = dir.path().join("rings.jsonl");
         let mut log = RingLog::create(&path).unwrap();
         for k in 0..5 {
-            log.append(&ring(k)).unwrap();
+            log.append(&RingLine::new(&ring(k))).unwrap();
         }
         drop(log);
         let whole = std::fs::read_to_string(&path).unwrap();
@@ -443,7 +443,7 @@ mod tests {
             whole,
             "torn line cut"
         );
-        log.append(&ring(5)).unwrap();
+        log.append(&RingLine::new(&ring(5))).unwrap();
         drop(log);
         let (_, rec) = RingLog::resume(&path).unwrap();
         assert_eq!(rec.entries.len(), 6);
