@@ -95,5 +95,52 @@ mod tests {
         assert_eq!(f.direction(DVec3::X), DVec3::Y);
         assert!(!f.mirrors());
         assert!(WorldFrame::voxel().is_identity());
+        assert_eq!(f.point(a), f.origin_mm + DVec3::new(-2.0, 1.0, 3.0));
+    }
+
+    /// A mirroring frame (a slice order reversed) keeps the quads' normals
+    /// outward: node 0 stays first and the others run the other way round.
+    #[test]
+    fn a_mirroring_frame_reverses_the_ring_order() {
+        use crate::ring::Ring;
+        use crate::section::Plane;
+        let n = 8;
+        let nodes: Vec<DVec3> = (0..n)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / n as f64;
+                DVec3::new(a.cos(), a.sin(), 0.0)
+            })
+            .collect();
+        let ring = Ring {
+            index: 0,
+            plane: Plane::normal_to(DVec3::ZERO, DVec3::Z),
+            nodes: nodes.clone(),
+            center: DVec3::ZERO,
+            area_mm2: 0.0,
+            perimeter_mm: 0.0,
+            min_diameter_mm: 0.0,
+            max_diameter_mm: 0.0,
+            arc_length_mm: 0.0,
+            finalized_by_slice: 0,
+            emitted_ms: 0.0,
+            cut_by_border: false,
+        };
+        let f = WorldFrame {
+            name: "mirror".into(),
+            rotation: DMat3::from_diagonal(DVec3::new(1.0, 1.0, -1.0)),
+            origin_mm: DVec3::new(0.0, 0.0, 5.0),
+        };
+        assert!(f.mirrors());
+        let w = f.ring(&ring);
+        assert_eq!(w.nodes[0], f.point(nodes[0]));
+        for k in 1..n {
+            assert_eq!(w.nodes[k], f.point(nodes[n - k]), "node {k}");
+        }
+        assert_eq!(w.plane.normal, DVec3::NEG_Z);
+        // in the identity frame the ring is not copied
+        assert!(matches!(
+            WorldFrame::voxel().ring(&ring),
+            std::borrow::Cow::Borrowed(_)
+        ));
     }
 }

@@ -342,9 +342,12 @@ impl SeriesInfo {
                 .unwrap_or_else(|| self.dir.join(format!("(slice {k})"))),
             Source::Nifti(_) => self.dir.clone(),
             Source::DicomLive(live) => {
-                // looked up afresh: a live series grows between calls
+                // a live series grows between calls: the folder is listed
+                // again only while slice k has not been found
                 let mut l = live.lock().unwrap_or_else(|e| e.into_inner());
-                let _ = l.refresh(&self.dir);
+                if !l.found.contains_key(&k) {
+                    let _ = l.refresh(&self.dir);
+                }
                 l.found
                     .get(&k)
                     .map(|s| s.path.clone())

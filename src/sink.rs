@@ -403,6 +403,12 @@ mod tests {
     fn a_line_round_trips_exactly_and_any_damage_is_caught() {
         let r = ring(4);
         let line = encode_line(&RingLine::new(&r));
+        // the check field is the CRC-32 of the line's JSON without it
+        let body = format!("{}}}", &line[..line.rfind(",\"crc32\"").unwrap()]);
+        assert!(line.ends_with(&format!(
+            "\"crc32\":\"{:08x}\"}}",
+            crc32fast::hash(body.as_bytes())
+        )));
         let back = decode_line(&line).expect("whole line");
         let want: Vec<[f64; 3]> = r.nodes.iter().map(|p| p.to_array()).collect();
         assert_eq!(
@@ -448,7 +454,15 @@ mod tests {
         let (_, rec) = RingLog::resume(&path).unwrap();
         assert_eq!(rec.entries.len(), 6);
         assert!(rec.dropped.is_none());
-        assert_eq!(rec.node_crcs[5], nodes_crc(RingLine::new(&ring(5)).nodes));
+        // the CRC-32 of the nodes' little-endian bytes, computed here anew
+        let bytes: Vec<u8> = ring(5)
+            .nodes
+            .iter()
+            .flat_map(|p| [p.x, p.y, p.z])
+            .flat_map(f64::to_le_bytes)
+            .collect();
+        assert_eq!(rec.node_crcs[5], crc32fast::hash(&bytes));
+        assert_ne!(rec.node_crcs[5], rec.node_crcs[4]);
 
         // a damaged line in the middle: it and the rest are cut
         let lines: Vec<&str> = whole.lines().collect();

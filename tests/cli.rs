@@ -3,6 +3,9 @@
 //! non-zero exit and a message naming the problem (and the file), never a
 //! panic.
 
+mod common;
+use common::nearest_on_polyline;
+
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -105,31 +108,6 @@ fn point(v: &Value, what: &str) -> [f64; 3] {
         .unwrap_or_else(|| panic!("{what} is not an array: {v}"));
     assert_eq!(a.len(), 3, "{what} is not 3 numbers: {v}");
     [num(&a[0], what), num(&a[1], what), num(&a[2], what)]
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-/// Distance from `q` to the polyline `line`, and the radius interpolated at
-/// the nearest point.
-fn nearest_on_polyline(q: [f64; 3], line: &[[f64; 3]], radius: &[f64]) -> (f64, f64) {
-    let mut best = (f64::INFINITY, f64::NAN);
-    for i in 0..line.len() - 1 {
-        let (a, b) = (line[i], line[i + 1]);
-        let ab = sub(b, a);
-        let t = (dot(sub(q, a), ab) / dot(ab, ab).max(1e-300)).clamp(0.0, 1.0);
-        let c = [a[0] + t * ab[0], a[1] + t * ab[1], a[2] + t * ab[2]];
-        let d = dot(sub(q, c), sub(q, c)).sqrt();
-        if d < best.0 {
-            best = (d, radius[i] + t * (radius[i + 1] - radius[i]));
-        }
-    }
-    best
 }
 
 /// The number after `keyword` on the first line of `text` that starts with it.

@@ -306,6 +306,46 @@ fn surface_exports_have_the_mesh_counts() {
         obj.lines().filter(|l| l.starts_with("f ")).count(),
         (rings - 1) * n
     );
+    // The surface formats' vertices lie on the phantom's analytic wall (the
+    // bounds of the accuracy tests: mean ≤ 0.15 mm, p99 ≤ 0.5 mm).
+    let (line, radius) = common::truth_line(&raw);
+    let on_wall = |what: &str, pts: Vec<[f64; 3]>| {
+        assert_eq!(pts.len(), rings * n, "{what} vertices");
+        let mut err: Vec<f64> = pts
+            .iter()
+            .map(|&q| {
+                let (d, r) = common::nearest_on_polyline(q, &line, &radius);
+                (d - r).abs()
+            })
+            .collect();
+        err.sort_by(f64::total_cmp);
+        let mean = err.iter().sum::<f64>() / err.len() as f64;
+        let p99 = err[(err.len() - 1) * 99 / 100];
+        assert!(
+            mean <= 0.15 && p99 <= 0.5,
+            "{what}: wall mean {mean:.3} p99 {p99:.3} mm"
+        );
+    };
+    let numbers = |l: &str| -> [f64; 3] {
+        let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+        [v[0], v[1], v[2]]
+    };
+    on_wall(
+        "obj",
+        obj.lines()
+            .filter_map(|l| l.strip_prefix("v "))
+            .map(numbers)
+            .collect(),
+    );
+    on_wall(
+        "ply",
+        ply.lines()
+            .skip_while(|l| *l != "end_header")
+            .skip(1)
+            .take(rings * n)
+            .map(numbers)
+            .collect(),
+    );
     let csv = text("rings.csv");
     assert_eq!(csv.lines().count(), rings + 1, "header + one row per ring");
     assert!(csv.lines().next().unwrap().contains("area_mm2"));
