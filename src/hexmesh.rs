@@ -1328,7 +1328,9 @@ pub(crate) mod tests {
         assert!(t[0] == 0.0 && t[p.radial_layers] == 1.0);
         let h: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
         assert!(h.windows(2).all(|w| w[0] > w[1]));
-        assert!((h[0] / h[h.len() - 1] - p.wall_growth.powi(p.radial_layers as i32 - 1)).abs() < 1e-9);
+        assert!(
+            (h[0] / h[h.len() - 1] - p.wall_growth.powi(p.radial_layers as i32 - 1)).abs() < 1e-9
+        );
     }
 
     #[test]
