@@ -433,6 +433,13 @@ impl Mesher {
     /// No lumen was found, or fewer than two sections gave a ring.
     pub fn into_result(self) -> Result<MeshResult> {
         let nodes = self.tracker.nodes().to_vec();
+        if nodes.is_empty() && self.tracker.rejected() > 0 {
+            return Err(Error::Study(format!(
+                "no tube found: {} structure(s) tracked were dropped as not tube-like (first: {}): nothing to mesh",
+                self.tracker.rejected(),
+                self.discarded.first().map_or("none", |d| d.reason.as_str())
+            )));
+        }
         if nodes.is_empty() {
             return Err(Error::Study(format!(
                 "no slice holds a lumen region of at least {:.1} mm² (input.min_start_area_mm2): nothing to mesh",

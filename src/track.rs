@@ -109,7 +109,37 @@ pub struct Tracker {
     gvf: Option<gvf::GvfField>,
     pub stats: TrackStats,
     why_ended: Option<String>,
+    /// The tracking stopped at the volume's edge, not where the structure
+    /// closes.
+    ended_at_edge: bool,
+    /// The structure tracked is known to be a tube (see [`MIN_TUBE_ASPECT`]):
+    /// until then no ring or gap is output.
+    confirmed: bool,
+    /// The sum of the section radii placed so far on this structure, mm
+    /// (their mean is its width; one oblique cut does not swing it).
+    sum_radius_mm: f64,
+    /// The largest of them, mm.
+    max_radius_mm: f64,
+    /// Compact structures tracked and dropped: their later slices' regions
+    /// are not started on again.
+    rejected: Vec<Rejected>,
+    spacing_mm: DVec3,
 }
+
+/// A compact structure (bone, a bladder) the tracking started on and
+/// dropped: its nodes and its largest section radius, mm.
+#[derive(Debug, Clone)]
+struct Rejected {
+    nodes: Vec<DVec3>,
+    radius_mm: f64,
+}
+
+/// A structure is a tube once its tracked length reaches this many times its
+/// largest width; one that closes inside the volume shorter than that (a
+/// sphere, a bladder: length about its width) is not the lumen. Its rings
+/// are held back until then and it is dropped, and the search for the lumen
+/// goes on past its first slice.
+const MIN_TUBE_ASPECT: f64 = 2.0;
 
 /// A first appearance elongated past this ratio of its principal widths, and
 /// longer than [`ELONGATED_MIN_MM`], is a tube lying along the slices: it
@@ -147,7 +177,18 @@ impl Tracker {
             gvf: None,
             stats: TrackStats::default(),
             why_ended: None,
+            ended_at_edge: false,
+            confirmed: false,
+            sum_radius_mm: 0.0,
+            max_radius_mm: 0.0,
+            rejected: Vec::new(),
+            spacing_mm,
         }
+    }
+
+    /// How many compact structures were tracked and dropped as not the tube.
+    pub fn rejected(&self) -> usize {
+        self.rejected.len()
     }
 
     /// The centerline nodes placed so far.
@@ -167,9 +208,37 @@ impl Tracker {
                 State::Searching { next_slice } => self.search(win, next_slice),
                 State::Tracking => {
                     let placed = self.place_next(win);
-                    out.extend(self.new_gaps.drain(..).map(Output::Gap));
-                    let emitted = self.emit_rings(win, now_ms, out);
-                    placed || emitted
+                    if !self.confirmed && self.state == State::Tracking {
+                        let need_mm = MIN_TUBE_ASPECT * 2.0 * self.mean_radius_mm();
+                        self.confirmed = self.nodes.len() >= 3 && self.reach_mm() >= need_mm;
+                        if !self.confirmed
+                            && self.placed_arc_mm > 3.0 * need_mm.max(self.reach_mm())
+                        {
+                            // Thrice the length a tube would have needed and
+                            // still no farther: going round inside a blob.
+                            self.end(format!(
+                                "the nodes wander within {:.1} mm of the first",
+                                self.reach_mm()
+                            ));
+                        }
+                    }
+                    if !self.confirmed {
+                        placed
+                    } else {
+                        out.extend(self.new_gaps.drain(..).map(Output::Gap));
+                        let emitted = self.emit_rings(win, now_ms, out);
+                        placed || emitted
+                    }
+                }
+                State::Ended if !self.confirmed => {
+                    if self.ended_at_edge {
+                        // Cut off by the volume: as much tube as there is.
+                        self.confirmed = true;
+                        out.extend(self.new_gaps.drain(..).map(Output::Gap));
+                    } else {
+                        self.reject(out);
+                    }
+                    true
                 }
                 State::Ended => {
                     let emitted = self.emit_rings(win, now_ms, out);
@@ -211,7 +280,7 @@ impl Tracker {
         let off_centre = |b: &crate::window::Blob| (b.centroid_mm - centre).truncate().length();
         let Some(b) = blobs
             .into_iter()
-            .filter(|b| b.area_mm2 >= min_area)
+            .filter(|b| b.area_mm2 >= min_area && !self.in_rejected(b))
             .min_by(|x, y| off_centre(x).total_cmp(&off_centre(y)))
         else {
             self.state = State::Searching {
@@ -284,6 +353,69 @@ impl Tracker {
         true
     }
 
+    /// Drops the structure tracked so far (it closed inside the volume
+    /// before it was [`MIN_TUBE_ASPECT`] times as long as wide), reports it
+    /// as a discard, and searches again from the slice after its first.
+    fn reject(&mut self, out: &mut Vec<Output>) {
+        let start = self.stats.start_slice.unwrap_or(0);
+        let n = self.nodes.len().max(1) as f64;
+        let centre = self.nodes.iter().copied().sum::<DVec3>() / n;
+        let why = self.why_ended.take().unwrap_or_default();
+        tracing::info!(
+            start_slice = start,
+            length_mm = self.reach_mm(),
+            "dropped a compact structure: {why}"
+        );
+        out.push(Output::Discard(Discard {
+            center: centre,
+            reason: format!(
+                "a compact structure, not the tube: {:.1} mm long and {:.1} mm wide, from slice {start} ({why}); skipped",
+                self.reach_mm(),
+                2.0 * self.mean_radius_mm()
+            ),
+        }));
+        let mut fresh = Tracker::new(&self.cfg, self.spacing_mm);
+        fresh.stats = TrackStats {
+            start_slice: None,
+            nodes: 0,
+            ..self.stats
+        };
+        fresh.rejected = std::mem::take(&mut self.rejected);
+        fresh.rejected.push(Rejected {
+            nodes: std::mem::take(&mut self.nodes),
+            radius_mm: self.max_radius_mm,
+        });
+        fresh.state = State::Searching {
+            next_slice: start + 1,
+        };
+        *self = fresh;
+    }
+
+    /// The mean section radius of the nodes placed after the first, mm.
+    fn mean_radius_mm(&self) -> f64 {
+        self.sum_radius_mm / self.nodes.len().saturating_sub(1).max(1) as f64
+    }
+
+    /// How far the tracking has gone from its first node, mm: the length of
+    /// a tube, but no more than the width of a blob the nodes wander in.
+    fn reach_mm(&self) -> f64 {
+        let first = self.nodes.first().copied().unwrap_or_default();
+        self.nodes
+            .iter()
+            .map(|&p| (p - first).length())
+            .fold(0.0, f64::max)
+    }
+
+    /// Is this region part of a structure already dropped?
+    fn in_rejected(&self, b: &crate::window::Blob) -> bool {
+        let margin = self.cfg.snake.spacing_mm + self.spacing_mm.max_element();
+        self.rejected.iter().any(|r| {
+            r.nodes
+                .iter()
+                .any(|&p| (p - b.centroid_mm).length() <= r.radius_mm + margin)
+        })
+    }
+
     fn snake_params(&self, win: &SliceWindow) -> SnakeParams {
         SnakeParams {
             l_des_mm: self.cfg.snake.spacing_mm,
@@ -321,6 +453,8 @@ impl Tracker {
                 self.nodes.push(q);
                 self.push_tangent(t);
                 self.stats.nodes = self.nodes.len();
+                self.sum_radius_mm += self.radius_mm;
+                self.max_radius_mm = self.max_radius_mm.max(self.radius_mm);
                 if self.recent_radii.len() == RECENT_RADII {
                     self.recent_radii.pop_front();
                 }
@@ -358,6 +492,7 @@ impl Tracker {
         let t_last = self.placed_tangent(n - 1);
         let mut q = last + t_last * l;
         if !Self::in_volume(win, q)? {
+            self.ended_at_edge = true;
             self.end("the lumen leaves the scanned volume".into());
             return Ok(None);
         }
@@ -428,6 +563,7 @@ impl Tracker {
             return Ok(None);
         }
         if !Self::in_volume(win, q)? {
+            self.ended_at_edge = true;
             self.end("the lumen leaves the scanned volume".into());
             return Ok(None);
         }
@@ -561,6 +697,7 @@ impl Tracker {
             }
             return Ok(Some((q, t)));
         }
+        self.ended_at_edge = edge;
         self.end(if edge || steps == 0 {
             "the lumen ends (no lumen ahead of the last node)".into()
         } else {

@@ -211,6 +211,99 @@ fn bright_structure_in_the_first_slice() {
     );
 }
 
+/// A bright sphere (bone) whose first slices come before the tube's, in a
+/// CT whose tube lies along the slices: the tracking starts on the sphere,
+/// finds it closes within twice its width, drops it (reported as a discard)
+/// and meshes the tube; no ring lies on the sphere.
+#[test]
+fn compact_structure_met_first_is_dropped_for_the_tube() {
+    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    let mut spec = PhantomSpec::new(Preset::Straight);
+    spec.dtype = Dtype::I16;
+    spec.spacing_mm = MID;
+    spec.width = 100;
+    spec.height = 100;
+    spec.slices = 90;
+    let e = spec.extent_mm();
+    let (r, zc) = (3.0, (45.0 + 0.3) * MID[2]);
+    let (cx, cy) = (0.5 * e.x + 0.2, 0.5 * e.y - 0.1);
+    let pts: Vec<glam::DVec3> = (0..=1600)
+        .map(|i| glam::DVec3::new(-10.0 + 0.05 * i as f64, cy, zc))
+        .collect();
+    let radii = vec![(r, r); pts.len()];
+    let mut truth = TubeTruth::from_path(&spec, &pts, &radii);
+    // radius 8 mm: its first slice is 5 mm below the tube's
+    let sphere = glam::DVec3::new(0.8 * e.x, 0.82 * e.y, zc);
+    truth.bright = Some((sphere, 8.0));
+    assert!((sphere - glam::DVec3::new(cx, cy, zc)).truncate().length() > 8.0 + r + 5.0);
+    let dir = tempfile::tempdir().unwrap();
+    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
+    let out = run_batch(
+        &dir.path().join("series"),
+        &dir.path().join("out"),
+        &Config::default(),
+    )
+    .expect("mesh");
+    let dropped: Vec<_> = out
+        .result
+        .discarded
+        .iter()
+        .filter(|d| d.reason.contains("compact structure"))
+        .collect();
+    assert_eq!(dropped.len(), 1, "{:#?}", out.result.discarded);
+    assert!(
+        (dropped[0].center - sphere).length() < 8.0,
+        "dropped structure at {:?}, sphere at {sphere:?}",
+        dropped[0].center
+    );
+    for ring in &out.result.rings {
+        assert!(
+            (ring.center - sphere).length() > 8.0,
+            "ring {} on the sphere",
+            ring.index
+        );
+    }
+    assert_bounds(
+        "tube along the slices, sphere first",
+        &evaluate(&out.result, &truth),
+        false,
+    );
+}
+
+/// Only compact structures in the study (a sphere, no tube): a clear error
+/// that says so, not a mesh of the sphere.
+#[test]
+fn a_study_with_only_a_sphere_is_refused_clearly() {
+    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    let mut spec = PhantomSpec::new(Preset::Straight);
+    spec.dtype = Dtype::I16;
+    spec.spacing_mm = MID;
+    spec.width = 64;
+    spec.height = 64;
+    spec.slices = 60;
+    let e = spec.extent_mm();
+    // the tube's path lies wholly outside the volume
+    let pts: Vec<glam::DVec3> = (0..=100)
+        .map(|i| glam::DVec3::new(-30.0, -30.0, 0.5 * i as f64))
+        .collect();
+    let mut truth = TubeTruth::from_path(&spec, &pts, &vec![(3.0, 3.0); pts.len()]);
+    truth.bright = Some((0.5 * e, 9.0));
+    let dir = tempfile::tempdir().unwrap();
+    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
+    let Err(err) = run_batch(
+        &dir.path().join("series"),
+        &dir.path().join("out"),
+        &Config::default(),
+    ) else {
+        panic!("a sphere is no tube, but it was meshed");
+    };
+    let msg = err.to_string();
+    assert!(
+        msg.contains("no tube found") && msg.contains("compact structure"),
+        "{msg}"
+    );
+}
+
 /// The lumen collapses (radius 0) over 4 mm midway: the gap is reported
 /// where the truth has it, the tracking goes on after it to the end of the
 /// volume, and the rings on both sides meet the accuracy bounds where the
