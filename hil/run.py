@@ -230,6 +230,8 @@ def run_scenario(sc, out_root, rate=None, keep=False):
         "latency_ms": {"p50": pct(samples, 0.5), "p90": pct(samples, 0.9), "p99": pct(samples, 0.99),
                        "max": max(samples) if samples else None},
         "lag_slices": rep["lag_slices"],
+        "start_lag_slices": rep.get("start_lag_slices"),
+        "steady_lag_slices": rep.get("steady_lag_slices"),
         "throughput_slices_per_s": (len(arrived) - 1) / span_s if span_s > 0 else None,
         "mesh_throughput_slices_per_s": len(arrived) / mesh_span_s if mesh_span_s > 0 else None,
         "simulator_slices_per_s": float(m.group(3)) if m else None,
@@ -275,6 +277,9 @@ def check(sc, s, done):
             fails.append(f"{key} {val} > {exp[key]}")
     if "lag_slices" in exp and s["lag_slices"] > exp["lag_slices"]:
         fails.append(f"lag {s['lag_slices']} > {exp['lag_slices']}")
+    for key in ("start_lag_slices", "steady_lag_slices"):
+        if key in exp and (s[key] is None or s[key] > exp[key]):
+            fails.append(f"{key} {s[key]} > {exp[key]}")
     if "tail_ms" in exp and s["tail_ms"] > exp["tail_ms"]:
         fails.append(f"tail {s['tail_ms']:.0f} ms > {exp['tail_ms']}")
     if "rss_within_of" in exp:

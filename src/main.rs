@@ -296,7 +296,7 @@ fn mesh(
     let o = pipeline::run(series, out, &cfg, &opts)?;
     let r = &o.report;
     eprintln!(
-        "lumenmesh: {} slices, {} rings ({} discarded), {} vertices, {:.0} ms, latency p50 {:.1} / p99 {:.1} / max {:.1} ms, lag {} slices → {}",
+        "lumenmesh: {} slices, {} rings ({} discarded), {} vertices, {:.0} ms, latency p50 {:.1} / p99 {:.1} / max {:.1} ms, lag {} slices (start-up {}, after it {}) → {}",
         r.slices,
         r.rings.count,
         r.discarded.len(),
@@ -306,6 +306,8 @@ fn mesh(
         r.latency_ms.p99,
         r.latency_ms.max,
         r.lag_slices,
+        r.start_lag_slices,
+        r.steady_lag_slices,
         out.display()
     );
     if let Some(m) = &r.minimum_area {

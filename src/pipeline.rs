@@ -630,6 +630,8 @@ pub fn run(
         ended: result.ended.clone(),
         latency_ms: lat,
         lag_slices: st.summary.lag_slices,
+        start_lag_slices: st.summary.start_lag_slices,
+        steady_lag_slices: st.summary.steady_lag_slices,
         tracking: result.stats,
         stage_ms: StageTotals {
             intake_ms,

@@ -113,6 +113,12 @@ pub struct RingSummary {
     pub cut_by_border: usize,
     pub minimum_area: Option<MinimumArea>,
     pub lag_slices: usize,
+    /// The same over the rings the first ring-making slice finalised (the
+    /// start-up: rings held back until the structure is known to be a
+    /// tube) and over all later rings.
+    pub start_lag_slices: usize,
+    pub steady_lag_slices: usize,
+    first_final: Option<usize>,
     pub gaps: Vec<GapEntry>,
     /// Per slice: the emission of the last ring it finalised, ms (NaN: none).
     last_emit_ms: Vec<f64>,
@@ -153,9 +159,14 @@ impl RingSummary {
         let (inverse, origin) = self.to_voxel;
         let voxel = inverse * (glam::DVec3::from_array(r.center) - origin);
         let centre_slice = (voxel.z / self.sz_mm).round().max(0.0) as usize;
-        self.lag_slices = self
-            .lag_slices
-            .max(r.finalized_by_slice.saturating_sub(centre_slice));
+        let lag = r.finalized_by_slice.saturating_sub(centre_slice);
+        self.lag_slices = self.lag_slices.max(lag);
+        let first = *self.first_final.get_or_insert(r.finalized_by_slice);
+        if r.finalized_by_slice == first {
+            self.start_lag_slices = self.start_lag_slices.max(lag);
+        } else {
+            self.steady_lag_slices = self.steady_lag_slices.max(lag);
+        }
         if timed {
             let k = r.finalized_by_slice;
             if self.last_emit_ms.len() <= k {
@@ -278,6 +289,11 @@ pub struct Report {
     /// Largest number of slices between a ring's centre slice and the slice
     /// whose arrival made it final.
     pub lag_slices: usize,
+    /// `lag_slices` over the rings the first ring-making slice finalised
+    /// (start-up: the first rings wait until the structure is known to be a
+    /// tube), and over the rings after them.
+    pub start_lag_slices: usize,
+    pub steady_lag_slices: usize,
     pub tracking: TrackStats,
     pub stage_ms: StageTotals,
     /// Per-slice time in each mesher stage, ms.

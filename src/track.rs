@@ -134,12 +134,17 @@ struct Rejected {
     radius_mm: f64,
 }
 
-/// A structure is a tube once its tracked length reaches this many times its
-/// largest width; one that closes inside the volume shorter than that (a
+/// A structure that starts off the image's middle is a tube once its tracked
+/// length reaches this many times its mean width; one that closes inside the volume shorter than that (a
 /// sphere, a bladder: length about its width) is not the lumen. Its rings
 /// are held back until then and it is dropped, and the search for the lumen
 /// goes on past its first slice.
 const MIN_TUBE_ASPECT: f64 = 2.0;
+/// A start whose region's centroid lies inside the ellipse inscribed in the
+/// image, shrunk to this fraction, is taken for the lumen at once (no rings
+/// held back); one farther out (towards a corner) must reach
+/// [`MIN_TUBE_ASPECT`] first.
+const TRUSTED_CENTRE_FRACTION: f64 = 0.8;
 
 /// A first appearance elongated past this ratio of its principal widths, and
 /// longer than [`ELONGATED_MIN_MM`], is a tube lying along the slices: it
@@ -344,6 +349,12 @@ impl Tracker {
                 .unwrap_or(DVec3::Z);
             (b.centroid_mm, dir)
         };
+        // A study is framed on the urethra: a start in the image's middle is
+        // the lumen; one farther out (bone in a corner) has to show it is a
+        // tube before its rings go out (see MIN_TUBE_ASPECT).
+        let off = (b.centroid_mm - centre).truncate()
+            / glam::DVec2::new(0.5 * d[0] as f64 * sp.x, 0.5 * d[1] as f64 * sp.y);
+        self.confirmed = off.length() <= TRUSTED_CENTRE_FRACTION;
         self.radius_mm = (b.area_mm2 / std::f64::consts::PI).sqrt();
         self.nodes.push(start);
         self.push_tangent(dir);
@@ -428,6 +439,16 @@ impl Tracker {
 
     fn end(&mut self, why: String) {
         tracing::info!(nodes = self.nodes.len(), "tracking ended: {why}");
+        // A start taken for the lumen at once that ends inside the volume
+        // before any ring went out, and short of a tube's length, is judged
+        // as any other structure: nothing of it has been written yet.
+        if self.confirmed
+            && self.rings == 0
+            && !self.ended_at_edge
+            && self.reach_mm() < MIN_TUBE_ASPECT * 2.0 * self.mean_radius_mm()
+        {
+            self.confirmed = false;
+        }
         self.why_ended = Some(why);
         self.state = State::Ended;
     }

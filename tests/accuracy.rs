@@ -270,8 +270,8 @@ fn compact_structure_met_first_is_dropped_for_the_tube() {
     );
 }
 
-/// Only compact structures in the study (a sphere, no tube): a clear error
-/// that says so, not a mesh of the sphere.
+/// Only a compact structure off the image's middle (a sphere, no tube): a
+/// clear error that says so, not a mesh of the sphere.
 #[test]
 fn a_study_with_only_a_sphere_is_refused_clearly() {
     use lumenmesh::phantom::{TubeTruth, write_series_of};
@@ -287,7 +287,7 @@ fn a_study_with_only_a_sphere_is_refused_clearly() {
         .map(|i| glam::DVec3::new(-30.0, -30.0, 0.5 * i as f64))
         .collect();
     let mut truth = TubeTruth::from_path(&spec, &pts, &vec![(3.0, 3.0); pts.len()]);
-    truth.bright = Some((0.5 * e, 9.0));
+    truth.bright = Some((glam::DVec3::new(0.8 * e.x, 0.8 * e.y, 0.5 * e.z), 7.0));
     let dir = tempfile::tempdir().unwrap();
     write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
     let Err(err) = run_batch(
