@@ -478,7 +478,50 @@ impl SeriesInfo {
     /// `bytes` is not exactly one slice long.
     pub fn decode_slice_bytes(&self, path: &Path, bytes: &[u8], out: &mut [u8]) -> Result<()> {
         self.check_slice_len(path, bytes.len() as u64)?;
+        if self.threshold.is_none() && self.dtype != Dtype::U8 {
+            self.check_mask_values(path, bytes)?;
+        }
         self.decoder.decode(bytes, out);
+        Ok(())
+    }
+
+    /// Without a threshold, a 16-bit slice must be a mask (or a label map):
+    /// no negative value and at most [`MASK_LABELS_MAX`] distinct non-zero
+    /// values; otherwise it holds intensities (CT), and every tissue voxel
+    /// would count as lumen.
+    fn check_mask_values(&self, path: &Path, bytes: &[u8]) -> Result<()> {
+        let mut labels: Vec<i32> = Vec::new();
+        for c in bytes.chunks_exact(2) {
+            let raw = u16::from_le_bytes([c[0], c[1]]);
+            let v = match self.dtype {
+                Dtype::I16 => raw as i16 as i32,
+                _ => raw as i32,
+            };
+            if v == 0 || labels.contains(&v) {
+                continue;
+            }
+            labels.push(v);
+            if v < 0 || labels.len() > MASK_LABELS_MAX {
+                labels.sort_unstable();
+                let shown: Vec<String> = labels.iter().take(6).map(|v| v.to_string()).collect();
+                let why = if v < 0 {
+                    format!("a negative value ({v})")
+                } else {
+                    format!("more than {MASK_LABELS_MAX} distinct non-zero values")
+                };
+                return Err(Error::bad_file(
+                    path,
+                    format!(
+                        "{} slice without a lumen threshold holds {why} (values such as {}): \
+                         an intensity series (CT) needs one: `threshold` in series.toml, \
+                         --threshold VALUE or input.threshold in the config (without one, \
+                         only a mask's non-zero values are lumen)",
+                        format!("{:?}", self.dtype).to_lowercase(),
+                        shown.join(", ")
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -496,6 +539,10 @@ impl SeriesInfo {
         Ok(())
     }
 }
+
+/// Distinct non-zero values a 16-bit slice without a threshold may hold and
+/// still be a mask (a label map); more are intensities.
+pub const MASK_LABELS_MAX: usize = 16;
 
 /// Membership scale: 255 is wholly lumen; 128 and above counts as lumen.
 pub const FULL: u8 = 255;

@@ -345,6 +345,91 @@ fn series_unknown_dtype() {
     mesh_fails(&dir, &series, &[], &["series.toml", "f32"]);
 }
 
+/// A CT (i16) series without a threshold: a clear error naming the first
+/// slice and the remedy, not a mesh of every tissue voxel; the remedy works.
+#[test]
+fn intensity_series_without_threshold() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = dir.path().join("series");
+    let o = lumenmesh(&[
+        "phantom",
+        "straight",
+        "--out",
+        p(&series),
+        "--slices",
+        "40",
+        "--width",
+        "64",
+        "--height",
+        "64",
+        "--dtype",
+        "i16",
+    ]);
+    assert!(o.status.success(), "phantom failed: {}", stderr(&o));
+    let text = series_toml(&series);
+    let threshold: f64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("threshold = "))
+        .expect("a CT phantom has a threshold")
+        .trim()
+        .parse()
+        .expect("a number");
+    let without: String = text
+        .lines()
+        .filter(|l| !l.starts_with("threshold ="))
+        .flat_map(|l| [l, "\n"])
+        .collect();
+    fs::write(series.join("series.toml"), without).unwrap();
+    mesh_fails(
+        &dir,
+        &series,
+        &[],
+        &["slice_00000.raw", "threshold", "--threshold"],
+    );
+    let t = threshold.to_string();
+    let o = lumenmesh(&[
+        "mesh",
+        p(&series),
+        "--out",
+        p(&dir.path().join("out2")),
+        "--threshold",
+        &t,
+    ]);
+    assert!(o.status.success(), "with --threshold: {}", stderr(&o));
+}
+
+/// A 16-bit mask (0 and 1000) without a threshold is a mask: the same mesh
+/// as the 8-bit mask it was made from, vertex by vertex.
+#[test]
+fn sixteen_bit_mask_without_threshold_is_a_mask() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let wide = dir.path().join("wide");
+    fs::create_dir(&wide).unwrap();
+    for e in fs::read_dir(&series).unwrap() {
+        let path = e.unwrap().path();
+        let name = path.file_name().unwrap().to_owned();
+        if path.extension().is_some_and(|x| x == "raw") {
+            let bytes: Vec<u8> = fs::read(&path)
+                .unwrap()
+                .iter()
+                .flat_map(|&v| if v > 0 { 1000u16 } else { 0 }.to_le_bytes())
+                .collect();
+            fs::write(wide.join(name), bytes).unwrap();
+        } else {
+            fs::copy(&path, wide.join(name)).unwrap();
+        }
+    }
+    set_key(&wide, "dtype", "dtype = \"u16\"");
+    let mesh_of = |s: &Path, out: &str| {
+        let out = dir.path().join(out);
+        let o = lumenmesh(&["mesh", p(s), "--out", p(&out)]);
+        assert!(o.status.success(), "{}: {}", s.display(), stderr(&o));
+        fs::read_to_string(out.join("mesh.vtk")).unwrap()
+    };
+    assert_eq!(mesh_of(&series, "out8"), mesh_of(&wide, "out16"));
+}
+
 // ---------------------------------------------------------------- slices
 
 #[test]
