@@ -225,6 +225,11 @@ fn cases() -> Vec<Case> {
         straight(2.5, 0.0, 0.0, DVec3::Z),
     ));
     geoms.push((
+        "1-straight-r1.5".into(),
+        false,
+        straight(1.5, 0.0, 0.0, DVec3::Z),
+    ));
+    geoms.push((
         "1-straight-r6".into(),
         false,
         straight(6.0, 0.0, 0.0, DVec3::Z),

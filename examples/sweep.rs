@@ -1,6 +1,7 @@
 //! Meshes every phantom preset over a grid of spacings and dtypes and prints
 //! the accuracy figures against each phantom's analytic truth, one line per
-//! case: `cargo run --release --example sweep [OUT_DIR]`.
+//! case: `cargo run --release --example sweep [OUT_DIR]`
+//! (`SWEEP_NOISE_HU`, `SWEEP_CT_ONLY`: see `main`).
 
 use lumenmesh::Config;
 use lumenmesh::evaluate::evaluate;
@@ -24,7 +25,15 @@ fn main() {
         [0.7, 0.7, 1.5],
         [0.55, 0.65, 1.25],
     ];
-    let dtypes = [Dtype::U8, Dtype::I16];
+    // SWEEP_NOISE_HU=σ: CT noise (default the phantom's, 20 HU); SWEEP_CT_ONLY=1: i16 only.
+    let noise_hu: Option<f64> = std::env::var("SWEEP_NOISE_HU")
+        .ok()
+        .map(|v| v.parse().expect("SWEEP_NOISE_HU: a number of HU"));
+    let dtypes: &[Dtype] = if std::env::var_os("SWEEP_CT_ONLY").is_some() {
+        &[Dtype::I16]
+    } else {
+        &[Dtype::U8, Dtype::I16]
+    };
     println!(
         "{:<9} {:<16} {:<4} {:>5} {:>4} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>5} {:>5} {:>5} {:>3} {:>5}",
         "preset",
@@ -48,8 +57,11 @@ fn main() {
     );
     for p in presets {
         for sp in spacings {
-            for dt in dtypes {
+            for &dt in dtypes {
                 let mut spec = PhantomSpec::new(p);
+                if let Some(n) = noise_hu {
+                    spec.noise_hu = n;
+                }
                 spec.spacing_mm = sp;
                 spec.dtype = dt;
                 // keep the physical size about the same across spacings

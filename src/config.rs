@@ -42,6 +42,9 @@ pub struct StreamConfig {
     pub channel_capacity: usize,
     /// `watch`: give up when no new slice has appeared for this long, ms.
     pub slice_timeout_ms: u64,
+    /// `watch`: how long to wait for the acquisition to start (the series
+    /// description, or the first DICOM files, and the first slice), ms.
+    pub start_timeout_ms: u64,
     /// `watch`: how often the folder is looked at for a new slice, ms.
     pub poll_ms: u64,
 }
@@ -52,6 +55,7 @@ impl Default for StreamConfig {
             window_slices: 64,
             channel_capacity: 16,
             slice_timeout_ms: 10_000,
+            start_timeout_ms: 600_000,
             poll_ms: 1,
         }
     }
@@ -366,6 +370,10 @@ impl Config {
         check(
             self.stream.slice_timeout_ms > 0,
             "stream.slice_timeout_ms must be > 0",
+        )?;
+        check(
+            self.stream.start_timeout_ms > 0,
+            "stream.start_timeout_ms must be > 0",
         )?;
         check(
             (1..=1000).contains(&self.stream.poll_ms),

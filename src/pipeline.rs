@@ -163,7 +163,11 @@ fn intake(
         Mode::Live => info.slices,
     };
     let end_file = info.dir.join("END");
-    let timeout = Duration::from_millis(cfg.stream.slice_timeout_ms);
+    // Before the first slice the acquisition may not have started yet.
+    let (start_timeout, timeout) = (
+        Duration::from_millis(cfg.stream.start_timeout_ms),
+        Duration::from_millis(cfg.stream.slice_timeout_ms),
+    );
     let poll = Duration::from_millis(cfg.stream.poll_ms);
     let mut k = 0usize;
     loop {
@@ -189,12 +193,24 @@ fn intake(
                 if stop.load(Ordering::Relaxed) {
                     return Ok(IntakeEnd::Stopped);
                 }
-                if wait_start.elapsed() > timeout {
+                let (limit, key, limit_ms) = if k == 0 {
+                    (
+                        start_timeout,
+                        "stream.start_timeout_ms",
+                        cfg.stream.start_timeout_ms,
+                    )
+                } else {
+                    (
+                        timeout,
+                        "stream.slice_timeout_ms",
+                        cfg.stream.slice_timeout_ms,
+                    )
+                };
+                if wait_start.elapsed() > limit {
                     return Err(Error::bad_file(
                         &path,
                         format!(
-                            "no new slice for {} ms (stream.slice_timeout_ms){}",
-                            cfg.stream.slice_timeout_ms,
+                            "no new slice for {limit_ms} ms ({key}){}",
                             info.live_problem()
                                 .map_or(String::new(), |p| format!("; last unreadable file: {p}"))
                         ),
@@ -402,7 +418,7 @@ pub fn run(
     let t0_wall = std::time::SystemTime::now();
     let info = match mode {
         Mode::Batch => SeriesInfo::open(series_dir, &cfg.input)?,
-        Mode::Live => wait_for_series(series_dir, cfg, stop)?,
+        Mode::Live => wait_for_series(series_dir, cfg, stop, opts.status)?,
     };
     info.check_threshold()?;
     sink::prepare_out_dir(out_dir)?;
@@ -667,9 +683,15 @@ pub fn run(
 }
 
 /// Live: waits for `series.toml` to appear (the scanner writes it first).
-fn wait_for_series(dir: &Path, cfg: &Config, stop: &AtomicBool) -> Result<SeriesInfo> {
+fn wait_for_series(
+    dir: &Path,
+    cfg: &Config,
+    stop: &AtomicBool,
+    status: bool,
+) -> Result<SeriesInfo> {
     let t = Instant::now();
     let path = dir.join("series.toml");
+    let mut told = false;
     loop {
         if path.is_file() {
             return SeriesInfo::open(dir, &cfg.input);
@@ -688,12 +710,23 @@ fn wait_for_series(dir: &Path, cfg: &Config, stop: &AtomicBool) -> Result<Series
             return SeriesInfo::open_dicom_live(dir, &files[0], &files[1], &cfg.input);
         }
         if stop.load(Ordering::Relaxed)
-            || t.elapsed() > Duration::from_millis(cfg.stream.slice_timeout_ms)
+            || t.elapsed() > Duration::from_millis(cfg.stream.start_timeout_ms)
         {
             return Err(Error::bad_file(
                 &path,
-                "missing: no series description (nor two DICOM files) appeared",
+                format!(
+                    "missing: no series description (nor two DICOM files) appeared within {} ms (stream.start_timeout_ms)",
+                    cfg.stream.start_timeout_ms
+                ),
             ));
+        }
+        if status && !told && t.elapsed() > Duration::from_secs(1) {
+            told = true;
+            eprintln!(
+                "lumenmesh: waiting for the acquisition to start in {} (series.toml or DICOM files; up to {} s, stream.start_timeout_ms)",
+                dir.display(),
+                cfg.stream.start_timeout_ms / 1000
+            );
         }
         std::thread::sleep(Duration::from_millis(cfg.stream.poll_ms));
     }

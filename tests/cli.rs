@@ -613,6 +613,67 @@ fn out_cannot_be_created() {
     assert!(err.contains("plain_file/sub"), "{err}");
 }
 
+/// Live: watch started before the scan waits for it past the per-slice
+/// time-out (`stream.start_timeout_ms`), then meshes the whole series; with
+/// nothing ever arriving, it gives up after the start time-out, naming the
+/// series description and the key.
+#[test]
+fn live_waits_for_the_acquisition_to_start() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let live = dir.path().join("live");
+    fs::create_dir(&live).unwrap();
+    let cfg = dir.path().join("waits.toml");
+    fs::write(
+        &cfg,
+        "[stream]\nslice_timeout_ms = 200\nstart_timeout_ms = 60000\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let watch = Command::new(BIN)
+        .args(["watch", p(&live), "--out", p(&out), "--config", p(&cfg)])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start watch");
+    // the scan starts after five per-slice time-outs
+    std::thread::sleep(std::time::Duration::from_millis(1000));
+    let sim = lumenmesh(&[
+        "simulate",
+        "--from",
+        p(&series),
+        "--to",
+        p(&live),
+        "--rate",
+        "200",
+    ]);
+    assert!(sim.status.success(), "simulate: {}", stderr(&sim));
+    let o = watch.wait_with_output().expect("watch");
+    assert!(o.status.success(), "watch: {}", stderr(&o));
+    let report: Value =
+        serde_json::from_str(&fs::read_to_string(out.join("report.json")).expect("report"))
+            .unwrap();
+    assert_eq!(report["slices"], 40);
+
+    let empty = dir.path().join("empty");
+    fs::create_dir(&empty).unwrap();
+    let short = dir.path().join("short.toml");
+    fs::write(&short, "[stream]\nstart_timeout_ms = 300\n").unwrap();
+    let o = lumenmesh(&[
+        "watch",
+        p(&empty),
+        "--out",
+        p(&dir.path().join("out2")),
+        "--config",
+        p(&short),
+    ]);
+    let err = stderr(&o);
+    assert!(!o.status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    for m in ["series.toml", "stream.start_timeout_ms"] {
+        assert!(err.contains(m), "stderr does not mention {m:?}:\n{err}");
+    }
+}
+
 /// Live: the scanner stops sending (30 of 40 promised slices): after
 /// `stream.slice_timeout_ms` an error names the slice waited for, the exit
 /// is non-zero, and what arrived is meshed and written.
