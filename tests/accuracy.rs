@@ -65,6 +65,22 @@ fn assert_bounds(what: &str, a: &Accuracy, narrowing: bool) {
     }
 }
 
+/// Writes the phantom of `truth` (a custom tube, bright structure, …) on
+/// `spec`'s grid into a temp folder and meshes it with the defaults.
+fn run_truth(
+    spec: &PhantomSpec,
+    truth: &lumenmesh::phantom::TubeTruth,
+) -> lumenmesh::Result<lumenmesh::pipeline::RunOutcome> {
+    let dir = tempfile::tempdir().expect("temp dir");
+    lumenmesh::phantom::write_series_of(spec, truth, &dir.path().join("series"), &mut |_| {})
+        .expect("phantom");
+    run_batch(
+        &dir.path().join("series"),
+        &dir.path().join("out"),
+        &Config::default(),
+    )
+}
+
 const FINE: [f64; 3] = [0.5, 0.5, 0.8];
 const MID: [f64; 3] = [0.6, 0.6, 1.0];
 const COARSE: [f64; 3] = [0.7, 0.7, 1.5];
@@ -185,7 +201,7 @@ fn bright_structure_in_a_mask_is_ignored() {
 /// beside the urethra): the tracking still starts on the urethra.
 #[test]
 fn bright_structure_in_the_first_slice() {
-    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    use lumenmesh::phantom::TubeTruth;
     let mut spec = PhantomSpec::new(Preset::Straight);
     spec.dtype = Dtype::I16;
     spec.spacing_mm = MID;
@@ -196,14 +212,7 @@ fn bright_structure_in_the_first_slice() {
     let e = spec.extent_mm();
     // a sphere of radius 9 mm centred in the first slice, in a corner
     truth.bright = Some((glam::DVec3::new(0.8 * e.x, 0.8 * e.y, 0.0), 9.0));
-    let dir = tempfile::tempdir().unwrap();
-    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
-    let out = run_batch(
-        &dir.path().join("series"),
-        &dir.path().join("out"),
-        &Config::default(),
-    )
-    .expect("mesh");
+    let out = run_truth(&spec, &truth).expect("mesh");
     assert_bounds(
         "straight with bone in slice 0",
         &evaluate(&out.result, &truth),
@@ -217,7 +226,7 @@ fn bright_structure_in_the_first_slice() {
 /// and meshes the tube; no ring lies on the sphere.
 #[test]
 fn compact_structure_met_first_is_dropped_for_the_tube() {
-    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    use lumenmesh::phantom::TubeTruth;
     let mut spec = PhantomSpec::new(Preset::Straight);
     spec.dtype = Dtype::I16;
     spec.spacing_mm = MID;
@@ -236,14 +245,7 @@ fn compact_structure_met_first_is_dropped_for_the_tube() {
     let sphere = glam::DVec3::new(0.8 * e.x, 0.82 * e.y, zc);
     truth.bright = Some((sphere, 8.0));
     assert!((sphere - glam::DVec3::new(cx, cy, zc)).truncate().length() > 8.0 + r + 5.0);
-    let dir = tempfile::tempdir().unwrap();
-    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
-    let out = run_batch(
-        &dir.path().join("series"),
-        &dir.path().join("out"),
-        &Config::default(),
-    )
-    .expect("mesh");
+    let out = run_truth(&spec, &truth).expect("mesh");
     let dropped: Vec<_> = out
         .result
         .discarded
@@ -274,7 +276,7 @@ fn compact_structure_met_first_is_dropped_for_the_tube() {
 /// clear error that says so, not a mesh of the sphere.
 #[test]
 fn a_study_with_only_a_sphere_is_refused_clearly() {
-    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    use lumenmesh::phantom::TubeTruth;
     let mut spec = PhantomSpec::new(Preset::Straight);
     spec.dtype = Dtype::I16;
     spec.spacing_mm = MID;
@@ -288,13 +290,7 @@ fn a_study_with_only_a_sphere_is_refused_clearly() {
         .collect();
     let mut truth = TubeTruth::from_path(&spec, &pts, &vec![(3.0, 3.0); pts.len()]);
     truth.bright = Some((glam::DVec3::new(0.8 * e.x, 0.8 * e.y, 0.5 * e.z), 7.0));
-    let dir = tempfile::tempdir().unwrap();
-    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
-    let Err(err) = run_batch(
-        &dir.path().join("series"),
-        &dir.path().join("out"),
-        &Config::default(),
-    ) else {
+    let Err(err) = run_truth(&spec, &truth) else {
         panic!("a sphere is no tube, but it was meshed");
     };
     let msg = err.to_string();
@@ -315,15 +311,7 @@ fn collapsed_lumen_is_bridged_and_reported() {
         spec.dtype = dtype;
         spec.collapse_mm = 4.0;
         let truth = lumenmesh::phantom::TubeTruth::new(&spec);
-        let dir = tempfile::tempdir().unwrap();
-        lumenmesh::phantom::write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {})
-            .unwrap();
-        let out = run_batch(
-            &dir.path().join("series"),
-            &dir.path().join("out"),
-            &Config::default(),
-        )
-        .unwrap_or_else(|e| panic!("{preset:?}: {e}"));
+        let out = run_truth(&spec, &truth).unwrap_or_else(|e| panic!("{preset:?}: {e}"));
         let what = format!("{preset:?} {dtype:?}");
         // Where the truth is collapsed.
         let closed: Vec<f64> = truth
@@ -396,7 +384,7 @@ fn collapsed_lumen_is_bridged_and_reported() {
 /// and flagged, with the area the image shows.
 #[test]
 fn lumen_touching_the_image_border() {
-    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    use lumenmesh::phantom::TubeTruth;
     let mut spec = PhantomSpec::new(Preset::Straight);
     spec.spacing_mm = MID;
     spec.width = 64;
@@ -411,14 +399,7 @@ fn lumen_touching_the_image_border() {
         .map(|i| glam::DVec3::new(x, y, -20.0 + 0.05 * i as f64))
         .collect();
     let truth = TubeTruth::from_path(&spec, &pts, &vec![(r, r); pts.len()]);
-    let dir = tempfile::tempdir().unwrap();
-    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
-    let out = run_batch(
-        &dir.path().join("series"),
-        &dir.path().join("out"),
-        &Config::default(),
-    )
-    .expect("a lumen at the border is meshed");
+    let out = run_truth(&spec, &truth).expect("a lumen at the border is meshed");
     // What the image shows of the section: the circle less the segment
     // beyond the border line at distance h from the centre.
     let visible =
@@ -458,7 +439,7 @@ fn lumen_touching_the_image_border() {
 /// slice with lumen, says so, and ends where the lumen does.
 #[test]
 fn slices_without_lumen_before_and_after_the_tube() {
-    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    use lumenmesh::phantom::TubeTruth;
     let mut spec = PhantomSpec::new(Preset::Straight);
     spec.spacing_mm = MID;
     spec.width = 64;
@@ -479,14 +460,7 @@ fn slices_without_lumen_before_and_after_the_tube() {
         })
         .collect();
     let truth = TubeTruth::from_path(&spec, &pts, &radii);
-    let dir = tempfile::tempdir().unwrap();
-    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
-    let out = run_batch(
-        &dir.path().join("series"),
-        &dir.path().join("out"),
-        &Config::default(),
-    )
-    .expect("mesh");
+    let out = run_truth(&spec, &truth).expect("mesh");
     let start = out.report.tracking.start_slice.expect("a start slice");
     // the first slice with lumen: the closing end reaches z0 - 1 mm
     let first_with_lumen = ((z0 - 1.0) / MID[2]).ceil() as usize;
@@ -525,7 +499,7 @@ fn slices_without_lumen_before_and_after_the_tube() {
 /// accepted rings cross (eq. 8 holds over the whole mesh).
 #[test]
 fn discarded_sections_are_reported_and_no_rings_cross_at_a_kink() {
-    use lumenmesh::phantom::{TubeTruth, write_series_of};
+    use lumenmesh::phantom::TubeTruth;
     let mut spec = PhantomSpec::new(Preset::Straight);
     spec.spacing_mm = [0.5, 0.5, 0.5];
     spec.width = 100;
@@ -562,7 +536,8 @@ fn discarded_sections_are_reported_and_no_rings_cross_at_a_kink() {
     }
     let truth = TubeTruth::from_path(&spec, &pts, &vec![(r, r); pts.len()]);
     let dir = tempfile::tempdir().unwrap();
-    write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {}).unwrap();
+    lumenmesh::phantom::write_series_of(&spec, &truth, &dir.path().join("series"), &mut |_| {})
+        .unwrap();
     let out = run_batch(
         &dir.path().join("series"),
         &dir.path().join("out"),

@@ -35,8 +35,13 @@ fn stderr(o: &Output) -> String {
 /// Writes the small straight phantom (64 × 64 × 40) into `DIR/series` with
 /// the binary itself and returns the series folder.
 fn phantom(dir: &TempDir) -> PathBuf {
+    phantom_with(dir, &[])
+}
+
+/// [`phantom`] with more `lumenmesh phantom` options (`--dtype i16`, …).
+fn phantom_with(dir: &TempDir, extra: &[&str]) -> PathBuf {
     let series = dir.path().join("series");
-    let o = lumenmesh(&[
+    let mut args = vec![
         "phantom",
         "straight",
         "--out",
@@ -47,7 +52,9 @@ fn phantom(dir: &TempDir) -> PathBuf {
         "64",
         "--height",
         "64",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let o = lumenmesh(&args);
     assert!(o.status.success(), "phantom failed: {}", stderr(&o));
     assert!(series.join("series.toml").is_file());
     assert!(series.join("truth.json").is_file());
@@ -350,22 +357,7 @@ fn series_unknown_dtype() {
 #[test]
 fn intensity_series_without_threshold() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let series = dir.path().join("series");
-    let o = lumenmesh(&[
-        "phantom",
-        "straight",
-        "--out",
-        p(&series),
-        "--slices",
-        "40",
-        "--width",
-        "64",
-        "--height",
-        "64",
-        "--dtype",
-        "i16",
-    ]);
-    assert!(o.status.success(), "phantom failed: {}", stderr(&o));
+    let series = phantom_with(&dir, &["--dtype", "i16"]);
     let text = series_toml(&series);
     let threshold: f64 = text
         .lines()
