@@ -219,6 +219,9 @@ fn intake(
                 std::thread::sleep(poll);
                 path = info.slice_path(k);
             }
+            if matches!(info.source, crate::series::Source::Raw) {
+                wait_until_whole(&path, info.slice_bytes() as u64, poll, stop);
+            }
         }
         let ts = Instant::now();
         let mut membership = vec![0u8; info.width * info.height];
@@ -245,6 +248,33 @@ fn intake(
             return Ok(IntakeEnd::Stopped);
         }
         k += 1;
+    }
+}
+
+/// How long a live raw slice that is shorter than a slice may go without
+/// growing before it is read (and refused as truncated), ms.
+const SETTLE_MS: u64 = 500;
+
+/// A raw slice written in place, rather than renamed into place as the
+/// series contract asks, can be seen before it is whole: waits while it is
+/// short of `want` bytes and still growing (up to [`SETTLE_MS`] without
+/// growth), so that such a writer works too and a truncated file is still
+/// refused.
+fn wait_until_whole(path: &Path, want: u64, poll: Duration, stop: &AtomicBool) {
+    let mut last = None;
+    let mut since = Instant::now();
+    loop {
+        let len = std::fs::metadata(path).map_or(0, |m| m.len());
+        if len >= want || stop.load(Ordering::Relaxed) {
+            return;
+        }
+        if last != Some(len) {
+            last = Some(len);
+            since = Instant::now();
+        } else if since.elapsed() > Duration::from_millis(SETTLE_MS) {
+            return;
+        }
+        std::thread::sleep(poll);
     }
 }
 

@@ -348,3 +348,61 @@ fn sigkill_then_resume_gives_the_uninterrupted_mesh() {
     assert!(!a.is_empty());
     assert_eq!(a, b, "the resumed mesh is the uninterrupted one, exactly");
 }
+
+/// A writer that writes each raw slice in place (in two halves, 30 ms
+/// apart) instead of renaming it into place: watch waits for each file to
+/// be whole and gives the batch mesh of the same slices, vertex by vertex.
+#[test]
+fn slices_written_in_place_are_read_whole() {
+    use std::io::Write;
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("source");
+    let live = dir.path().join("live");
+    run_ok(
+        bin()
+            .args(["phantom", "straight", "--out"])
+            .arg(&src)
+            .args(["--slices", "30", "--width", "64", "--height", "64"]),
+    );
+    std::fs::create_dir(&live).unwrap();
+    std::fs::copy(src.join("series.toml"), live.join("series.toml")).unwrap();
+    let watcher = bin()
+        .arg("watch")
+        .arg(&live)
+        .arg("--out")
+        .arg(dir.path().join("out_live"))
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn watch");
+    for k in 0..30 {
+        let name = format!("slice_{k:05}.raw");
+        let bytes = std::fs::read(src.join(&name)).unwrap();
+        let mut f = std::fs::File::create(live.join(&name)).unwrap();
+        let half = bytes.len() / 2;
+        f.write_all(&bytes[..half]).unwrap();
+        f.flush().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(30));
+        f.write_all(&bytes[half..]).unwrap();
+    }
+    let out = watcher.wait_with_output().expect("watch");
+    assert!(
+        out.status.success(),
+        "watch failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    run_ok(
+        bin()
+            .arg("mesh")
+            .arg(&src)
+            .arg("--out")
+            .arg(dir.path().join("out_batch")),
+    );
+    let live_pts = vtk_points(&dir.path().join("out_live/mesh.vtk"));
+    let batch_pts = vtk_points(&dir.path().join("out_batch/mesh.vtk"));
+    assert!(!batch_pts.is_empty());
+    assert_eq!(live_pts, batch_pts);
+    assert_eq!(
+        report(&dir.path().join("out_live/report.json"))["slices"],
+        30
+    );
+}
