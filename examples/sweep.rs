@@ -1,7 +1,7 @@
 //! Meshes every phantom preset over a grid of spacings and dtypes and prints
 //! the accuracy figures against each phantom's analytic truth, one line per
 //! case: `cargo run --release --example sweep [OUT_DIR]`
-//! (`SWEEP_NOISE_HU`, `SWEEP_CT_ONLY`: see `main`).
+//! (`SWEEP_NOISE_HU`, `SWEEP_CT_ONLY`, `SWEEP_SPACINGS`: see `main`).
 
 use lumenmesh::Config;
 use lumenmesh::evaluate::evaluate;
@@ -19,12 +19,25 @@ fn main() {
         .nth(1)
         .unwrap_or_else(|| "/tmp/lumenmesh-sweep".into());
     let presets = Preset::ALL;
-    let spacings = [
-        [0.5, 0.5, 0.8],
-        [0.6, 0.6, 1.0],
-        [0.7, 0.7, 1.5],
-        [0.55, 0.65, 1.25],
-    ];
+    // SWEEP_SPACINGS="sx,sy,sz;sx,sy,sz…" replaces the grid of spacings.
+    let spacings: Vec<[f64; 3]> = match std::env::var("SWEEP_SPACINGS") {
+        Ok(v) => v
+            .split(';')
+            .map(|t| {
+                let c: Vec<f64> = t
+                    .split(',')
+                    .map(|x| x.trim().parse().expect("SWEEP_SPACINGS: numbers"))
+                    .collect();
+                [c[0], c[1], c[2]]
+            })
+            .collect(),
+        Err(_) => vec![
+            [0.5, 0.5, 0.8],
+            [0.6, 0.6, 1.0],
+            [0.7, 0.7, 1.5],
+            [0.55, 0.65, 1.25],
+        ],
+    };
     // SWEEP_NOISE_HU=σ: CT noise (default the phantom's, 20 HU); SWEEP_CT_ONLY=1: i16 only.
     let noise_hu: Option<f64> = std::env::var("SWEEP_NOISE_HU")
         .ok()
@@ -56,7 +69,7 @@ fn main() {
         "twist"
     );
     for p in presets {
-        for sp in spacings {
+        for &sp in &spacings {
             for &dt in dtypes {
                 let mut spec = PhantomSpec::new(p);
                 if let Some(n) = noise_hu {
