@@ -251,8 +251,10 @@ fn intake(
     }
 }
 
-/// How long a live raw slice that is shorter than a slice may go without
-/// growing before it is read (and refused as truncated), ms.
+/// Live: how long a raw slice shorter than a slice may go without growing
+/// before it is read (and refused as truncated), and how long a series
+/// description or first DICOM files that do not read are tried again
+/// before the error stands, ms (for writers that do not rename into place).
 const SETTLE_MS: u64 = 500;
 
 /// A raw slice written in place, rather than renamed into place as the
@@ -722,13 +724,31 @@ fn wait_for_series(
     let t = Instant::now();
     let path = dir.join("series.toml");
     let mut told = false;
+    // A description or first files that do not read yet may still be being
+    // written (a writer that does not rename into place): tried again until
+    // they read, or have read the same way for SETTLE_MS.
+    let mut failing_since: Option<Instant> = None;
+    let mut settle = |r: Result<SeriesInfo>| -> Option<Result<SeriesInfo>> {
+        match r {
+            Err(e)
+                if failing_since.get_or_insert_with(Instant::now).elapsed()
+                    < Duration::from_millis(SETTLE_MS) =>
+            {
+                tracing::debug!("series not readable yet: {e}");
+                None
+            }
+            r => Some(r),
+        }
+    };
     loop {
         if path.is_file() {
-            return SeriesInfo::open(dir, &cfg.input);
+            if let Some(r) = settle(SeriesInfo::open(dir, &cfg.input)) {
+                return r;
+            }
         }
         // A DICOM series has no description: its first two files (the
         // earliest written) give its grid, spacing and frame.
-        if let Ok(mut files) = crate::dicom::dicom_files(dir)
+        else if let Ok(mut files) = crate::dicom::dicom_files(dir)
             && files.len() >= 2
         {
             let mtime = |p: &std::path::PathBuf| {
@@ -737,7 +757,10 @@ fn wait_for_series(
                     .unwrap_or(std::time::SystemTime::UNIX_EPOCH)
             };
             files.sort_by_key(|p| (mtime(p), p.clone()));
-            return SeriesInfo::open_dicom_live(dir, &files[0], &files[1], &cfg.input);
+            let r = SeriesInfo::open_dicom_live(dir, &files[0], &files[1], &cfg.input);
+            if let Some(r) = settle(r) {
+                return r;
+            }
         }
         if stop.load(Ordering::Relaxed)
             || t.elapsed() > Duration::from_millis(cfg.stream.start_timeout_ms)

@@ -406,3 +406,52 @@ fn slices_written_in_place_are_read_whole() {
         30
     );
 }
+
+/// A writer that writes `series.toml` in place, in two parts 150 ms apart
+/// (the first not yet valid TOML): watch, already waiting, reads it once
+/// whole and meshes the series.
+#[test]
+fn a_series_description_written_in_place_is_read_whole() {
+    use std::io::Write;
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("source");
+    let live = dir.path().join("live");
+    run_ok(
+        bin()
+            .args(["phantom", "straight", "--out"])
+            .arg(&src)
+            .args(["--slices", "30", "--width", "64", "--height", "64"]),
+    );
+    std::fs::create_dir(&live).unwrap();
+    let watcher = bin()
+        .arg("watch")
+        .arg(&live)
+        .arg("--out")
+        .arg(dir.path().join("out_live"))
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn watch");
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let text = std::fs::read(src.join("series.toml")).unwrap();
+    let cut = text.len() / 2;
+    let mut f = std::fs::File::create(live.join("series.toml")).unwrap();
+    f.write_all(&text[..cut]).unwrap();
+    f.flush().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(150));
+    f.write_all(&text[cut..]).unwrap();
+    drop(f);
+    for k in 0..30 {
+        let name = format!("slice_{k:05}.raw");
+        std::fs::copy(src.join(&name), live.join(&name)).unwrap();
+    }
+    let out = watcher.wait_with_output().expect("watch");
+    assert!(
+        out.status.success(),
+        "watch failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        report(&dir.path().join("out_live/report.json"))["slices"],
+        30
+    );
+}
