@@ -349,15 +349,13 @@ fn sigkill_then_resume_gives_the_uninterrupted_mesh() {
     assert_eq!(a, b, "the resumed mesh is the uninterrupted one, exactly");
 }
 
-/// A writer that writes each raw slice in place (in two halves, 30 ms
-/// apart) instead of renaming it into place: watch waits for each file to
-/// be whole and gives the batch mesh of the same slices, vertex by vertex.
-#[test]
-fn slices_written_in_place_are_read_whole() {
-    use std::io::Write;
-    let dir = tempfile::tempdir().unwrap();
-    let src = dir.path().join("source");
-    let live = dir.path().join("live");
+/// A small straight phantom in `DIR/source`, an empty `DIR/live`, and
+/// `watch` already waiting on it (meshing into `DIR/out_live`).
+fn phantom_and_waiting_watch(
+    dir: &Path,
+) -> (std::path::PathBuf, std::path::PathBuf, std::process::Child) {
+    let src = dir.join("source");
+    let live = dir.join("live");
     run_ok(
         bin()
             .args(["phantom", "straight", "--out"])
@@ -365,31 +363,55 @@ fn slices_written_in_place_are_read_whole() {
             .args(["--slices", "30", "--width", "64", "--height", "64"]),
     );
     std::fs::create_dir(&live).unwrap();
-    std::fs::copy(src.join("series.toml"), live.join("series.toml")).unwrap();
     let watcher = bin()
         .arg("watch")
         .arg(&live)
         .arg("--out")
-        .arg(dir.path().join("out_live"))
+        .arg(dir.join("out_live"))
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn watch");
-    for k in 0..30 {
-        let name = format!("slice_{k:05}.raw");
-        let bytes = std::fs::read(src.join(&name)).unwrap();
-        let mut f = std::fs::File::create(live.join(&name)).unwrap();
-        let half = bytes.len() / 2;
-        f.write_all(&bytes[..half]).unwrap();
-        f.flush().unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(30));
-        f.write_all(&bytes[half..]).unwrap();
-    }
+    (src, live, watcher)
+}
+
+/// Writes `bytes` to `path` in place (no rename), in two parts `pause_ms`
+/// apart, as a writer that does not follow the series contract would.
+fn write_in_two_parts(path: &Path, bytes: &[u8], pause_ms: u64) {
+    use std::io::Write;
+    let mut f = std::fs::File::create(path).unwrap();
+    let half = bytes.len() / 2;
+    f.write_all(&bytes[..half]).unwrap();
+    f.flush().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(pause_ms));
+    f.write_all(&bytes[half..]).unwrap();
+}
+
+fn assert_watch_ok(watcher: std::process::Child) {
     let out = watcher.wait_with_output().expect("watch");
     assert!(
         out.status.success(),
         "watch failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// A writer that writes each raw slice in place (in two halves, 30 ms
+/// apart) instead of renaming it into place: watch waits for each file to
+/// be whole and gives the batch mesh of the same slices, vertex by vertex.
+#[test]
+fn slices_written_in_place_are_read_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, live, watcher) = phantom_and_waiting_watch(dir.path());
+    std::fs::copy(src.join("series.toml"), live.join("series.toml")).unwrap();
+    for k in 0..30 {
+        let name = format!("slice_{k:05}.raw");
+        write_in_two_parts(
+            &live.join(&name),
+            &std::fs::read(src.join(&name)).unwrap(),
+            30,
+        );
+    }
+    assert_watch_ok(watcher);
     run_ok(
         bin()
             .arg("mesh")
@@ -412,44 +434,19 @@ fn slices_written_in_place_are_read_whole() {
 /// whole and meshes the series.
 #[test]
 fn a_series_description_written_in_place_is_read_whole() {
-    use std::io::Write;
     let dir = tempfile::tempdir().unwrap();
-    let src = dir.path().join("source");
-    let live = dir.path().join("live");
-    run_ok(
-        bin()
-            .args(["phantom", "straight", "--out"])
-            .arg(&src)
-            .args(["--slices", "30", "--width", "64", "--height", "64"]),
-    );
-    std::fs::create_dir(&live).unwrap();
-    let watcher = bin()
-        .arg("watch")
-        .arg(&live)
-        .arg("--out")
-        .arg(dir.path().join("out_live"))
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn watch");
+    let (src, live, watcher) = phantom_and_waiting_watch(dir.path());
     std::thread::sleep(std::time::Duration::from_millis(200));
-    let text = std::fs::read(src.join("series.toml")).unwrap();
-    let cut = text.len() / 2;
-    let mut f = std::fs::File::create(live.join("series.toml")).unwrap();
-    f.write_all(&text[..cut]).unwrap();
-    f.flush().unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(150));
-    f.write_all(&text[cut..]).unwrap();
-    drop(f);
+    write_in_two_parts(
+        &live.join("series.toml"),
+        &std::fs::read(src.join("series.toml")).unwrap(),
+        150,
+    );
     for k in 0..30 {
         let name = format!("slice_{k:05}.raw");
         std::fs::copy(src.join(&name), live.join(&name)).unwrap();
     }
-    let out = watcher.wait_with_output().expect("watch");
-    assert!(
-        out.status.success(),
-        "watch failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_watch_ok(watcher);
     assert_eq!(
         report(&dir.path().join("out_live/report.json"))["slices"],
         30
