@@ -35,7 +35,9 @@ pub struct Config {
 #[serde(deny_unknown_fields, default)]
 pub struct StreamConfig {
     /// Smoothed slices kept in the window. A section that needs an older
-    /// slice is discarded; memory is bounded by this, not by the study.
+    /// slice is discarded; memory is bounded by this, not by the study. A
+    /// structure that starts towards an image corner is judged (tube or
+    /// not) only while its first slice is in the window.
     pub window_slices: usize,
     /// Capacity of each bounded channel between stages, in messages. When
     /// full, the sender blocks (back-pressure): no slice is ever dropped.

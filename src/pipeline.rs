@@ -193,20 +193,26 @@ fn intake(
                 if stop.load(Ordering::Relaxed) {
                     return Ok(IntakeEnd::Stopped);
                 }
-                let (limit, key, limit_ms) = if k == 0 {
+                // The first slice: within the start time-out of the run's
+                // start (which the wait for the series counts too).
+                let (waited, limit, key, limit_ms) = if k == 0 {
+                    let key = "stream.start_timeout_ms";
                     (
+                        t0.elapsed(),
                         start_timeout,
-                        "stream.start_timeout_ms",
+                        key,
                         cfg.stream.start_timeout_ms,
                     )
                 } else {
+                    let key = "stream.slice_timeout_ms";
                     (
+                        wait_start.elapsed(),
                         timeout,
-                        "stream.slice_timeout_ms",
+                        key,
                         cfg.stream.slice_timeout_ms,
                     )
                 };
-                if wait_start.elapsed() > limit {
+                if waited > limit {
                     return Err(Error::bad_file(
                         &path,
                         format!(
@@ -776,9 +782,9 @@ fn wait_for_series(
         if status && !told && t.elapsed() > Duration::from_secs(1) {
             told = true;
             eprintln!(
-                "lumenmesh: waiting for the acquisition to start in {} (series.toml or DICOM files; up to {} s, stream.start_timeout_ms)",
+                "lumenmesh: waiting for the acquisition to start in {} (series.toml or DICOM files; up to {:.1} s, stream.start_timeout_ms)",
                 dir.display(),
-                cfg.stream.start_timeout_ms / 1000
+                cfg.stream.start_timeout_ms as f64 / 1000.0
             );
         }
         std::thread::sleep(Duration::from_millis(cfg.stream.poll_ms));

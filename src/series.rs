@@ -465,7 +465,10 @@ impl SeriesInfo {
         self.check_slice_len(&path, len)?;
         // SAFETY: the series contract says a `.raw` file is complete once it
         // exists (writers write `*.tmp` and rename) and is never modified
-        // afterwards, so the mapping is not changed under us.
+        // afterwards, so the mapping is not changed under us. (A live writer
+        // that writes in place is waited for until the file has its size,
+        // see `pipeline::wait_until_whole`; one that sizes the file first
+        // and fills it afterwards breaks the contract and is not detected.)
         let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(&path, e))?;
         self.decode_slice_bytes(&path, &map, out)
     }

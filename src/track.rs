@@ -62,8 +62,9 @@ enum State {
 /// Counters for the report.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct TrackStats {
-    /// The first slice with lumen, where the tracking started (the slices
-    /// before it hold none); `None` if no slice did.
+    /// The first slice with lumen, where the tracking of the tube started
+    /// (the slices before it hold none, or only structures dropped as not
+    /// the tube); `None` if no slice did.
     pub start_slice: Option<usize>,
     pub nodes: usize,
     pub snake_iterations: u64,
@@ -118,8 +119,12 @@ pub struct Tracker {
     /// The sum of the section radii placed so far on this structure, mm
     /// (their mean is its width; one oblique cut does not swing it).
     sum_radius_mm: f64,
-    /// The largest of them, mm.
-    max_radius_mm: f64,
+    /// The section radius at each node while the structure is not yet
+    /// confirmed (the start region's for the first), mm: how near a region
+    /// must be to a node of a dropped structure to be part of it.
+    node_radii: Vec<f64>,
+    /// Gaps output so far.
+    gaps_out: usize,
     /// Compact structures tracked and dropped: their later slices' regions
     /// are not started on again.
     rejected: Vec<Rejected>,
@@ -127,11 +132,11 @@ pub struct Tracker {
 }
 
 /// A compact structure (bone, a bladder) the tracking started on and
-/// dropped: its nodes and its largest section radius, mm.
+/// dropped.
 #[derive(Debug, Clone)]
 struct Rejected {
-    nodes: Vec<DVec3>,
-    radius_mm: f64,
+    /// Its nodes and the section radius at each, mm.
+    nodes: Vec<(DVec3, f64)>,
 }
 
 /// A structure that starts off the image's middle is a tube once its tracked
@@ -185,7 +190,8 @@ impl Tracker {
             ended_at_edge: false,
             confirmed: false,
             sum_radius_mm: 0.0,
-            max_radius_mm: 0.0,
+            node_radii: Vec::new(),
+            gaps_out: 0,
             rejected: Vec::new(),
             spacing_mm,
         }
@@ -215,7 +221,10 @@ impl Tracker {
                     let placed = self.place_next(win);
                     if !self.confirmed && self.state == State::Tracking {
                         let need_mm = MIN_TUBE_ASPECT * 2.0 * self.mean_radius_mm();
-                        self.confirmed = self.nodes.len() >= 3 && self.reach_mm() >= need_mm;
+                        self.confirmed = (self.nodes.len() >= 3 && self.reach_mm() >= need_mm)
+                            // Judged no longer than the window keeps the
+                            // slices its first rings need.
+                            || self.window_runs_out(win);
                         if !self.confirmed
                             && self.placed_arc_mm > 3.0 * need_mm.max(self.reach_mm())
                         {
@@ -230,6 +239,7 @@ impl Tracker {
                     if !self.confirmed {
                         placed
                     } else {
+                        self.gaps_out += self.new_gaps.len();
                         out.extend(self.new_gaps.drain(..).map(Output::Gap));
                         let emitted = self.emit_rings(win, now_ms, out);
                         placed || emitted
@@ -239,6 +249,7 @@ impl Tracker {
                     if self.ended_at_edge {
                         // Cut off by the volume: as much tube as there is.
                         self.confirmed = true;
+                        self.gaps_out += self.new_gaps.len();
                         out.extend(self.new_gaps.drain(..).map(Output::Gap));
                     } else {
                         self.reject(out);
@@ -356,6 +367,11 @@ impl Tracker {
             / glam::DVec2::new(0.5 * d[0] as f64 * sp.x, 0.5 * d[1] as f64 * sp.y);
         self.confirmed = off.length() <= TRUSTED_CENTRE_FRACTION;
         self.radius_mm = (b.area_mm2 / std::f64::consts::PI).sqrt();
+        self.node_radii.push(if elongated {
+            2.0 * b.sd_minor_mm
+        } else {
+            self.radius_mm
+        });
         self.nodes.push(start);
         self.push_tangent(dir);
         self.stats.nodes = 1;
@@ -392,14 +408,27 @@ impl Tracker {
             ..self.stats
         };
         fresh.rejected = std::mem::take(&mut self.rejected);
+        let radii = std::mem::take(&mut self.node_radii);
         fresh.rejected.push(Rejected {
-            nodes: std::mem::take(&mut self.nodes),
-            radius_mm: self.max_radius_mm,
+            nodes: self.nodes.iter().copied().zip(radii).collect(),
         });
         fresh.state = State::Searching {
             next_slice: start + 1,
         };
         *self = fresh;
+    }
+
+    /// Whether the first slice of the structure not yet confirmed is about
+    /// to leave the window, with the slices its first rings' sections reach
+    /// below it (at most half the window).
+    fn window_runs_out(&self, win: &SliceWindow) -> bool {
+        let Some(start) = self.stats.start_slice else {
+            return false;
+        };
+        let reach_mm =
+            2.0 * self.ref_radius_mm() + 2.0 * self.cfg.field.sigma_mm + self.cfg.field.margin_mm;
+        let below = ((reach_mm / self.spacing_mm.z).ceil() as usize + 2).min(win.capacity() / 2);
+        win.finalized() + below >= start + win.capacity()
     }
 
     /// The mean section radius of the nodes placed after the first, mm.
@@ -423,7 +452,7 @@ impl Tracker {
         self.rejected.iter().any(|r| {
             r.nodes
                 .iter()
-                .any(|&p| (p - b.centroid_mm).length() <= r.radius_mm + margin)
+                .any(|&(p, radius)| (p - b.centroid_mm).length() <= radius + margin)
         })
     }
 
@@ -440,10 +469,12 @@ impl Tracker {
     fn end(&mut self, why: String) {
         tracing::info!(nodes = self.nodes.len(), "tracking ended: {why}");
         // A start taken for the lumen at once that ends inside the volume
-        // before any ring went out, and short of a tube's length, is judged
-        // as any other structure: nothing of it has been written yet.
+        // before any ring or gap went out, and short of a tube's length, is
+        // judged as any other structure: nothing of it is in the log yet
+        // (section discards may be in the report).
         if self.confirmed
             && self.rings == 0
+            && self.gaps_out == 0
             && !self.ended_at_edge
             && self.reach_mm() < MIN_TUBE_ASPECT * 2.0 * self.mean_radius_mm()
         {
@@ -475,7 +506,9 @@ impl Tracker {
                 self.push_tangent(t);
                 self.stats.nodes = self.nodes.len();
                 self.sum_radius_mm += self.radius_mm;
-                self.max_radius_mm = self.max_radius_mm.max(self.radius_mm);
+                if !self.confirmed {
+                    self.node_radii.push(self.radius_mm);
+                }
                 if self.recent_radii.len() == RECENT_RADII {
                     self.recent_radii.pop_front();
                 }
@@ -665,11 +698,14 @@ impl Tracker {
             4.0 * full,
         );
         let steps = (self.cfg.snake.max_gap_mm / l).floor() as usize;
-        let mut edge = false;
+        // `edge`: the search met the volume's end; `at_edge`: right after
+        // the last node, where the lumen may go on beyond the volume (met
+        // further on, the lumen closed inside it).
+        let (mut edge, mut at_edge) = (false, false);
         for k in 1..=steps {
             let c = last + t * (k as f64 * l);
             if !Self::in_volume(win, c)? {
-                edge = true;
+                (edge, at_edge) = (true, k == 1);
                 break;
             }
             let plane = Plane::normal_to(c, t);
@@ -695,7 +731,7 @@ impl Tracker {
                 }
             }
             if !Self::in_volume(win, q)? {
-                edge = true;
+                (edge, at_edge) = (true, k == 1);
                 break;
             }
             // The section there, centred, must still be the lumen's size
@@ -718,7 +754,7 @@ impl Tracker {
             }
             return Ok(Some((q, t)));
         }
-        self.ended_at_edge = edge;
+        self.ended_at_edge = at_edge;
         self.end(if edge || steps == 0 {
             "the lumen ends (no lumen ahead of the last node)".into()
         } else {

@@ -383,6 +383,11 @@ impl SliceWindow {
     }
 
     /// Slices whose smoothed field is final.
+    /// How many final slices the window holds at the most.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
     pub fn finalized(&self) -> usize {
         self.finalized
     }

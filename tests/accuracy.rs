@@ -289,15 +289,53 @@ fn a_study_with_only_a_sphere_is_refused_clearly() {
         .map(|i| glam::DVec3::new(-30.0, -30.0, 0.5 * i as f64))
         .collect();
     let mut truth = TubeTruth::from_path(&spec, &pts, &vec![(3.0, 3.0); pts.len()]);
-    truth.bright = Some((glam::DVec3::new(0.8 * e.x, 0.8 * e.y, 0.5 * e.z), 7.0));
-    let Err(err) = run_truth(&spec, &truth) else {
-        panic!("a sphere is no tube, but it was meshed");
-    };
-    let msg = err.to_string();
-    assert!(
-        msg.contains("no tube found") && msg.contains("compact structure"),
-        "{msg}"
-    );
+    // mid-volume, and with its top 2 mm below the last slice (it closes
+    // inside the volume, though the volume ends soon after)
+    for (z, r) in [(0.5 * e.z, 7.0), (e.z - 7.0, 5.0)] {
+        truth.bright = Some((glam::DVec3::new(0.8 * e.x, 0.8 * e.y, z), r));
+        let Err(err) = run_truth(&spec, &truth) else {
+            panic!("a sphere at z {z} is no tube, but it was meshed");
+        };
+        let msg = err.to_string();
+        assert!(
+            msg.contains("no tube found") && msg.contains("compact structure"),
+            "sphere at z {z}: {msg}"
+        );
+    }
+}
+
+/// A tube that starts towards a corner of the image (not trusted at once):
+/// its first rings wait until it proves a tube — the start-up lag exceeds
+/// the steady lag — but none is lost, even with slices so thin that the
+/// window holds only 19 mm of them, and the bounds hold.
+#[test]
+fn a_tube_starting_in_a_corner_is_held_back_not_lost() {
+    use lumenmesh::phantom::TubeTruth;
+    for sz in [1.0, 0.3] {
+        let mut spec = PhantomSpec::new(Preset::Straight);
+        spec.spacing_mm = [0.6, 0.6, sz];
+        spec.width = 100;
+        spec.height = 100;
+        spec.slices = (60.0 / sz) as usize;
+        let e = spec.extent_mm();
+        let (x, y, r) = (0.88 * e.x, 0.86 * e.y, 3.5);
+        let pts: Vec<glam::DVec3> = (0..=1700)
+            .map(|i| glam::DVec3::new(x, y, -10.0 + 0.05 * i as f64))
+            .collect();
+        let truth = TubeTruth::from_path(&spec, &pts, &vec![(r, r); pts.len()]);
+        let out = run_truth(&spec, &truth).expect("mesh");
+        assert!(
+            out.report.start_lag_slices > out.report.steady_lag_slices,
+            "sz {sz}: start-up lag {} vs steady {}",
+            out.report.start_lag_slices,
+            out.report.steady_lag_slices
+        );
+        assert_bounds(
+            &format!("corner tube, slices {sz} mm"),
+            &evaluate(&out.result, &truth),
+            false,
+        );
+    }
 }
 
 /// The lumen collapses (radius 0) over 4 mm midway: the gap is reported

@@ -618,7 +618,7 @@ fn live_waits_for_the_acquisition_to_start() {
     let cfg = dir.path().join("waits.toml");
     fs::write(
         &cfg,
-        "[stream]\nslice_timeout_ms = 200\nstart_timeout_ms = 60000\n",
+        "[stream]\nslice_timeout_ms = 1000\nstart_timeout_ms = 60000\n",
     )
     .unwrap();
     let out = dir.path().join("out");
@@ -627,8 +627,8 @@ fn live_waits_for_the_acquisition_to_start() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("start watch");
-    // the scan starts after five per-slice time-outs
-    std::thread::sleep(std::time::Duration::from_millis(1000));
+    // the scan starts after three per-slice time-outs
+    std::thread::sleep(std::time::Duration::from_millis(3000));
     let sim = lumenmesh(&[
         "simulate",
         "--from",
