@@ -160,6 +160,9 @@ const ELONGATED_MIN_MM: f64 = 15.0;
 /// How far apart (along z) the two first-appearance blobs that give the
 /// starting direction are, mm.
 const START_BASELINE_MM: f64 = 2.0;
+/// Positions (a width apart from the blob's end) tried for a centred start
+/// of a tube lying along the slices.
+const START_INWARD_TRIES: usize = 4;
 /// Sections in a row discarded after which the tracking has lost the lumen.
 const LOST_AFTER_DISCARDS: usize = 12;
 
@@ -312,20 +315,30 @@ impl Tracker {
             // half a width in, heading along it — centred on its section
             // once the slices above have arrived (the first blob is the
             // tube's underside, not its axis).
-            let inward = b.sd_minor_mm * 2.0;
-            let p = b.ends_mm.0 + b.major * inward;
+            // Where the end's section is cut (the blob runs out through an
+            // image corner), a width further in, a few times, before the
+            // blob's own point stands (off the axis: a tilted first step).
             let e1 = snake::any_perpendicular(b.major);
-            let plane = Plane {
-                origin: p,
-                normal: b.major,
-                e1,
-                e2: b.major.cross(e1),
-            };
-            match self.sect.centroid(win, &plane, f64::INFINITY) {
-                Ok((c, _)) => (plane.to_world(c[0], c[1]), b.major),
-                Err(SectionFault::NotReady) => return false,
-                Err(_) => (p, b.major),
+            let mut start = None;
+            for j in 1..=START_INWARD_TRIES {
+                let p = b.ends_mm.0 + b.major * (2.0 * j as f64 * b.sd_minor_mm);
+                let plane = Plane {
+                    origin: p,
+                    normal: b.major,
+                    e1,
+                    e2: b.major.cross(e1),
+                };
+                match self.sect.centroid(win, &plane, f64::INFINITY) {
+                    Ok((c, _)) => {
+                        start = Some(plane.to_world(c[0], c[1]));
+                        break;
+                    }
+                    Err(SectionFault::NotReady) => return false,
+                    Err(_) => {}
+                }
             }
+            let first = b.ends_mm.0 + b.major * (2.0 * b.sd_minor_mm);
+            (start.unwrap_or(first), b.major)
         } else {
             // The tube crosses the slices: its direction from the centroid
             // of this blob to that of the blob it becomes a few slices on
