@@ -160,8 +160,8 @@ const ELONGATED_MIN_MM: f64 = 15.0;
 /// How far apart (along z) the two first-appearance blobs that give the
 /// starting direction are, mm.
 const START_BASELINE_MM: f64 = 2.0;
-/// Positions (a width apart from the blob's end) tried for a centred start
-/// of a tube lying along the slices.
+/// Positions after the first (a width apart from the blob's end) tried for
+/// a centred start of a tube lying along the slices.
 const START_INWARD_TRIES: usize = 4;
 /// Sections in a row discarded after which the tracking has lost the lumen.
 const LOST_AFTER_DISCARDS: usize = 12;
@@ -315,13 +315,16 @@ impl Tracker {
             // half a width in, heading along it — centred on its section
             // once the slices above have arrived (the first blob is the
             // tube's underside, not its axis).
-            // Where the end's section is cut (the blob runs out through an
-            // image corner), a width further in, a few times, before the
-            // blob's own point stands (off the axis: a tilted first step).
+            // Half a standard deviation of its width in from the end (the
+            // rings reach close to where the tube leaves the image); where
+            // that section is cut (the blob runs out through an image
+            // corner), a width further in, a few times, before the blob's
+            // own point stands (off the axis: a tilted first step).
             let e1 = snake::any_perpendicular(b.major);
             let mut start = None;
-            for j in 1..=START_INWARD_TRIES {
-                let p = b.ends_mm.0 + b.major * (2.0 * j as f64 * b.sd_minor_mm);
+            for j in 0..=START_INWARD_TRIES {
+                let inward = if j == 0 { 0.5 } else { 2.0 * j as f64 };
+                let p = b.ends_mm.0 + b.major * (inward * b.sd_minor_mm);
                 let plane = Plane {
                     origin: p,
                     normal: b.major,

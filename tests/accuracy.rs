@@ -338,14 +338,23 @@ fn a_tube_starting_in_a_corner_is_held_back_not_lost() {
     }
 }
 
-/// A tube lying in the slices along the image's diagonal, leaving through
-/// two corners: it starts centred on its section a little way in from the
-/// corner (the corner cuts the sections at the very end), and every bound
-/// holds, mask and CT (with the CT phantom's bright sphere).
+/// Tubes lying in the slices, leaving the image through its sides: along
+/// the image's diagonal (through two corners, which cut the sections at the
+/// very ends: the start is centred on its section a little way in) and
+/// along x with its axis on a slice (the rings reach to within a few mm of
+/// both sides: coverage). Every bound holds, mask and CT (with the CT
+/// phantom's bright sphere).
 #[test]
-fn tube_along_the_image_diagonal() {
+fn tubes_lying_in_the_slices() {
     use lumenmesh::phantom::TubeTruth;
-    for (sp, dtype) in [(FINE, Dtype::U8), (MID, Dtype::I16)] {
+    let diagonal = (glam::DVec3::new(1.0, 1.0, 0.0).normalize(), 0.3);
+    let along_x = (glam::DVec3::X, 0.0);
+    for (sp, dtype, (d, dz)) in [
+        (FINE, Dtype::U8, diagonal),
+        (MID, Dtype::I16, diagonal),
+        (MID, Dtype::I16, along_x),
+        (FINE, Dtype::U8, along_x),
+    ] {
         let mut spec = PhantomSpec::new(Preset::Straight);
         spec.spacing_mm = sp;
         spec.dtype = dtype;
@@ -353,14 +362,13 @@ fn tube_along_the_image_diagonal() {
         spec.height = (60.0 / sp[1]).round() as usize;
         spec.slices = (90.0 / sp[2]).round() as usize;
         let e = spec.extent_mm();
-        let zc = ((0.5 * e.z / sp[2]).round() + 0.3) * sp[2];
+        let zc = ((0.5 * e.z / sp[2]).round() + dz) * sp[2];
         let c = glam::DVec3::new(0.5 * e.x + 0.37 * sp[0], 0.5 * e.y - 0.21 * sp[1], zc);
-        let d = glam::DVec3::new(1.0, 1.0, 0.0).normalize();
         let pts: Vec<glam::DVec3> = (-1000..=1000).map(|k| c + d * (0.05 * k as f64)).collect();
         let truth = TubeTruth::from_path(&spec, &pts, &vec![(3.0, 3.0); pts.len()]);
-        let out = run_truth(&spec, &truth).unwrap_or_else(|e| panic!("{dtype:?}: {e}"));
+        let out = run_truth(&spec, &truth).unwrap_or_else(|e| panic!("{d} {dtype:?}: {e}"));
         assert_bounds(
-            &format!("diagonal tube, {dtype:?}"),
+            &format!("tube along {d:.2} in the slices, {dtype:?}"),
             &evaluate(&out.result, &truth),
             false,
         );
