@@ -125,6 +125,12 @@ pub struct Tracker {
     node_radii: Vec<f64>,
     /// Gaps output so far.
     gaps_out: usize,
+    /// Nodes (of the last ones, from the next ring's on) whose section the
+    /// volume's edge cut, so that no section centred them: the snake's
+    /// point, off the axis. They steer no other node's ring tangent.
+    uncentred: Vec<usize>,
+    /// The node being placed is one of them.
+    placing_uncentred: bool,
     /// Compact structures tracked and dropped: their later slices' regions
     /// are not started on again.
     rejected: Vec<Rejected>,
@@ -195,6 +201,8 @@ impl Tracker {
             sum_radius_mm: 0.0,
             node_radii: Vec::new(),
             gaps_out: 0,
+            uncentred: Vec::new(),
+            placing_uncentred: false,
             rejected: Vec::new(),
             spacing_mm,
         }
@@ -518,6 +526,9 @@ impl Tracker {
         match self.try_place(win) {
             Ok(Some((q, t))) => {
                 self.placed_arc_mm += (q - self.nodes[n - 1]).length();
+                if self.placing_uncentred {
+                    self.uncentred.push(n);
+                }
                 self.nodes.push(q);
                 self.push_tangent(t);
                 self.stats.nodes = self.nodes.len();
@@ -611,7 +622,8 @@ impl Tracker {
         let t = t_last;
         let mut radius = self.radius_mm;
         let min_cut_area = self.min_cut_area_mm2();
-        for _ in 0..self.cfg.snake.refine_passes.max(1) {
+        self.placing_uncentred = false;
+        for pass in 0..self.cfg.snake.refine_passes.max(1) {
             let plane = Plane::normal_to(q, t);
             match self.sect.centroid(win, &plane, min_cut_area) {
                 Ok((c, width)) => {
@@ -625,7 +637,10 @@ impl Tracker {
                     return Ok(None);
                 }
                 // A section cut by the volume's edge: keep the snake's node.
-                Err(SectionFault::Truncated) | Err(SectionFault::Contour(_)) => break,
+                Err(SectionFault::Truncated) | Err(SectionFault::Contour(_)) => {
+                    self.placing_uncentred = pass == 0;
+                    break;
+                }
             }
         }
         if (q - last).dot(t_last) < 0.25 * l {
@@ -806,8 +821,17 @@ impl Tracker {
         while self.next_ring < self.nodes.len() && (ended || self.next_ring + hw < self.nodes.len())
         {
             let i = self.next_ring;
-            let a = i.saturating_sub(hw).max(self.segment_start(i));
-            let b = (i + hw).min(self.segment_end(i));
+            let mut a = i.saturating_sub(hw).max(self.segment_start(i));
+            let mut b = (i + hw).min(self.segment_end(i));
+            // Nodes the sections could not centre steer no other's tangent.
+            self.uncentred.retain(|&u| u + hw >= i);
+            for &u in &self.uncentred {
+                if u > i && u <= b {
+                    b = u - 1;
+                } else if u < i && u >= a {
+                    a = u + 1;
+                }
+            }
             let t = if b > a {
                 snake::tangents(&self.nodes[a..=b], hw)[i - a]
             } else {
