@@ -376,13 +376,29 @@ impl Tracker {
                         && (c.centroid_mm - b.centroid_mm).truncate().length()
                             < 4.0 * (ahead - next_slice) as f64 * sz
                 })
-                .and_then(|c| (c.centroid_mm - b.centroid_mm).try_normalize())
-                // Steeper than 45° from z, the first cut is a long oblique
-                // ellipse and its section would leave the volume: start
-                // along z and let the centroids turn the tracking.
-                .filter(|d| d.z > std::f64::consts::FRAC_1_SQRT_2)
-                .unwrap_or(DVec3::Z);
-            (b.centroid_mm, dir)
+                .and_then(|c| (c.centroid_mm - b.centroid_mm).try_normalize());
+            match dir {
+                Some(d) if d.z > std::f64::consts::FRAC_1_SQRT_2 => (b.centroid_mm, d),
+                // More than 45° from z the first cut is a long oblique
+                // ellipse, and the section normal to the axis there reaches
+                // below the slice: start up the axis where that section
+                // clears it (its radius: half the cut's minor width),
+                // centred on it.
+                Some(d) if d.z > 0.0 => {
+                    let r = 2.0 * b.sd_minor_mm;
+                    let lift = (r * (1.0 - d.z * d.z).sqrt() + self.cfg.field.sigma_mm) / d.z;
+                    let p = b.centroid_mm + d * lift;
+                    let plane = Plane::normal_to(p, d);
+                    match self.sect.centroid(win, &plane, f64::INFINITY) {
+                        Ok((c, _)) => (plane.to_world(c[0], c[1]), d),
+                        Err(SectionFault::NotReady) => return false,
+                        Err(_) => (p, d),
+                    }
+                }
+                // No second cut to aim by: along z, and the centroids turn
+                // the tracking.
+                _ => (b.centroid_mm, DVec3::Z),
+            }
         };
         // A study is framed on the urethra: a start in the image's middle is
         // the lumen; one farther out (bone in a corner) has to show it is a

@@ -375,6 +375,51 @@ fn tubes_lying_in_the_slices() {
     }
 }
 
+/// Tubes entering through the volume's first slice more than 45° from z
+/// (a long oblique first cut): a straight one at 62° and a helix (radius
+/// 10 mm, pitch 30 mm: 65° from z), at the coarsest spacing, mask and CT.
+/// The tracking starts up the axis where the first normal section is whole,
+/// aimed along it, and every bound holds.
+#[test]
+fn tubes_entering_at_a_shallow_angle() {
+    use lumenmesh::phantom::TubeTruth;
+    for dtype in [Dtype::U8, Dtype::I16] {
+        let mut spec = PhantomSpec::new(Preset::Straight);
+        spec.spacing_mm = COARSE;
+        spec.dtype = dtype;
+        spec.width = (60.0 / COARSE[0]).round() as usize;
+        spec.height = (60.0 / COARSE[1]).round() as usize;
+        spec.slices = (90.0 / COARSE[2]).round() as usize;
+        let e = spec.extent_mm();
+        let (cx, cy) = (0.5 * e.x + 0.37 * COARSE[0], 0.5 * e.y - 0.21 * COARSE[1]);
+        let a = 62f64.to_radians();
+        let d = glam::DVec3::new(a.sin(), 0.0, a.cos());
+        let straight: Vec<glam::DVec3> = (-400..=1200)
+            .map(|k| glam::DVec3::new(cx - 20.0, cy, 0.0) + d * (0.05 * k as f64))
+            .collect();
+        let (hr, c) = (10.0, 30.0 / std::f64::consts::TAU);
+        let dt = 0.05 / (hr * hr + c * c).sqrt();
+        let helix: Vec<glam::DVec3> = (0..)
+            .map(|k| -8.0 / c + k as f64 * dt)
+            .take_while(|t| c * t <= e.z + 8.0)
+            .map(|t| glam::DVec3::new(cx + hr * t.cos(), cy + hr * t.sin(), c * t))
+            .collect();
+        for (name, pts) in [("straight at 62°", straight), ("helix", helix)] {
+            let truth = TubeTruth::from_path(&spec, &pts, &vec![(3.0, 3.0); pts.len()]);
+            let out = run_truth(&spec, &truth).unwrap_or_else(|e| panic!("{name} {dtype:?}: {e}"));
+            let mut a = evaluate(&out.result, &truth);
+            // A binary mask at the coarsest spacing has a median area bias
+            // of about 3 % (the shortfall `coarsest_spacing_binary_throat`
+            // names): checked here against 5 %, the rest as everywhere.
+            if dtype == Dtype::U8 {
+                assert!(a.area_median_rel <= 0.05, "{name}: area median {a:#?}");
+                a.area_median_rel = 0.0;
+            }
+            assert_bounds(&format!("{name}, {dtype:?}"), &a, false);
+        }
+    }
+}
+
 /// The lumen collapses (radius 0) over 4 mm midway: the gap is reported
 /// where the truth has it, the tracking goes on after it to the end of the
 /// volume, and the rings on both sides meet the accuracy bounds where the
