@@ -81,6 +81,18 @@ fn run_truth(
     )
 }
 
+/// A phantom grid of about 60 × 60 × 90 mm at spacing `sp` (its tube is
+/// given by the caller's `TubeTruth`).
+fn grid_60_60_90(sp: [f64; 3], dtype: Dtype) -> PhantomSpec {
+    let mut spec = PhantomSpec::new(Preset::Straight);
+    spec.spacing_mm = sp;
+    spec.dtype = dtype;
+    spec.width = (60.0 / sp[0]).round() as usize;
+    spec.height = (60.0 / sp[1]).round() as usize;
+    spec.slices = (90.0 / sp[2]).round() as usize;
+    spec
+}
+
 const FINE: [f64; 3] = [0.5, 0.5, 0.8];
 const MID: [f64; 3] = [0.6, 0.6, 1.0];
 const COARSE: [f64; 3] = [0.7, 0.7, 1.5];
@@ -355,12 +367,7 @@ fn tubes_lying_in_the_slices() {
         (MID, Dtype::I16, along_x),
         (FINE, Dtype::U8, along_x),
     ] {
-        let mut spec = PhantomSpec::new(Preset::Straight);
-        spec.spacing_mm = sp;
-        spec.dtype = dtype;
-        spec.width = (60.0 / sp[0]).round() as usize;
-        spec.height = (60.0 / sp[1]).round() as usize;
-        spec.slices = (90.0 / sp[2]).round() as usize;
+        let spec = grid_60_60_90(sp, dtype);
         let e = spec.extent_mm();
         let zc = ((0.5 * e.z / sp[2]).round() + dz) * sp[2];
         let c = glam::DVec3::new(0.5 * e.x + 0.37 * sp[0], 0.5 * e.y - 0.21 * sp[1], zc);
@@ -384,12 +391,7 @@ fn tubes_lying_in_the_slices() {
 fn tubes_entering_at_a_shallow_angle() {
     use lumenmesh::phantom::TubeTruth;
     for dtype in [Dtype::U8, Dtype::I16] {
-        let mut spec = PhantomSpec::new(Preset::Straight);
-        spec.spacing_mm = COARSE;
-        spec.dtype = dtype;
-        spec.width = (60.0 / COARSE[0]).round() as usize;
-        spec.height = (60.0 / COARSE[1]).round() as usize;
-        spec.slices = (90.0 / COARSE[2]).round() as usize;
+        let spec = grid_60_60_90(COARSE, dtype);
         let e = spec.extent_mm();
         let (cx, cy) = (0.5 * e.x + 0.37 * COARSE[0], 0.5 * e.y - 0.21 * COARSE[1]);
         let a = 62f64.to_radians();
