@@ -837,16 +837,15 @@ impl Tracker {
         while self.next_ring < self.nodes.len() && (ended || self.next_ring + hw < self.nodes.len())
         {
             let i = self.next_ring;
-            let mut a = i.saturating_sub(hw).max(self.segment_start(i));
+            let a = i.saturating_sub(hw).max(self.segment_start(i));
             let mut b = (i + hw).min(self.segment_end(i));
-            // Nodes the sections could not centre steer no other's tangent.
+            // Nodes ahead that the sections could not centre (where the
+            // lumen leaves the volume) steer no earlier ring's tangent. (Where
+            // it enters, the first whole node keeps them: a window on its
+            // far side alone tilts its ring more than they do.)
             self.uncentred.retain(|&u| u + hw >= i);
-            for &u in &self.uncentred {
-                if u > i && u <= b {
-                    b = u - 1;
-                } else if u < i && u >= a {
-                    a = u + 1;
-                }
+            if let Some(&u) = self.uncentred.iter().find(|&&u| u > i && u <= b) {
+                b = u - 1;
             }
             let t = if b > a {
                 snake::tangents(&self.nodes[a..=b], hw)[i - a]
@@ -932,9 +931,12 @@ impl Tracker {
         (p, t): (DVec3, DVec3),
         entering: bool,
     ) -> Result<Option<(f64, Plane)>, NotReady> {
+        // Parallel to the whole section's ring next to it (its node's
+        // tangent is the one to trust; the other node's section is cut): a
+        // tilt between two rings this close would fold the cells between.
+        let n = if entering { t } else { last.t };
         let plane_at = |f: f64| {
             let o = last.p.lerp(p, f);
-            let n = last.t.lerp(t, f).normalize_or(t);
             let e1 = snake::reflect_frame(last.p, last.t, last.e1, o, n);
             Plane {
                 origin: o,

@@ -683,3 +683,46 @@ fn discarded_sections_are_reported_and_no_rings_cross_at_a_kink() {
     assert_eq!(a.crossings, 0, "accepted rings cross: {a:#?}");
     out.result.mesh.sanity_check().expect("mesh topology");
 }
+
+/// Tubes that enter through the volume's first slice at an angle (the
+/// oblique and elliptic presets at the coarsest spacing, mask and CT): the
+/// extra ring at the last cut section next to the first whole one is
+/// parallel to it, so the hexahedral O-grid between them does not fold —
+/// every cell right-handed and the faces within OpenFOAM's 60° of
+/// non-orthogonality (a tilted extra ring 0.3 mm from the next gave 85°).
+#[test]
+fn tubes_entering_at_an_angle_give_an_orthogonal_hex_mesh() {
+    use lumenmesh::export::RingSet;
+    use lumenmesh::hexmesh::{HexParams, build};
+    for preset in [Preset::Oblique, Preset::Elliptic] {
+        for dtype in [Dtype::U8, Dtype::I16] {
+            let mut spec = PhantomSpec::new(preset);
+            spec.spacing_mm = COARSE;
+            spec.dtype = dtype;
+            spec.width = (58.0 / COARSE[0]) as usize;
+            spec.height = (58.0 / COARSE[1]) as usize;
+            spec.slices = (90.0 / COARSE[2]) as usize;
+            let dir = tempfile::tempdir().unwrap();
+            write_series(&spec, &dir.path().join("series"), &mut |_| {}).expect("phantom");
+            let out = run_batch(
+                &dir.path().join("series"),
+                &dir.path().join("out"),
+                &Config::default(),
+            )
+            .unwrap_or_else(|e| panic!("{preset:?} {dtype:?}: {e}"));
+            let n = out.report.nodes_per_ring;
+            let set = RingSet::from_log(
+                &dir.path().join("out/rings.jsonl"),
+                out.report.rings.count,
+                n,
+            )
+            .expect("ring log");
+            let hex = build(&set.without_cut_ends(), &HexParams::default()).expect("hex mesh");
+            let q = hex.quality();
+            assert!(
+                q.min_corner_jacobian_mm3 > 0.0 && q.max_non_orthogonality_deg <= 60.0,
+                "{preset:?} {dtype:?}: {q:?}"
+            );
+        }
+    }
+}
