@@ -166,6 +166,9 @@ const ELONGATED_MIN_MM: f64 = 15.0;
 /// How far apart (along z) the two first-appearance blobs that give the
 /// starting direction are, mm.
 const START_BASELINE_MM: f64 = 2.0;
+/// The extra ring at the volume's edge is made only this far (a fraction of
+/// the step between the two nodes) from the whole section's node.
+const EDGE_RING_MIN_GAP: f64 = 0.4;
 /// Positions after the first (a width apart from the blob's end) tried for
 /// a centred start of a tube lying along the slices.
 const START_INWARD_TRIES: usize = 4;
@@ -884,8 +887,8 @@ impl Tracker {
             if let Some((last, entering)) = edge {
                 match self.edge_ring(win, last, (p, t), entering) {
                     Err(NotReady) => return any,
-                    Ok(Some((f, pl))) => {
-                        let arc = self.arc_mm + f * step;
+                    Ok(Some((past_last_mm, pl))) => {
+                        let arc = self.arc_mm + past_last_mm;
                         self.accept(win, pl, arc, now_ms, out);
                     }
                     Ok(None) => {}
@@ -923,7 +926,7 @@ impl Tracker {
     /// The ring at the whole section nearest the volume's edge between the
     /// last node and this one: `entering` (sections become whole at this
     /// node) searches from this node back, else from the last node on.
-    /// Returns the fraction of the step from the last node and the plane.
+    /// Returns its arc length past the last node (mm) and the plane.
     fn edge_ring(
         &mut self,
         win: &SliceWindow,
@@ -931,12 +934,22 @@ impl Tracker {
         (p, t): (DVec3, DVec3),
         entering: bool,
     ) -> Result<Option<(f64, Plane)>, NotReady> {
-        // Parallel to the whole section's ring next to it (its node's
-        // tangent is the one to trust; the other node's section is cut): a
-        // tilt between two rings this close would fold the cells between.
+        // The whole section's ring moved along its own normal towards the
+        // other node (whose section is cut, and whose node no section
+        // centred): its node and tangent are the ones to trust, and a tilt
+        // or a sideways shift between two rings this close would fold or
+        // skew the cells between them.
         let n = if entering { t } else { last.t };
+        let h = (p - last.p).dot(n).max(0.0);
+        let origin_at = |f: f64| {
+            if entering {
+                p - n * ((1.0 - f) * h)
+            } else {
+                last.p + n * (f * h)
+            }
+        };
         let plane_at = |f: f64| {
-            let o = last.p.lerp(p, f);
+            let o = origin_at(f);
             let e1 = snake::reflect_frame(last.p, last.t, last.e1, o, n);
             Plane {
                 origin: o,
@@ -955,9 +968,17 @@ impl Tracker {
                 Err(_) => cut = mid,
             }
         }
-        // Worth a ring only if it is not all but on top of a node's.
+        // Worth a ring only if it is not close on top of a node's: cells
+        // between rings much nearer than their spacing are thin slabs that a
+        // lateral shift skews (a hex O-grid's non-orthogonality).
         let gap = if entering { 1.0 - whole } else { whole };
-        Ok((gap > 0.15).then(|| (whole, plane_at(whole))))
+        let step = (p - last.p).length();
+        let past_last_mm = if entering {
+            step - (1.0 - whole) * h
+        } else {
+            whole * h
+        };
+        Ok((gap > EDGE_RING_MIN_GAP).then(|| (past_last_mm, plane_at(whole))))
     }
 
     /// Contours a plane and accepts the ring if it is whole and crosses
