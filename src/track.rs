@@ -395,7 +395,12 @@ impl Tracker {
                     match self.sect.centroid(win, &plane, f64::INFINITY) {
                         Ok((c, _)) => (plane.to_world(c[0], c[1]), d),
                         Err(SectionFault::NotReady) => return false,
-                        Err(_) => (p, d),
+                        Err(_) => match Self::in_volume(win, p) {
+                            Ok(true) => (p, d),
+                            // (a short volume, or the start at its side)
+                            Ok(false) => (b.centroid_mm, d),
+                            Err(NotReady) => return false,
+                        },
                     }
                 }
                 // No second cut to aim by: along z, and the centroids turn
@@ -769,7 +774,8 @@ impl Tracker {
             // Centre it on its section, as any node.
             let mut q = found;
             let mut radius = r_ref;
-            for _ in 0..self.cfg.snake.refine_passes.max(1) {
+            self.placing_uncentred = false;
+            for pass in 0..self.cfg.snake.refine_passes.max(1) {
                 let plane = Plane::normal_to(q, t);
                 match self.sect.centroid(win, &plane, self.min_cut_area_mm2()) {
                     Ok((c, width)) => {
@@ -777,7 +783,10 @@ impl Tracker {
                         radius = 0.5 * width;
                     }
                     Err(SectionFault::NotReady) => return Err(NotReady),
-                    Err(_) => break,
+                    Err(_) => {
+                        self.placing_uncentred = pass == 0;
+                        break;
+                    }
                 }
             }
             if !Self::in_volume(win, q)? {
@@ -971,14 +980,15 @@ impl Tracker {
         // Worth a ring only if it is not close on top of a node's: cells
         // between rings much nearer than their spacing are thin slabs that a
         // lateral shift skews (a hex O-grid's non-orthogonality).
-        let gap = if entering { 1.0 - whole } else { whole };
+        // (its distance from the whole ring, against the step)
+        let gap = h * (if entering { 1.0 - whole } else { whole });
         let step = (p - last.p).length();
         let past_last_mm = if entering {
             step - (1.0 - whole) * h
         } else {
             whole * h
         };
-        Ok((gap > EDGE_RING_MIN_GAP).then(|| (past_last_mm, plane_at(whole))))
+        Ok((gap > EDGE_RING_MIN_GAP * step).then(|| (past_last_mm, plane_at(whole))))
     }
 
     /// Contours a plane and accepts the ring if it is whole and crosses
