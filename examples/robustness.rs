@@ -62,13 +62,7 @@ struct Case {
 
 /// A volume of about 60 × 60 × 90 mm.
 fn spec(sp: [f64; 3], dtype: Dtype) -> PhantomSpec {
-    let mut s = PhantomSpec::new(Preset::Straight);
-    s.spacing_mm = sp;
-    s.dtype = dtype;
-    s.width = (60.0 / sp[0]).round() as usize;
-    s.height = (60.0 / sp[1]).round() as usize;
-    s.slices = (90.0 / sp[2]).round() as usize;
-    s
+    PhantomSpec::sized(Preset::Straight, sp, dtype, [60.0, 60.0, 90.0])
 }
 
 /// The slice-plane centre, off the voxel grid on purpose (as the presets).

@@ -1617,6 +1617,28 @@ mod tests {
         file_name(p)
     }
 
+    /// A small CT series (`small_spec`, i16, `slices` slices, Explicit VR
+    /// LE, the identity frame at ORIGIN) written into `dir`, each file's
+    /// data set passed through `edit` first; its files in slice order.
+    fn ct_series(
+        dir: &Path,
+        slices: usize,
+        edit: &mut dyn FnMut(usize, &mut InMemDicomObject),
+    ) -> Vec<PathBuf> {
+        let mut spec = small_spec(Dtype::I16);
+        spec.slices = slices;
+        let truth = TubeTruth::new(&spec);
+        write_series(
+            &spec,
+            &truth,
+            dir,
+            &identity_frame(),
+            uids::EXPLICIT_VR_LITTLE_ENDIAN,
+            edit,
+        )
+        .unwrap()
+    }
+
     /// Every slice reads back as the phantom's rendered HU, rounded.
     fn assert_slices_match(series: &DicomSeries, spec: &PhantomSpec, truth: &TubeTruth) {
         let (mut vals, mut hu) = (Vec::new(), Vec::new());
@@ -1824,18 +1846,7 @@ mod tests {
     #[test]
     fn a_truncated_file_is_refused_by_name() {
         let dir = tempfile::tempdir().unwrap();
-        let mut spec = small_spec(Dtype::I16);
-        spec.slices = 5;
-        let truth = TubeTruth::new(&spec);
-        let files = write_series(
-            &spec,
-            &truth,
-            dir.path(),
-            &identity_frame(),
-            uids::EXPLICIT_VR_LITTLE_ENDIAN,
-            &mut |_, _| {},
-        )
-        .unwrap();
+        let files = ct_series(dir.path(), 5, &mut |_, _| {});
         let bytes = std::fs::read(&files[2]).unwrap();
         std::fs::write(&files[2], &bytes[..bytes.len() - 1000]).unwrap();
         let msg = scan_err(dir.path(), None);
@@ -1871,22 +1882,11 @@ mod tests {
             (tags::PIXEL_DATA, "PixelData"),
         ] {
             let dir = tempfile::tempdir().unwrap();
-            let mut spec = small_spec(Dtype::I16);
-            spec.slices = 4;
-            let truth = TubeTruth::new(&spec);
-            let files = write_series(
-                &spec,
-                &truth,
-                dir.path(),
-                &identity_frame(),
-                uids::EXPLICIT_VR_LITTLE_ENDIAN,
-                &mut |k, o| {
-                    if k == 1 {
-                        o.remove_element(tag);
-                    }
-                },
-            )
-            .unwrap();
+            let files = ct_series(dir.path(), 4, &mut |k, o| {
+                if k == 1 {
+                    o.remove_element(tag);
+                }
+            });
             let msg = scan_err(dir.path(), None);
             assert!(msg.contains(&name_of(&files[1])), "{msg}");
             assert!(msg.contains(name), "{msg}");
@@ -1910,27 +1910,16 @@ mod tests {
         ];
         for (tag, value, name) in cases {
             let dir = tempfile::tempdir().unwrap();
-            let mut spec = small_spec(Dtype::I16);
-            spec.slices = 3;
-            let truth = TubeTruth::new(&spec);
-            let files = write_series(
-                &spec,
-                &truth,
-                dir.path(),
-                &identity_frame(),
-                uids::EXPLICIT_VR_LITTLE_ENDIAN,
-                &mut |k, o| {
-                    if k == 2 {
-                        let vr = if tag == tags::PIXEL_SPACING {
-                            VR::DS
-                        } else {
-                            VR::US
-                        };
-                        put(o, tag, vr, value.clone());
-                    }
-                },
-            )
-            .unwrap();
+            let files = ct_series(dir.path(), 3, &mut |k, o| {
+                if k == 2 {
+                    let vr = if tag == tags::PIXEL_SPACING {
+                        VR::DS
+                    } else {
+                        VR::US
+                    };
+                    put(o, tag, vr, value.clone());
+                }
+            });
             let msg = scan_err(dir.path(), None);
             assert!(msg.contains(&name_of(&files[2])), "{msg}");
             assert!(msg.contains(name), "{msg}");
@@ -1973,18 +1962,7 @@ mod tests {
     #[test]
     fn a_compressed_transfer_syntax_is_refused_by_uid() {
         let dir = tempfile::tempdir().unwrap();
-        let mut spec = small_spec(Dtype::I16);
-        spec.slices = 3;
-        let truth = TubeTruth::new(&spec);
-        let files = write_series(
-            &spec,
-            &truth,
-            dir.path(),
-            &identity_frame(),
-            uids::EXPLICIT_VR_LITTLE_ENDIAN,
-            &mut |_, _| {},
-        )
-        .unwrap();
+        let files = ct_series(dir.path(), 3, &mut |_, _| {});
         // rewrite slice 1 with a JPEG Baseline file meta
         let bytes = std::fs::read(&files[1]).unwrap();
         let (obj, _) = open_object(&files[1], &bytes, true).unwrap();
@@ -2255,25 +2233,14 @@ mod tests {
     #[test]
     fn a_slice_file_is_checked_like_scan_checks_it() {
         let dir = tempfile::tempdir().unwrap();
-        let mut spec = small_spec(Dtype::I16);
-        spec.slices = 3;
-        let truth = TubeTruth::new(&spec);
-        let files = write_series(
-            &spec,
-            &truth,
-            dir.path(),
-            &identity_frame(),
-            uids::EXPLICIT_VR_LITTLE_ENDIAN,
-            &mut |k, obj| {
-                if k == 1 {
-                    obj.remove_element(tags::SERIES_INSTANCE_UID);
-                }
-                if k == 2 {
-                    obj.remove_element(tags::IMAGE_POSITION_PATIENT);
-                }
-            },
-        )
-        .unwrap();
+        let files = ct_series(dir.path(), 3, &mut |k, obj| {
+            if k == 1 {
+                obj.remove_element(tags::SERIES_INSTANCE_UID);
+            }
+            if k == 2 {
+                obj.remove_element(tags::IMAGE_POSITION_PATIENT);
+            }
+        });
         let msg = err_text(read_slice_file(&files[1]));
         assert!(
             msg.contains(&name_of(&files[1])) && msg.contains("SeriesInstanceUID"),

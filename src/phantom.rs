@@ -76,6 +76,20 @@ pub struct PhantomSpec {
 
 impl PhantomSpec {
     /// Defaults: 96 × 96 pixels of 0.6 mm, 90 slices of 1.0 mm, u8 mask, r = 3 mm.
+    /// A `preset` phantom of `dtype` at `spacing_mm` on a grid of about
+    /// `extent_mm` (pixel and slice counts rounded).
+    pub fn sized(preset: Preset, spacing_mm: [f64; 3], dtype: Dtype, extent_mm: [f64; 3]) -> Self {
+        let count = |a: usize| (extent_mm[a] / spacing_mm[a]).round() as usize;
+        PhantomSpec {
+            spacing_mm,
+            dtype,
+            width: count(0),
+            height: count(1),
+            slices: count(2),
+            ..PhantomSpec::new(preset)
+        }
+    }
+
     pub fn new(preset: Preset) -> Self {
         PhantomSpec {
             preset,

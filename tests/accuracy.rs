@@ -84,13 +84,7 @@ fn run_truth(
 /// A phantom grid of about 60 × 60 × 90 mm at spacing `sp` (its tube is
 /// given by the caller's `TubeTruth`).
 fn grid_60_60_90(sp: [f64; 3], dtype: Dtype) -> PhantomSpec {
-    let mut spec = PhantomSpec::new(Preset::Straight);
-    spec.spacing_mm = sp;
-    spec.dtype = dtype;
-    spec.width = (60.0 / sp[0]).round() as usize;
-    spec.height = (60.0 / sp[1]).round() as usize;
-    spec.slices = (90.0 / sp[2]).round() as usize;
-    spec
+    PhantomSpec::sized(Preset::Straight, sp, dtype, [60.0, 60.0, 90.0])
 }
 
 const FINE: [f64; 3] = [0.5, 0.5, 0.8];

@@ -24,6 +24,11 @@ fn run_ok(cmd: &mut Command) {
     );
 }
 
+/// `lumenmesh mesh SRC --out OUT`, which must succeed.
+fn mesh_batch(src: &Path, out: &Path) {
+    run_ok(bin().arg("mesh").arg(src).arg("--out").arg(out));
+}
+
 fn report(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("report.json")).expect("json")
 }
@@ -55,19 +60,8 @@ fn live_equals_batch(preset: &str, extra: &[&str], rate: &str) {
             .arg(&live)
             .args(["--rate", rate, "--jitter-ms", "3"]),
     );
-    let out = watcher.wait_with_output().expect("watch");
-    assert!(
-        out.status.success(),
-        "watch failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    run_ok(
-        bin()
-            .arg("mesh")
-            .arg(&src)
-            .arg("--out")
-            .arg(dir.path().join("out_batch")),
-    );
+    assert_watch_ok(watcher);
+    mesh_batch(&src, &dir.path().join("out_batch"));
 
     let (rl, rb) = (
         report(&dir.path().join("out_live/report.json")),
@@ -412,13 +406,7 @@ fn slices_written_in_place_are_read_whole() {
         );
     }
     assert_watch_ok(watcher);
-    run_ok(
-        bin()
-            .arg("mesh")
-            .arg(&src)
-            .arg("--out")
-            .arg(dir.path().join("out_batch")),
-    );
+    mesh_batch(&src, &dir.path().join("out_batch"));
     let live_pts = vtk_points(&dir.path().join("out_live/mesh.vtk"));
     let batch_pts = vtk_points(&dir.path().join("out_batch/mesh.vtk"));
     assert!(!batch_pts.is_empty());
