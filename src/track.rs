@@ -127,10 +127,8 @@ pub struct Tracker {
     gaps_out: usize,
     /// Nodes (of the last ones, from the next ring's on) whose section the
     /// volume's edge cut, so that no section centred them: the snake's
-    /// point, off the axis. They steer no other node's ring tangent.
+    /// point, off the axis. They steer no earlier ring's tangent.
     uncentred: Vec<usize>,
-    /// The node being placed is one of them.
-    placing_uncentred: bool,
     /// Compact structures tracked and dropped: their later slices' regions
     /// are not started on again.
     rejected: Vec<Rejected>,
@@ -205,7 +203,6 @@ impl Tracker {
             node_radii: Vec::new(),
             gaps_out: 0,
             uncentred: Vec::new(),
-            placing_uncentred: false,
             rejected: Vec::new(),
             spacing_mm,
         }
@@ -548,9 +545,9 @@ impl Tracker {
             return true;
         }
         match self.try_place(win) {
-            Ok(Some((q, t))) => {
+            Ok(Some(Placed { q, t, uncentred })) => {
                 self.placed_arc_mm += (q - self.nodes[n - 1]).length();
-                if self.placing_uncentred {
+                if uncentred {
                     self.uncentred.push(n);
                 }
                 self.nodes.push(q);
@@ -590,7 +587,7 @@ impl Tracker {
     }
 
     /// `Ok(Some)`: the new node; `Ok(None)`: the tube ended here.
-    fn try_place(&mut self, win: &SliceWindow) -> Result<Option<(DVec3, DVec3)>, NotReady> {
+    fn try_place(&mut self, win: &SliceWindow) -> Result<Option<Placed>, NotReady> {
         let n = self.nodes.len();
         let l = self.cfg.snake.spacing_mm;
         let last = self.nodes[n - 1];
@@ -646,7 +643,7 @@ impl Tracker {
         let t = t_last;
         let mut radius = self.radius_mm;
         let min_cut_area = self.min_cut_area_mm2();
-        self.placing_uncentred = false;
+        let mut uncentred = false;
         for pass in 0..self.cfg.snake.refine_passes.max(1) {
             let plane = Plane::normal_to(q, t);
             match self.sect.centroid(win, &plane, min_cut_area) {
@@ -662,7 +659,7 @@ impl Tracker {
                 }
                 // A section cut by the volume's edge: keep the snake's node.
                 Err(SectionFault::Truncated) | Err(SectionFault::Contour(_)) => {
-                    self.placing_uncentred = pass == 0;
+                    uncentred = pass == 0;
                     break;
                 }
             }
@@ -684,7 +681,11 @@ impl Tracker {
             .max(self.segment_start(n - 1));
         let mut recent: Vec<DVec3> = self.nodes[from..].to_vec();
         recent.push(q);
-        Ok(Some((q, end_tangent(&recent).unwrap_or(t))))
+        Ok(Some(Placed {
+            q,
+            t: end_tangent(&recent).unwrap_or(t),
+            uncentred,
+        }))
     }
 
     fn push_tangent(&mut self, t: DVec3) {
@@ -741,7 +742,7 @@ impl Tracker {
     /// about the size it had. Found one step on, it is just the next node;
     /// further, a gap: reported, bridged, and the tracking goes on from
     /// there. Changes no state unless it finds the lumen.
-    fn across_gap(&mut self, win: &SliceWindow) -> Result<Option<(DVec3, DVec3)>, NotReady> {
+    fn across_gap(&mut self, win: &SliceWindow) -> Result<Option<Placed>, NotReady> {
         let n = self.nodes.len();
         let last = self.nodes[n - 1];
         let t = self.placed_tangent(n - 1);
@@ -774,7 +775,7 @@ impl Tracker {
             // Centre it on its section, as any node.
             let mut q = found;
             let mut radius = r_ref;
-            self.placing_uncentred = false;
+            let mut uncentred = false;
             for pass in 0..self.cfg.snake.refine_passes.max(1) {
                 let plane = Plane::normal_to(q, t);
                 match self.sect.centroid(win, &plane, self.min_cut_area_mm2()) {
@@ -784,7 +785,7 @@ impl Tracker {
                     }
                     Err(SectionFault::NotReady) => return Err(NotReady),
                     Err(_) => {
-                        self.placing_uncentred = pass == 0;
+                        uncentred = pass == 0;
                         break;
                     }
                 }
@@ -811,7 +812,7 @@ impl Tracker {
                     to_arc_mm: self.placed_arc_mm + (q - last).length(),
                 });
             }
-            return Ok(Some((q, t)));
+            return Ok(Some(Placed { q, t, uncentred }));
         }
         self.ended_at_edge = at_edge;
         self.end(if edge || steps == 0 {
@@ -1051,6 +1052,14 @@ impl Tracker {
         out.push(Output::Ring(r));
         true
     }
+}
+
+/// A node placed: its position, the direction it was placed along, and
+/// whether no section could centre it (the volume's edge cut the first).
+struct Placed {
+    q: DVec3,
+    t: DVec3,
+    uncentred: bool,
 }
 
 /// The last node whose section was tried, for the edge rings.
