@@ -1,7 +1,7 @@
 //! The whole method on the paper-size urethra phantom (in memory: no file
 //! I/O), the figure to compare with the paper's "under 2 minutes".
 use criterion::{Criterion, criterion_group, criterion_main};
-use lumenmesh::mesher;
+use lumenmesh::stream::mesher;
 
 mod common;
 

@@ -1,15 +1,15 @@
 //! One node of the growing GVF snake settling from 1 mm off the axis.
 use criterion::{Criterion, criterion_group, criterion_main};
-use lumenmesh::gvf;
-use lumenmesh::snake::{self, SnakeParams};
-use lumenmesh::volume::{LumenField, NotReady};
+use lumenmesh::field::volume::{LumenField, NotReady};
+use lumenmesh::method::gvf;
+use lumenmesh::method::snake::{self, SnakeParams};
 
 mod common;
 
 fn bench(c: &mut Criterion) {
     let (study, cfg) = common::paper_size_urethra();
     let w = common::window_of(&study, &cfg, 400);
-    let res = lumenmesh::mesher::mesh_study(&study, &cfg).expect("mesh");
+    let res = lumenmesh::stream::mesher::mesh_study(&study, &cfg).expect("mesh");
     let (p, t) = (
         res.centerline[20],
         (res.centerline[21] - res.centerline[19]).normalize(),

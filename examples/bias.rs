@@ -2,9 +2,9 @@
 //! `cargo run --release --example bias`.
 use glam::DVec3;
 use lumenmesh::Config;
-use lumenmesh::mesher::Sectioner;
-use lumenmesh::section::Plane;
-use lumenmesh::volume::{Field3, gaussian_blur};
+use lumenmesh::field::volume::{Field3, gaussian_blur};
+use lumenmesh::method::section::Plane;
+use lumenmesh::stream::mesher::Sectioner;
 use ndarray::Array3;
 
 fn main() {

@@ -13,9 +13,9 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use lumenmesh::cfd::{write_openfoam, write_plot3d, write_vtu};
 use lumenmesh::export::RingSet;
-use lumenmesh::hexmesh::{HexParams, build};
+use lumenmesh::export::cfd::{write_openfoam, write_plot3d, write_vtu};
+use lumenmesh::mesh::hex::{HexParams, build};
 
 fn run(args: &[String]) -> lumenmesh::Result<serde_json::Value> {
     let Some(out) = args.first() else {

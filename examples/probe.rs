@@ -2,9 +2,9 @@
 //! `cargo run --release --example probe PRESET SX SY SZ [u8|i16]`.
 
 use lumenmesh::Config;
+use lumenmesh::intake::series::Dtype;
 use lumenmesh::phantom::{PhantomSpec, Preset, write_series};
-use lumenmesh::pipeline::run_batch;
-use lumenmesh::series::Dtype;
+use lumenmesh::stream::pipeline::run_batch;
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();

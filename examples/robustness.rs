@@ -31,16 +31,16 @@ use std::time::Instant;
 
 use glam::{DQuat, DVec3};
 use lumenmesh::Config;
-use lumenmesh::evaluate::{Accuracy, evaluate};
-use lumenmesh::mesher::MeshResult;
+use lumenmesh::field::volume::LumenField;
+use lumenmesh::field::window::SliceWindow;
+use lumenmesh::intake::series::Dtype;
+use lumenmesh::method::track::{Output, Tracker};
+use lumenmesh::phantom::evaluate::{Accuracy, evaluate};
 use lumenmesh::phantom::{
     PhantomSpec, Preset, TubeTruth, ellipse_signed_distance, write_series_of,
 };
-use lumenmesh::pipeline::run_batch;
-use lumenmesh::series::Dtype;
-use lumenmesh::track::{Output, Tracker};
-use lumenmesh::volume::LumenField;
-use lumenmesh::window::SliceWindow;
+use lumenmesh::stream::mesher::MeshResult;
+use lumenmesh::stream::pipeline::run_batch;
 
 /// Path sample distance, mm.
 const DS: f64 = 0.05;
@@ -907,8 +907,13 @@ fn details(c: &Case, result: &MeshResult, a: &Accuracy, all_rings: bool) -> Stri
     if fails.contains(&"cross") {
         let mut bad = Vec::new();
         for w in result.rings.windows(2) {
-            if lumenmesh::ring::check_crossing(&w[0].plane, &w[0].nodes, &w[1].plane, &w[1].nodes)
-                .is_some()
+            if lumenmesh::method::ring::check_crossing(
+                &w[0].plane,
+                &w[0].nodes,
+                &w[1].plane,
+                &w[1].nodes,
+            )
+            .is_some()
             {
                 bad.push(format!("{}→{}", w[0].index, w[1].index));
             }
@@ -993,7 +998,7 @@ fn details(c: &Case, result: &MeshResult, a: &Accuracy, all_rings: bool) -> Stri
 fn field_profile(c: &Case, series: &Path, result: &MeshResult) -> String {
     let cfg = config();
     let mut o = String::new();
-    let info = match lumenmesh::series::SeriesInfo::open(series, &cfg.input) {
+    let info = match lumenmesh::intake::series::SeriesInfo::open(series, &cfg.input) {
         Ok(i) => i,
         Err(e) => return format!("    field: {e}\n"),
     };
@@ -1216,7 +1221,7 @@ fn trace_line(c: &Case, k: usize, tracker: &Tracker, out: &[Output], seen: usize
 fn replay(c: &Case, series: &Path) -> (String, Option<(String, bool)>) {
     let trace = std::env::var("ROBUST_TRACE").is_ok();
     let cfg = config();
-    let info = match lumenmesh::series::SeriesInfo::open(series, &cfg.input) {
+    let info = match lumenmesh::intake::series::SeriesInfo::open(series, &cfg.input) {
         Ok(i) => i,
         Err(e) => return (format!("    replay: {e}\n"), None),
     };

@@ -4,10 +4,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
-use lumenmesh::config::Config;
+use lumenmesh::core::config::Config;
+use lumenmesh::intake::series::Dtype;
 use lumenmesh::phantom::{self, PhantomSpec, Preset};
-use lumenmesh::pipeline::{self, Mode};
-use lumenmesh::series::Dtype;
+use lumenmesh::stream::pipeline::{self, Mode};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
@@ -349,8 +349,8 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                         ));
                     }
                     let truth = phantom::TubeTruth::new(&spec);
-                    lumenmesh::dicom::write_phantom(&spec, &truth, &out, origin_mm)?;
-                    let frame = lumenmesh::dicom::phantom_frame(origin_mm);
+                    lumenmesh::intake::dicom::write_phantom(&spec, &truth, &out, origin_mm)?;
+                    let frame = lumenmesh::intake::dicom::phantom_frame(origin_mm);
                     phantom::write_truth(&spec, &truth, &out, &frame)?;
                     eprintln!(
                         "phantom: wrote {} ({} .dcm files, truth.json)",
@@ -362,8 +362,8 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                     std::fs::create_dir_all(&out).map_err(|e| lumenmesh::Error::io(&out, e))?;
                     let truth = phantom::TubeTruth::new(&spec);
                     let file = out.join("phantom.nii.gz");
-                    lumenmesh::nifti::write_phantom(&spec, &truth, &file, origin_mm)?;
-                    let frame = lumenmesh::nifti::phantom_frame(origin_mm);
+                    lumenmesh::intake::nifti::write_phantom(&spec, &truth, &file, origin_mm)?;
+                    let frame = lumenmesh::intake::nifti::phantom_frame(origin_mm);
                     phantom::write_truth(&spec, &truth, &out, &frame)?;
                     eprintln!("phantom: wrote {} and truth.json", file.display());
                 }
@@ -380,8 +380,8 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             args,
         } => {
             let source = match (preset, from) {
-                (_, Some(dir)) => lumenmesh::simulate::Source::Series(
-                    lumenmesh::series::SeriesInfo::open(&dir, &Config::default().input)?,
+                (_, Some(dir)) => lumenmesh::phantom::simulate::Source::Series(
+                    lumenmesh::intake::series::SeriesInfo::open(&dir, &Config::default().input)?,
                 ),
                 (Some(p), None) => {
                     let mut spec = spec_from(p, &args);
@@ -389,7 +389,7 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                     if let Some(n) = count {
                         spec.slices = n;
                     }
-                    lumenmesh::simulate::Source::Phantom(spec)
+                    lumenmesh::phantom::simulate::Source::Phantom(spec)
                 }
                 (None, None) => {
                     return Err(lumenmesh::Error::Config(
@@ -397,13 +397,13 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                     ));
                 }
             };
-            let pace = lumenmesh::simulate::Pace {
+            let pace = lumenmesh::phantom::simulate::Pace {
                 slices_per_s: rate,
                 jitter_ms,
                 count,
                 seed: args.seed,
             };
-            let w = lumenmesh::simulate::run(&source, &to, pace, &mut |k| {
+            let w = lumenmesh::phantom::simulate::run(&source, &to, pace, &mut |k| {
                 if (k + 1) % 50 == 0 {
                     eprintln!("simulate: {} slices written", k + 1);
                 }
@@ -438,7 +438,7 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                 series_uid: None,
             };
             let o = mesh(&series, &run, Mode::Batch, true)?;
-            let acc = lumenmesh::evaluate::evaluate(&o.result, &truth);
+            let acc = lumenmesh::phantom::evaluate::evaluate(&o.result, &truth);
             let text = serde_json::to_string_pretty(&acc).unwrap_or_default();
             println!("accuracy against the phantom's analytic truth:\n{text}");
             Ok(())

@@ -14,9 +14,9 @@
 use std::path::Path;
 
 use glam::DVec3;
-use lumenmesh::config::{Config, InputConfig};
-use lumenmesh::series::{Decoder, Dtype, FULL, HALF, SeriesInfo, slice_name};
-use lumenmesh::window::Smoother;
+use lumenmesh::core::config::{Config, InputConfig};
+use lumenmesh::field::window::Smoother;
+use lumenmesh::intake::series::{Decoder, Dtype, FULL, HALF, SeriesInfo, slice_name};
 use lumenmesh::{Error, Result};
 
 /// Largest slice, in bytes, that the harness decodes after fitting the

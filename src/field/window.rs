@@ -14,8 +14,8 @@ use std::collections::VecDeque;
 
 use ringbuf::HeapRb;
 
-use crate::series::{FULL, HALF};
-use crate::volume::{Field3, LumenField, NotReady};
+use crate::field::volume::{Field3, LumenField, NotReady};
+use crate::intake::series::{FULL, HALF};
 
 /// Side of the square tiles a smoothed slice is stored in, pixels. Only
 /// tiles with lumen (membership ≥ ½) and their neighbours are smoothed and
@@ -598,9 +598,9 @@ impl LumenField for SliceWindow {
             return Err(NotReady);
         }
         let (wx, wy, wz) = (
-            crate::volume::catmull_rom(frac[0]),
-            crate::volume::catmull_rom(frac[1]),
-            crate::volume::catmull_rom(frac[2]),
+            crate::field::volume::catmull_rom(frac[0]),
+            crate::field::volume::catmull_rom(frac[1]),
+            crate::field::volume::catmull_rom(frac[2]),
         );
         let clampi = |i: i64, n: usize| i.clamp(0, n as i64 - 1) as usize;
         let mut acc = 0.0;
@@ -627,7 +627,7 @@ impl LumenField for SliceWindow {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::volume::gaussian_blur;
+    use crate::field::volume::gaussian_blur;
     use ndarray::Array3;
 
     /// The window's streamed smoothing equals the whole-volume Gaussian blur

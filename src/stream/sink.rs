@@ -8,10 +8,10 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::error::{Error, Result};
+use crate::core::error::{Error, Result};
 use glam::DVec3;
 
-use crate::report::{RingEntry, RingLine};
+use crate::stream::report::{RingEntry, RingLine};
 
 /// The files every run writes into its output folder.
 pub const OUTPUT_FILES: [&str; 5] = [
@@ -364,8 +364,8 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ring::Ring;
-    use crate::section::Plane;
+    use crate::method::ring::Ring;
+    use crate::method::section::Plane;
 
     fn ring(index: usize) -> Ring {
         let nodes: Vec<DVec3> = (0..8)

@@ -26,10 +26,10 @@ use dicom_dictionary_std::{tags, uids};
 use dicom_object::{FileMetaTable, FileMetaTableBuilder, InMemDicomObject, OpenFileOptions};
 use glam::{DMat3, DVec3};
 
-use crate::error::{Error, Result};
-use crate::frame::WorldFrame;
+use crate::core::error::{Error, Result};
+use crate::core::frame::WorldFrame;
+use crate::intake::series::{Dtype, MIN_SPACING_MM};
 use crate::phantom::{LUMEN_HU, PhantomSpec, TISSUE_HU, TubeTruth, render_slice};
-use crate::series::{Dtype, MIN_SPACING_MM};
 
 /// Name of the world frame of a DICOM series, as `report.json` gives it.
 pub const FRAME_NAME: &str = "DICOM patient LPS, mm";

@@ -4,13 +4,16 @@
 //! (`openfoam`, `plot3d`, `vtu`), the quad surface (`vts`, `vtp`, `ply`,
 //! `obj`), the per-ring table (`csv`) and the area profile (`plot`).
 
+pub mod cfd;
+pub mod surface;
+
 use std::path::Path;
 use std::str::FromStr;
 
 use glam::DVec3;
 
-use crate::error::{Error, Result};
-use crate::report::RingLine;
+use crate::core::error::{Error, Result};
+use crate::stream::report::RingLine;
 
 /// One export format of `--export`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -98,7 +101,8 @@ pub struct RingSet {
 impl RingSet {
     /// The first `count` rings of a ring log, each of `n` nodes.
     pub fn from_log(log: &Path, count: usize, n: usize) -> Result<Self> {
-        let rings = crate::sink::log_rings_of(log, count, n)?.collect::<Result<Vec<_>>>()?;
+        let rings =
+            crate::stream::sink::log_rings_of(log, count, n)?.collect::<Result<Vec<_>>>()?;
         Ok(RingSet {
             nodes_per_ring: n,
             rings,
@@ -164,7 +168,7 @@ pub fn write_all(
     count: usize,
     n: usize,
     out_dir: &Path,
-    cfg: &crate::Config,
+    cfg: &crate::core::config::Config,
 ) -> Result<Vec<ExportEntry>> {
     if exports.is_empty() {
         return Ok(Vec::new());
@@ -176,7 +180,7 @@ pub fn write_all(
         let t = std::time::Instant::now();
         let path = out_dir.join(e.file_name());
         if e.needs_hex() && hex.is_none() {
-            hex = Some(crate::hexmesh::build(&set.without_cut_ends(), &cfg.hex)?);
+            hex = Some(crate::mesh::hex::build(&set.without_cut_ends(), &cfg.hex)?);
             tracing::info!(
                 "hex mesh built in {:.0} ms",
                 t.elapsed().as_secs_f64() * 1e3
@@ -197,10 +201,10 @@ pub fn write_all(
 fn write_one(
     e: Export,
     set: &RingSet,
-    hex: Option<&crate::hexmesh::HexMesh>,
+    hex: Option<&crate::mesh::hex::HexMesh>,
     path: &Path,
 ) -> Result<()> {
-    use crate::{cfd, surface};
+    use crate::export::{cfd, surface};
     let hex = || hex.ok_or_else(|| Error::Study("the hexahedral mesh was not built".into()));
     match e {
         Export::Vts => surface::write_vts(set, path),

@@ -5,8 +5,8 @@
 use glam::DVec3;
 use serde::Serialize;
 
-use crate::mesher::MeshResult;
 use crate::phantom::{TubeTruth, ellipse_signed_distance};
+use crate::stream::mesher::MeshResult;
 
 /// Accuracy of one mesh against its phantom.
 #[derive(Debug, Clone, Serialize)]
@@ -104,7 +104,7 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
     let mut spacing_sum = 0.0;
     for w in rings.windows(2) {
         let (a, b) = (&w[0], &w[1]);
-        if crate::ring::check_crossing(&a.plane, &a.nodes, &b.plane, &b.nodes).is_some() {
+        if crate::method::ring::check_crossing(&a.plane, &a.nodes, &b.plane, &b.nodes).is_some() {
             crossings += 1;
         }
         for (p, q) in a.nodes.iter().zip(&b.nodes) {

@@ -9,17 +9,17 @@ use std::time::Instant;
 use glam::DVec3;
 use ndarray::Array3;
 
-use crate::config::Config;
-use crate::contour::{self, ContourError};
-use crate::error::{Error, Result};
-use crate::mesh::QuadMesh;
-use crate::ring::Ring;
-use crate::section::{Plane, Region, SectionMiss, SectionSampler};
-use crate::track::{Output, TrackStats, Tracker};
-use crate::volume::LumenField;
-use crate::window::{Layer, SliceWindow};
+use crate::core::config::Config;
+use crate::core::error::{Error, Result};
+use crate::field::volume::LumenField;
+use crate::field::window::{Layer, SliceWindow};
+use crate::mesh::quad::QuadMesh;
+use crate::method::contour::{self, ContourError};
+use crate::method::ring::Ring;
+use crate::method::section::{Plane, Region, SectionMiss, SectionSampler};
+use crate::method::track::{Output, TrackStats, Tracker};
 
-/// A study in memory: lumen membership (0..=255, see [`crate::series::FULL`])
+/// A study in memory: lumen membership (0..=255, see [`crate::intake::series::FULL`])
 /// indexed `[[k, j, i]]`.
 #[derive(Debug, Clone)]
 pub struct Study {
@@ -365,7 +365,7 @@ impl Mesher {
         Ok(())
     }
 
-    /// A mesher whose slices are smoothed elsewhere (a [`crate::window::Smoother`]
+    /// A mesher whose slices are smoothed elsewhere (a [`crate::field::window::Smoother`]
     /// on another thread) and handed over with [`Mesher::push_layers`].
     pub fn receiving(width: usize, height: usize, spacing_mm: DVec3, cfg: &Config) -> Self {
         let window = SliceWindow::receiving(width, height, spacing_mm, cfg.stream.window_slices);

@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 
-use crate::section::Plane;
+use crate::method::section::Plane;
 
 /// One accepted, aligned ring of the mesh.
 #[derive(Debug, Clone, PartialEq)]

@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use memmap2::Mmap;
 use serde::Deserialize;
 
-use crate::config::InputConfig;
-use crate::error::{Error, Result};
+use crate::core::config::InputConfig;
+use crate::core::error::{Error, Result};
 
 /// Pixel type of the slice files (little-endian).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -57,7 +57,7 @@ pub struct SeriesInfo {
     pub ramp_width: f64,
     /// The frame the outputs are written in (the voxel frame for a raw
     /// series).
-    pub frame: crate::frame::WorldFrame,
+    pub frame: crate::core::frame::WorldFrame,
     /// Where the slices come from.
     pub source: Source,
     decoder: Decoder,
@@ -70,9 +70,9 @@ pub enum Source {
     Raw,
     /// A DICOM CT series, one file per slice, sorted along the normal;
     /// values in HU.
-    Dicom(std::sync::Arc<crate::dicom::DicomSeries>),
+    Dicom(std::sync::Arc<crate::intake::dicom::DicomSeries>),
     /// A NIfTI volume (`.nii`, `.nii.gz`), read whole.
-    Nifti(std::sync::Arc<crate::nifti::NiftiVolume>),
+    Nifti(std::sync::Arc<crate::intake::nifti::NiftiVolume>),
     /// A DICOM series arriving file by file (`lumenmesh watch`).
     DicomLive(std::sync::Arc<std::sync::Mutex<LiveDicom>>),
 }
@@ -80,9 +80,9 @@ pub enum Source {
 /// The files of a live DICOM series found so far, by slice index.
 #[derive(Debug)]
 pub struct LiveDicom {
-    geom: crate::dicom::LiveGeometry,
+    geom: crate::intake::dicom::LiveGeometry,
     seen: std::collections::HashSet<PathBuf>,
-    found: std::collections::BTreeMap<usize, crate::dicom::DicomSlice>,
+    found: std::collections::BTreeMap<usize, crate::intake::dicom::DicomSlice>,
     /// The last file that could not be read (it may still be being
     /// written: it is tried again at the next look).
     problem: Option<String>,
@@ -92,11 +92,11 @@ impl LiveDicom {
     /// Reads the files that appeared since the last call and files each
     /// under its slice index (from its position along the normal).
     fn refresh(&mut self, dir: &Path) -> Result<()> {
-        for path in crate::dicom::dicom_files(dir)? {
+        for path in crate::intake::dicom::dicom_files(dir)? {
             if self.seen.contains(&path) {
                 continue;
             }
-            let s = match crate::dicom::read_slice_file(&path) {
+            let s = match crate::intake::dicom::read_slice_file(&path) {
                 Ok(s) => s,
                 Err(e) => {
                     self.problem = Some(e.to_string());
@@ -213,7 +213,7 @@ impl SeriesInfo {
             slices: raw.slices.map(|s| s as usize),
             threshold: input.threshold.or(raw.threshold),
             ramp_width: input.ramp_width,
-            frame: crate::frame::WorldFrame::voxel(),
+            frame: crate::core::frame::WorldFrame::voxel(),
             source: Source::Raw,
             decoder: Decoder::new(
                 raw.dtype,
@@ -237,7 +237,7 @@ impl SeriesInfo {
         }
         let what = match &self.source {
             Source::Raw => return Ok(()),
-            Source::Nifti(v) if v.stored == crate::nifti::NiftiDtype::U8 => return Ok(()),
+            Source::Nifti(v) if v.stored == crate::intake::nifti::NiftiDtype::U8 => return Ok(()),
             Source::Nifti(v) => format!("an intensity volume ({:?})", v.stored),
             Source::Dicom(_) | Source::DicomLive(_) => "a DICOM series holds CT values (HU)".into(),
         };
@@ -263,7 +263,7 @@ impl SeriesInfo {
 
     /// Whether a folder without `series.toml` holds DICOM files.
     pub fn holds_dicom(dir: &Path) -> bool {
-        crate::dicom::holds_dicom(dir)
+        crate::intake::dicom::holds_dicom(dir)
     }
 
     /// Whether a path names a NIfTI file (`.nii`, `.nii.gz`).
@@ -277,9 +277,9 @@ impl SeriesInfo {
     /// comes from `input.threshold`, `--threshold`).
     ///
     /// # Errors
-    /// As [`crate::nifti::read`]; an intensity volume without a threshold.
+    /// As [`crate::intake::nifti::read`]; an intensity volume without a threshold.
     pub fn open_nifti(path: &Path, input: &InputConfig) -> Result<Self> {
-        let v = crate::nifti::read(path)?;
+        let v = crate::intake::nifti::read(path)?;
         let [nx, ny, nz] = v.dims;
         if (nx as u64).saturating_mul(ny as u64) > input.max_slice_pixels {
             return Err(Error::bad_file(
@@ -307,10 +307,10 @@ impl SeriesInfo {
     /// `input.threshold` (`--threshold`).
     ///
     /// # Errors
-    /// As [`crate::dicom::scan`]; no threshold given.
+    /// As [`crate::intake::dicom::scan`]; no threshold given.
     pub fn open_dicom(dir: &Path, input: &InputConfig, series_uid: Option<&str>) -> Result<Self> {
         let threshold = input.threshold;
-        let d = crate::dicom::scan(dir, series_uid)?;
+        let d = crate::intake::dicom::scan(dir, series_uid)?;
         Ok(SeriesInfo {
             dir: dir.to_path_buf(),
             width: d.width,
@@ -360,8 +360,8 @@ impl SeriesInfo {
     /// acquisition order): the grid, spacing and frame they give.
     ///
     /// # Errors
-    /// As [`crate::dicom::read_slice_file`] and
-    /// [`crate::dicom::LiveGeometry::from_first_two`]; no threshold given.
+    /// As [`crate::intake::dicom::read_slice_file`] and
+    /// [`crate::intake::dicom::LiveGeometry::from_first_two`]; no threshold given.
     pub fn open_dicom_live(
         dir: &Path,
         first: &Path,
@@ -370,10 +370,10 @@ impl SeriesInfo {
     ) -> Result<Self> {
         let threshold = input.threshold;
         let (a, b) = (
-            crate::dicom::read_slice_file(first)?,
-            crate::dicom::read_slice_file(second)?,
+            crate::intake::dicom::read_slice_file(first)?,
+            crate::intake::dicom::read_slice_file(second)?,
         );
-        let geom = crate::dicom::LiveGeometry::from_first_two(&a, &b)?;
+        let geom = crate::intake::dicom::LiveGeometry::from_first_two(&a, &b)?;
         Ok(SeriesInfo {
             dir: dir.to_path_buf(),
             width: geom.width,

@@ -23,10 +23,10 @@ use flate2::read::MultiGzDecoder;
 use flate2::write::GzEncoder;
 use glam::{DMat3, DQuat, DVec3};
 
-use crate::error::{Error, Result};
-use crate::frame::WorldFrame;
+use crate::core::error::{Error, Result};
+use crate::core::frame::WorldFrame;
+use crate::intake::series::{Dtype, MIN_SPACING_MM};
 use crate::phantom::{PhantomSpec, TubeTruth, render_slice};
-use crate::series::{Dtype, MIN_SPACING_MM};
 
 /// Largest accepted |cosine| between two voxel axes of the affine (after
 /// removing the spacing): 1e-3 is 0.057°. Float32 rounding of a rigid
@@ -629,7 +629,7 @@ fn write_volume(path: &Path, l: &Layout, fill: &mut dyn FnMut(usize, &mut Vec<u8
     if !gz && !name.ends_with(".nii") {
         return Err(bad(path, "a NIfTI file name must end in .nii or .nii.gz"));
     }
-    crate::dicom::check_rotation(&l.frame.rotation, false)?;
+    crate::intake::dicom::check_rotation(&l.frame.rotation, false)?;
     let head = header_bytes(l)?;
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;

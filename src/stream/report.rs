@@ -3,8 +3,8 @@
 use glam::DVec3;
 use serde::Serialize;
 
-use crate::ring::Ring;
-use crate::track::TrackStats;
+use crate::method::ring::Ring;
+use crate::method::track::TrackStats;
 
 fn arr(v: DVec3) -> [f64; 3] {
     v.to_array()
@@ -98,7 +98,7 @@ impl Serialize for LogRings {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         use serde::ser::{Error, SerializeSeq};
         let mut seq = s.serialize_seq(Some(self.count))?;
-        for r in crate::sink::log_rings(&self.log, self.count).map_err(S::Error::custom)? {
+        for r in crate::stream::sink::log_rings(&self.log, self.count).map_err(S::Error::custom)? {
             seq.serialize_element(&r.map_err(S::Error::custom)?.ring)?;
         }
         seq.end()
@@ -131,7 +131,7 @@ pub struct RingSummary {
 
 impl RingSummary {
     /// For rings in `frame`, of a series with slice spacing `sz_mm`.
-    pub fn new(sz_mm: f64, frame: &crate::frame::WorldFrame) -> Self {
+    pub fn new(sz_mm: f64, frame: &crate::core::frame::WorldFrame) -> Self {
         RingSummary {
             sz_mm,
             to_voxel: (frame.rotation.transpose(), frame.origin_mm),
@@ -191,7 +191,7 @@ impl RingSummary {
     }
 
     /// Takes a gap (before the rings after it).
-    pub fn add_gap(&mut self, g: &crate::track::Gap) {
+    pub fn add_gap(&mut self, g: &crate::method::track::Gap) {
         self.gaps.push(GapEntry {
             from: arr(g.from),
             to: arr(g.to),

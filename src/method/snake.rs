@@ -7,7 +7,7 @@
 
 use glam::DVec3;
 
-use crate::gvf::GvfField;
+use crate::method::gvf::GvfField;
 
 /// Unit tangents of a polyline by a centred difference over up to
 /// `half_width` nodes each side (one-sided near the ends).

@@ -26,7 +26,7 @@
 use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::core::error::{Error, Result};
 use crate::export::RingSet;
 
 /// How the O-grid is laid out. A `[hex]` section of the config.
@@ -1075,7 +1075,7 @@ impl HexMesh {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::report::{RingEntry, RingLine};
+    use crate::stream::report::{RingEntry, RingLine};
     use std::f64::consts::PI;
 
     /// A ring set from centres, tangents and semi-axes: ellipse `(a, b)`

@@ -6,9 +6,9 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use crate::error::{Error, Result};
+use crate::core::error::{Error, Result};
+use crate::intake::series::{SeriesInfo, slice_name};
 use crate::phantom::{self, PhantomSpec, TubeTruth};
-use crate::series::{SeriesInfo, slice_name};
 
 /// Where the slices come from.
 pub enum Source {
@@ -71,7 +71,7 @@ pub fn run(
     let n = pace.count.unwrap_or(available).min(available);
     // A DICOM source is copied file by file, under the files' own names
     // (slice order: along the normal); a raw one gets its description first.
-    let dicom = matches!(source, Source::Series(info) if matches!(info.source, crate::series::Source::Dicom(_)));
+    let dicom = matches!(source, Source::Series(info) if matches!(info.source, crate::intake::series::Source::Dicom(_)));
     let name_of = |k: usize| -> String {
         match source {
             Source::Series(info) if dicom => info

@@ -7,7 +7,7 @@
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-use crate::error::{Error, Result};
+use crate::core::error::{Error, Result};
 
 /// Ceiling of `input.max_slice_pixels` (65536 × 65536): intake allocates a
 /// slice's membership before reading it, and a limit near `u64::MAX` let a
@@ -27,7 +27,7 @@ pub struct Config {
     pub ring: RingConfig,
     pub stream: StreamConfig,
     /// The hexahedral O-grid of `--export openfoam,plot3d,vtu`.
-    pub hex: crate::hexmesh::HexParams,
+    pub hex: crate::mesh::hex::HexParams,
 }
 
 /// The streaming pipeline (both `mesh` and `watch` run it).

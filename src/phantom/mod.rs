@@ -4,15 +4,18 @@
 //! that may vary along it; it is voxelised into a series folder (DESIGN §3)
 //! and knows its own truth (centerline, wall, areas) to check meshes against.
 
+pub mod evaluate;
+pub mod simulate;
+
 use std::io::Write;
 use std::path::Path;
 
 use glam::DVec3;
 use serde::Serialize;
 
-use crate::error::{Error, Result};
-use crate::series::{Dtype, slice_name};
-use crate::snake;
+use crate::core::error::{Error, Result};
+use crate::intake::series::{Dtype, slice_name};
+use crate::method::snake;
 
 /// The shapes of phantom.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -634,8 +637,8 @@ pub fn threshold(spec: &PhantomSpec) -> Option<f64> {
 /// (for benches and tests that need no folder).
 pub fn study(
     spec: &PhantomSpec,
-    input: &crate::config::InputConfig,
-) -> (crate::mesher::Study, TubeTruth) {
+    input: &crate::core::config::InputConfig,
+) -> (crate::stream::mesher::Study, TubeTruth) {
     let truth = TubeTruth::new(spec);
     let mut mask = ndarray::Array3::<u8>::zeros((spec.slices, spec.height, spec.width));
     let (mut vals, mut bytes) = (Vec::new(), Vec::new());
@@ -645,10 +648,10 @@ pub fn study(
         encode(spec, &vals, &mut bytes);
         let mut slice = mask.index_axis_mut(ndarray::Axis(0), k);
         if let Some(out) = slice.as_slice_mut() {
-            crate::series::decode_slice(&bytes, spec.dtype, thr, input.ramp_width, out);
+            crate::intake::series::decode_slice(&bytes, spec.dtype, thr, input.ramp_width, out);
         }
     }
-    let study = crate::mesher::Study {
+    let study = crate::stream::mesher::Study {
         mask,
         spacing_mm: spec.spacing(),
         arrival_ms: vec![0.0; spec.slices],
@@ -715,7 +718,7 @@ pub fn write_series_of(
         std::fs::rename(&tmp, &fin).map_err(|e| Error::io(&fin, e))?;
         progress(k);
     }
-    write_truth(spec, truth, dir, &crate::frame::WorldFrame::voxel())
+    write_truth(spec, truth, dir, &crate::core::frame::WorldFrame::voxel())
 }
 
 /// Writes `DIR/truth.json`: the phantom's dense analytic truth, its points
@@ -724,7 +727,7 @@ pub fn write_truth(
     spec: &PhantomSpec,
     truth: &TubeTruth,
     dir: &Path,
-    frame: &crate::frame::WorldFrame,
+    frame: &crate::core::frame::WorldFrame,
 ) -> Result<()> {
     let (s0, s1) = truth.inside_s_mm;
     let mut centerline = Vec::new();

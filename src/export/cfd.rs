@@ -1,4 +1,4 @@
-//! The CFD exports of the hexahedral O-grid mesh ([`crate::hexmesh`]):
+//! The CFD exports of the hexahedral O-grid mesh ([`crate::mesh::hex`]):
 //!
 //! - `openfoam`: a case folder whose `constant/polyMesh` holds the mesh in
 //!   **metres** (OpenFOAM ASCII: internal faces in upper-triangular order,
@@ -16,9 +16,9 @@ use std::path::Path;
 
 use glam::DVec3;
 
-use crate::error::{Error, Result};
-use crate::hexmesh::{HexMesh, PatchKind};
-use crate::sink::write_atomic;
+use crate::core::error::{Error, Result};
+use crate::mesh::hex::{HexMesh, PatchKind};
+use crate::stream::sink::write_atomic;
 
 /// Metres per millimetre: OpenFOAM's meshes are in SI units.
 const M_PER_MM: f64 = 1e-3;
@@ -407,7 +407,7 @@ fn array<T: std::fmt::Display>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hexmesh::{HexParams, build, tests::cylinder};
+    use crate::mesh::hex::{HexParams, build, tests::cylinder};
 
     fn numbers(text: &str) -> Vec<f64> {
         text.split_whitespace()

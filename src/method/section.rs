@@ -5,7 +5,7 @@
 
 use glam::DVec3;
 
-use crate::volume::{LumenField, NotReady};
+use crate::field::volume::{LumenField, NotReady};
 
 /// A cross-section plane with an orthonormal in-plane frame; `e1 × e2 =
 /// normal`, and `normal` is the centerline tangent.
@@ -21,7 +21,7 @@ impl Plane {
     /// The plane through `origin` normal to the unit vector `normal`, with
     /// some in-plane frame (for sections whose frame does not matter).
     pub fn normal_to(origin: DVec3, normal: DVec3) -> Self {
-        let e1 = crate::snake::any_perpendicular(normal);
+        let e1 = crate::method::snake::any_perpendicular(normal);
         Plane {
             origin,
             normal,
@@ -265,7 +265,7 @@ mod tests {
             let blob = ((p.x - 17.0).powi(2) + (p.y - 17.0).powi(2)).sqrt();
             *v = (r <= 3.0 || blob <= 1.5) as u8 as f32;
         }
-        let f = crate::volume::Field3 {
+        let f = crate::field::volume::Field3 {
             data,
             spacing_mm: sp,
             origin: [0, 0, 0],

@@ -16,14 +16,14 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, Sender, bounded};
 use glam::DVec3;
 
-use crate::config::Config;
-use crate::error::{Error, Result};
-use crate::mesher::{Discard, MeshResult, Mesher};
-use crate::report::{self, DiscardEntry, Report, RingLine, StageTotals};
-use crate::ring::Ring;
-use crate::series::{SeriesInfo, slice_name};
-use crate::sink;
-use crate::track::Output;
+use crate::core::config::Config;
+use crate::core::error::{Error, Result};
+use crate::intake::series::{SeriesInfo, slice_name};
+use crate::method::ring::Ring;
+use crate::method::track::Output;
+use crate::stream::mesher::{Discard, MeshResult, Mesher};
+use crate::stream::report::{self, DiscardEntry, Report, RingLine, StageTotals};
+use crate::stream::sink;
 
 /// How intake finds slices.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,11 +55,11 @@ enum FieldMsg {
     Slice {
         k: usize,
         arrival_ms: f64,
-        layers: Vec<crate::window::Layer>,
+        layers: Vec<crate::field::window::Layer>,
     },
     End {
         total: usize,
-        layers: Vec<crate::window::Layer>,
+        layers: Vec<crate::field::window::Layer>,
     },
 }
 
@@ -225,7 +225,7 @@ fn intake(
                 std::thread::sleep(poll);
                 path = info.slice_path(k);
             }
-            if matches!(info.source, crate::series::Source::Raw) {
+            if matches!(info.source, crate::intake::series::Source::Raw) {
                 wait_until_whole(&path, info.slice_bytes() as u64, poll, stop);
             }
         }
@@ -306,7 +306,7 @@ struct SinkSetup<'a> {
     /// Rings already in the log (`--resume`).
     recovered: &'a sink::Recovered,
     /// The frame every written point is in.
-    frame: &'a crate::frame::WorldFrame,
+    frame: &'a crate::core::frame::WorldFrame,
     sz_mm: f64,
     t0: Instant,
     /// Print the live status line.
@@ -395,7 +395,7 @@ fn run_sink(
                     g.to_arc_mm - g.from_arc_mm,
                     g.from_arc_mm
                 );
-                st.summary.add_gap(&crate::track::Gap {
+                st.summary.add_gap(&crate::method::track::Gap {
                     from: frame.point(g.from),
                     to: frame.point(g.to),
                     ..g
@@ -501,7 +501,7 @@ pub fn run(
         let field_h = std::thread::Builder::new()
             .name("field".into())
             .spawn_scoped(s, move || {
-                let mut sm = crate::window::Smoother::new(
+                let mut sm = crate::field::window::Smoother::new(
                     info_ref.width,
                     info_ref.height,
                     spacing,
@@ -680,7 +680,7 @@ pub fn run(
             .map(|p| info.frame.point(*p).to_array())
             .collect(),
         minimum_area: st.summary.minimum_area.take(),
-        centerline_length_mm: crate::snake::length(&result.centerline),
+        centerline_length_mm: crate::method::snake::length(&result.centerline),
         ended: result.ended.clone(),
         latency_ms: lat,
         lag_slices: st.summary.lag_slices,
@@ -754,7 +754,7 @@ fn wait_for_series(
         }
         // A DICOM series has no description: its first two files (the
         // earliest written) give its grid, spacing and frame.
-        else if let Ok(mut files) = crate::dicom::dicom_files(dir)
+        else if let Ok(mut files) = crate::intake::dicom::dicom_files(dir)
             && files.len() >= 2
         {
             let mtime = |p: &std::path::PathBuf| {

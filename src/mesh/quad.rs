@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 
-use crate::ring::Ring;
+use crate::method::ring::Ring;
 
 /// A quad surface mesh of a tube.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -103,7 +103,7 @@ impl QuadMesh {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::section::Plane;
+    use crate::method::section::Plane;
     use std::f64::consts::PI;
 
     #[test]

@@ -9,8 +9,8 @@
 use glam::DVec3;
 use ndarray::Array3;
 
-use crate::config::GvfConfig;
-use crate::volume::Field3;
+use crate::core::config::GvfConfig;
+use crate::field::volume::Field3;
 
 /// The GVF field, one [`Field3`] per component (same box as the input).
 #[derive(Debug, Clone)]
@@ -279,7 +279,7 @@ pub fn compute_from(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::volume::gaussian_blur;
+    use crate::field::volume::gaussian_blur;
 
     /// A cylinder along z: V must point away from the axis (radially out)
     /// inside the lumen, and vanish on the axis.

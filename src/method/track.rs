@@ -18,14 +18,14 @@
 
 use glam::DVec3;
 
-use crate::config::Config;
-use crate::gvf;
-use crate::mesher::{Discard, SectionFault, Sectioner};
-use crate::ring::{self, Ring};
-use crate::section::Plane;
-use crate::snake::{self, SnakeParams};
-use crate::volume::{LumenField, NotReady};
-use crate::window::SliceWindow;
+use crate::core::config::Config;
+use crate::field::volume::{LumenField, NotReady};
+use crate::field::window::SliceWindow;
+use crate::method::gvf;
+use crate::method::ring::{self, Ring};
+use crate::method::section::Plane;
+use crate::method::snake::{self, SnakeParams};
+use crate::stream::mesher::{Discard, SectionFault, Sectioner};
 
 /// What the tracker emits.
 #[derive(Debug, Clone)]
@@ -304,7 +304,8 @@ impl Tracker {
         let d = win.dims();
         let sp = win.spacing_mm();
         let centre = DVec3::new((d[0] - 1) as f64 * sp.x, (d[1] - 1) as f64 * sp.y, 0.0) * 0.5;
-        let off_centre = |b: &crate::window::Blob| (b.centroid_mm - centre).truncate().length();
+        let off_centre =
+            |b: &crate::field::window::Blob| (b.centroid_mm - centre).truncate().length();
         let Some(b) = blobs
             .into_iter()
             .filter(|b| b.area_mm2 >= min_area && !self.in_rejected(b))
@@ -492,7 +493,7 @@ impl Tracker {
     }
 
     /// Is this region part of a structure already dropped?
-    fn in_rejected(&self, b: &crate::window::Blob) -> bool {
+    fn in_rejected(&self, b: &crate::field::window::Blob) -> bool {
         let margin = self.cfg.snake.spacing_mm + self.spacing_mm.max_element();
         self.rejected.iter().any(|r| {
             r.nodes
@@ -1013,7 +1014,7 @@ impl Tracker {
         &mut self,
         win: &SliceWindow,
         plane: Plane,
-        c: crate::mesher::PlaneContour,
+        c: crate::stream::mesher::PlaneContour,
         arc_mm: f64,
         now_ms: &dyn Fn() -> f64,
         out: &mut Vec<Output>,

@@ -57,7 +57,10 @@ impl WorldFrame {
     /// A ring in this frame: nodes, centre and plane mapped; a mirroring
     /// frame also reverses the node order (node 0 kept first), so that the
     /// quads' normals still point out of the lumen.
-    pub fn ring<'a>(&self, r: &'a crate::ring::Ring) -> std::borrow::Cow<'a, crate::ring::Ring> {
+    pub fn ring<'a>(
+        &self,
+        r: &'a crate::method::ring::Ring,
+    ) -> std::borrow::Cow<'a, crate::method::ring::Ring> {
         if self.is_identity() {
             return std::borrow::Cow::Borrowed(r);
         }
@@ -67,7 +70,7 @@ impl WorldFrame {
             out.nodes[1..].reverse();
         }
         out.center = self.point(r.center);
-        out.plane = crate::section::Plane {
+        out.plane = crate::method::section::Plane {
             origin: self.point(r.plane.origin),
             normal: self.direction(r.plane.normal),
             e1: self.direction(r.plane.e1),
@@ -102,8 +105,8 @@ mod tests {
     /// outward: node 0 stays first and the others run the other way round.
     #[test]
     fn a_mirroring_frame_reverses_the_ring_order() {
-        use crate::ring::Ring;
-        use crate::section::Plane;
+        use crate::method::ring::Ring;
+        use crate::method::section::Plane;
         let n = 8;
         let nodes: Vec<DVec3> = (0..n)
             .map(|k| {

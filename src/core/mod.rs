@@ -1,0 +1,6 @@
+//! The lowest layer: errors, the configuration, the world frame, geometry,
+//! file writes. Imports nothing else of the crate.
+
+pub mod config;
+pub mod error;
+pub mod frame;

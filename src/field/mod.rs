@@ -1,0 +1,4 @@
+//! The lumen field: volume sampling, the smoother and the slice window.
+
+pub mod volume;
+pub mod window;

@@ -1,0 +1,7 @@
+//! The streaming pipeline: the mesher, the threads that run it, the ring
+//! log and the report.
+
+pub mod mesher;
+pub mod pipeline;
+pub mod report;
+pub mod sink;
