@@ -2,7 +2,7 @@
 //! (region growing, alpha shape, resampling, bias correction) and the cheap
 //! centroid used to centre nodes.
 use criterion::{Criterion, criterion_group, criterion_main};
-use lumenmesh::method::section::Plane;
+use lumenmesh::core::geometry::Plane;
 use lumenmesh::method::snake;
 use lumenmesh::stream::mesher::Sectioner;
 

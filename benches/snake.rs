@@ -22,7 +22,7 @@ fn bench(c: &mut Criterion) {
         max_step_mm: cfg.snake.step_fraction * study.spacing_mm.min_element(),
         tangent_half_width: cfg.snake.tangent_half_width,
     };
-    let start = p + snake::any_perpendicular(t);
+    let start = p + lumenmesh::core::geometry::any_perpendicular(t);
     c.bench_function("settle_one_node", |b| {
         b.iter(|| {
             let mut inside =

@@ -2,8 +2,8 @@
 //! `cargo run --release --example bias`.
 use glam::DVec3;
 use lumenmesh::Config;
+use lumenmesh::core::geometry::Plane;
 use lumenmesh::field::volume::{Field3, gaussian_blur};
-use lumenmesh::method::section::Plane;
 use lumenmesh::stream::mesher::Sectioner;
 use ndarray::Array3;
 

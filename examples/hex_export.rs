@@ -6,16 +6,17 @@
 //! reads `OUT/rings.jsonl` (every complete line; N from the first ring),
 //! writes `OUT/openfoam/` (case folder, metres), `OUT/mesh.p3d` (Plot3D,
 //! mm) and `OUT/mesh.vtu` (mm), and prints one JSON object: counts, volume,
-//! quality figures and the time of each step. `KEY=VALUE` set `HexParams`
+//! quality figures and the time of each step. `KEY=VALUE` set `HexConfig`
 //! fields (e.g. `radial_layers=10 wall_growth=1.2`).
 
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use lumenmesh::export::RingSet;
+use lumenmesh::core::config::HexConfig;
 use lumenmesh::export::cfd::{write_openfoam, write_plot3d, write_vtu};
-use lumenmesh::mesh::hex::{HexParams, build};
+use lumenmesh::mesh::hex::build;
+use lumenmesh::mesh::ringlog::RingSet;
 
 fn run(args: &[String]) -> lumenmesh::Result<serde_json::Value> {
     let Some(out) = args.first() else {
@@ -25,7 +26,7 @@ fn run(args: &[String]) -> lumenmesh::Result<serde_json::Value> {
     };
     let out = Path::new(out);
     let toml_text: String = args[1..].iter().map(|kv| format!("{kv}\n")).collect();
-    let params: HexParams = toml::from_str(&toml_text)
+    let params: HexConfig = toml::from_str(&toml_text)
         .map_err(|e| lumenmesh::Error::Config(format!("hex parameters: {e}")))?;
     let log = out.join("rings.jsonl");
     let text = std::fs::read_to_string(&log).map_err(|e| lumenmesh::Error::io(&log, e))?;

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use lumenmesh::export::surface;
-use lumenmesh::export::{Export, RingSet};
+use lumenmesh::{export::Export, mesh::ringlog::RingSet};
 
 fn main() -> std::process::ExitCode {
     match run() {

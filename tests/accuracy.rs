@@ -30,7 +30,7 @@ fn run(
         &Config::default(),
     )
     .unwrap_or_else(|e| panic!("{preset:?} {spacing:?} {dtype:?}: {e}"));
-    for f in lumenmesh::stream::sink::OUTPUT_FILES {
+    for f in lumenmesh::stream::ringlog::OUTPUT_FILES {
         assert!(dir.path().join("out").join(f).is_file(), "{f} missing");
     }
     out.result.mesh.sanity_check().expect("mesh topology");
@@ -686,8 +686,9 @@ fn discarded_sections_are_reported_and_no_rings_cross_at_a_kink() {
 /// non-orthogonality (a tilted extra ring 0.3 mm from the next gave 85°).
 #[test]
 fn tubes_entering_at_an_angle_give_an_orthogonal_hex_mesh() {
-    use lumenmesh::export::RingSet;
-    use lumenmesh::mesh::hex::{HexParams, build};
+    use lumenmesh::core::config::HexConfig;
+    use lumenmesh::mesh::hex::build;
+    use lumenmesh::mesh::ringlog::RingSet;
     for preset in [Preset::Oblique, Preset::Elliptic] {
         for dtype in [Dtype::U8, Dtype::I16] {
             let mut spec = PhantomSpec::new(preset);
@@ -711,7 +712,7 @@ fn tubes_entering_at_an_angle_give_an_orthogonal_hex_mesh() {
                 n,
             )
             .expect("ring log");
-            let hex = build(&set.without_cut_ends(), &HexParams::default()).expect("hex mesh");
+            let hex = build(&set.without_cut_ends(), &HexConfig::default()).expect("hex mesh");
             let q = hex.quality();
             assert!(
                 q.min_corner_jacobian_mm3 > 0.0 && q.max_non_orthogonality_deg <= 60.0,

@@ -27,7 +27,7 @@ pub struct Config {
     pub ring: RingConfig,
     pub stream: StreamConfig,
     /// The hexahedral O-grid of `--export openfoam,plot3d,vtu`.
-    pub hex: crate::mesh::hex::HexParams,
+    pub hex: HexConfig,
 }
 
 /// The streaming pipeline (both `mesh` and `watch` run it).
@@ -247,6 +247,66 @@ impl Default for RingConfig {
         RingConfig {
             nodes_per_ring: 100,
         }
+    }
+}
+
+/// How the O-grid is laid out. A `[hex]` section of the config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HexConfig {
+    /// Cells across the four outer blocks, from the core block's edge to
+    /// the wall.
+    pub radial_layers: usize,
+    /// Geometric growth of the radial cell height from the wall inward: the
+    /// wall cell is the thinnest and each next one `wall_growth` times
+    /// thicker (1 = uniform layers; > 1 clusters the layers at the wall).
+    pub wall_growth: f64,
+    /// Gauss–Seidel sweeps of the Laplace smoothing of each section
+    /// (0 = transfinite interpolation only).
+    pub smoothing_iterations: usize,
+    /// Size of the core block: its corners lie `core_fraction · √2` of the
+    /// way from the ring's centre to the wall, so that in a circle of
+    /// radius R the core is a square of half-width `core_fraction · R`.
+    pub core_fraction: f64,
+}
+
+impl Default for HexConfig {
+    fn default() -> Self {
+        HexConfig {
+            radial_layers: 8,
+            wall_growth: 1.15,
+            smoothing_iterations: 30,
+            core_fraction: 0.5,
+        }
+    }
+}
+
+impl HexConfig {
+    /// Checks every value's range.
+    pub fn validate(&self) -> Result<()> {
+        let check = |ok: bool, msg: &str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(Error::Config(msg.to_string()))
+            }
+        };
+        check(
+            (1..=200).contains(&self.radial_layers),
+            "hex.radial_layers must be in 1..=200",
+        )?;
+        check(
+            self.wall_growth.is_finite() && (1.0..=3.0).contains(&self.wall_growth),
+            "hex.wall_growth must be in [1, 3] (1 = uniform layers)",
+        )?;
+        check(
+            self.smoothing_iterations <= 100_000,
+            "hex.smoothing_iterations must be at most 100000",
+        )?;
+        check(
+            self.core_fraction.is_finite() && (0.1..=0.65).contains(&self.core_fraction),
+            "hex.core_fraction must be in [0.1, 0.65]",
+        )
     }
 }
 

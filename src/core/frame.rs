@@ -53,33 +53,6 @@ impl WorldFrame {
     }
 }
 
-impl WorldFrame {
-    /// A ring in this frame: nodes, centre and plane mapped; a mirroring
-    /// frame also reverses the node order (node 0 kept first), so that the
-    /// quads' normals still point out of the lumen.
-    pub fn ring<'a>(
-        &self,
-        r: &'a crate::method::ring::Ring,
-    ) -> std::borrow::Cow<'a, crate::method::ring::Ring> {
-        if self.is_identity() {
-            return std::borrow::Cow::Borrowed(r);
-        }
-        let mut out = r.clone();
-        out.nodes = r.nodes.iter().map(|&p| self.point(p)).collect();
-        if self.mirrors() && out.nodes.len() > 1 {
-            out.nodes[1..].reverse();
-        }
-        out.center = self.point(r.center);
-        out.plane = crate::method::section::Plane {
-            origin: self.point(r.plane.origin),
-            normal: self.direction(r.plane.normal),
-            e1: self.direction(r.plane.e1),
-            e2: self.direction(r.plane.e2),
-        };
-        std::borrow::Cow::Owned(out)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -99,51 +72,5 @@ mod tests {
         assert!(!f.mirrors());
         assert!(WorldFrame::voxel().is_identity());
         assert_eq!(f.point(a), f.origin_mm + DVec3::new(-2.0, 1.0, 3.0));
-    }
-
-    /// A mirroring frame (a slice order reversed) keeps the quads' normals
-    /// outward: node 0 stays first and the others run the other way round.
-    #[test]
-    fn a_mirroring_frame_reverses_the_ring_order() {
-        use crate::method::ring::Ring;
-        use crate::method::section::Plane;
-        let n = 8;
-        let nodes: Vec<DVec3> = (0..n)
-            .map(|k| {
-                let a = k as f64 * std::f64::consts::TAU / n as f64;
-                DVec3::new(a.cos(), a.sin(), 0.0)
-            })
-            .collect();
-        let ring = Ring {
-            index: 0,
-            plane: Plane::normal_to(DVec3::ZERO, DVec3::Z),
-            nodes: nodes.clone(),
-            center: DVec3::ZERO,
-            area_mm2: 0.0,
-            perimeter_mm: 0.0,
-            min_diameter_mm: 0.0,
-            max_diameter_mm: 0.0,
-            arc_length_mm: 0.0,
-            finalized_by_slice: 0,
-            emitted_ms: 0.0,
-            cut_by_border: false,
-        };
-        let f = WorldFrame {
-            name: "mirror".into(),
-            rotation: DMat3::from_diagonal(DVec3::new(1.0, 1.0, -1.0)),
-            origin_mm: DVec3::new(0.0, 0.0, 5.0),
-        };
-        assert!(f.mirrors());
-        let w = f.ring(&ring);
-        assert_eq!(w.nodes[0], f.point(nodes[0]));
-        for k in 1..n {
-            assert_eq!(w.nodes[k], f.point(nodes[n - k]), "node {k}");
-        }
-        assert_eq!(w.plane.normal, DVec3::NEG_Z);
-        // in the identity frame the ring is not copied
-        assert!(matches!(
-            WorldFrame::voxel().ring(&ring),
-            std::borrow::Cow::Borrowed(_)
-        ));
     }
 }

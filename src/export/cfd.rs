@@ -17,8 +17,8 @@ use std::path::Path;
 use glam::DVec3;
 
 use crate::core::error::{Error, Result};
+use crate::core::files::write_atomic;
 use crate::mesh::hex::{HexMesh, PatchKind};
-use crate::stream::sink::write_atomic;
 
 /// Metres per millimetre: OpenFOAM's meshes are in SI units.
 const M_PER_MM: f64 = 1e-3;
@@ -407,7 +407,8 @@ fn array<T: std::fmt::Display>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::hex::{HexParams, build, tests::cylinder};
+    use crate::core::config::HexConfig;
+    use crate::mesh::hex::{build, tests::cylinder};
 
     fn numbers(text: &str) -> Vec<f64> {
         text.split_whitespace()
@@ -432,7 +433,7 @@ mod tests {
 
     #[test]
     fn openfoam_case_is_consistent() {
-        let hex = build(&cylinder(16, 5, 2.0, 4.0), &HexParams::default()).unwrap();
+        let hex = build(&cylinder(16, 5, 2.0, 4.0), &HexConfig::default()).unwrap();
         let dir = tempfile::tempdir().unwrap();
         write_openfoam(&hex, dir.path()).unwrap();
         let pm = dir.path().join("constant/polyMesh");
@@ -478,7 +479,7 @@ mod tests {
 
     #[test]
     fn plot3d_blocks_hold_every_cell_and_exact_points() {
-        let hex = build(&cylinder(16, 4, 2.0, 3.0), &HexParams::default()).unwrap();
+        let hex = build(&cylinder(16, 4, 2.0, 3.0), &HexConfig::default()).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("mesh.p3d");
         write_plot3d(&hex, &path).unwrap();
@@ -508,7 +509,7 @@ mod tests {
 
     #[test]
     fn vtu_has_hexahedra_and_arrays() {
-        let hex = build(&cylinder(16, 3, 2.0, 2.0), &HexParams::default()).unwrap();
+        let hex = build(&cylinder(16, 3, 2.0, 2.0), &HexConfig::default()).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("mesh.vtu");
         write_vtu(&hex, &path).unwrap();

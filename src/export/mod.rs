@@ -6,14 +6,13 @@
 
 pub mod cfd;
 pub mod surface;
+pub mod vtk;
 
 use std::path::Path;
 use std::str::FromStr;
 
-use glam::DVec3;
-
 use crate::core::error::{Error, Result};
-use crate::stream::report::RingLine;
+use crate::mesh::ringlog::RingSet;
 
 /// One export format of `--export`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -88,50 +87,6 @@ pub fn parse_list(list: &str) -> Result<Vec<Export>> {
         }
     }
     Ok(out)
-}
-
-/// The finished rings, read back from the ring log: ring `r`, node `i` of
-/// the quad surface (DESIGN §3's topology), with each ring's figures.
-#[derive(Debug)]
-pub struct RingSet {
-    pub nodes_per_ring: usize,
-    pub rings: Vec<RingLine>,
-}
-
-impl RingSet {
-    /// The first `count` rings of a ring log, each of `n` nodes.
-    pub fn from_log(log: &Path, count: usize, n: usize) -> Result<Self> {
-        let rings =
-            crate::stream::sink::log_rings_of(log, count, n)?.collect::<Result<Vec<_>>>()?;
-        Ok(RingSet {
-            nodes_per_ring: n,
-            rings,
-        })
-    }
-
-    /// The rings from the first to the last that is not cut by the image's
-    /// border: a CFD domain starts and ends at a whole section (a ring
-    /// closed along the border is the part the image shows, flattened).
-    pub fn without_cut_ends(&self) -> RingSet {
-        let whole = |r: &RingLine| !r.ring.cut_by_border;
-        let (first, last) = match (
-            self.rings.iter().position(whole),
-            self.rings.iter().rposition(whole),
-        ) {
-            (Some(a), Some(b)) => (a, b + 1),
-            // every ring cut (or none): keep them all
-            _ => (0, self.rings.len()),
-        };
-        RingSet {
-            nodes_per_ring: self.nodes_per_ring,
-            rings: self.rings[first..last].to_vec(),
-        }
-    }
-
-    /// Node `i` of ring `r`, mm.
-    pub fn node(&self, r: usize, i: usize) -> DVec3 {
-        DVec3::from_array(self.rings[r].nodes[i])
-    }
 }
 
 /// One file (or folder) `--export` wrote.

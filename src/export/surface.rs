@@ -21,9 +21,9 @@ use std::path::Path;
 use glam::DVec3;
 
 use crate::core::error::{Error, Result};
-use crate::export::RingSet;
-use crate::stream::report::RingEntry;
-use crate::stream::sink::write_atomic;
+use crate::core::files::write_atomic;
+use crate::mesh::ringlog::RingEntry;
+use crate::mesh::ringlog::RingSet;
 
 /// Half the base of the stencil of [`centerline_curvature_per_mm`], mm: the
 /// curvature at a ring is that of the circle through its centre and the
@@ -743,7 +743,7 @@ pub fn write_plot(set: &RingSet, path: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stream::report::RingLine;
+    use crate::mesh::ringlog::RingLine;
     use std::f64::consts::{PI, TAU};
 
     const R_MM: f64 = 3.0;

@@ -23,85 +23,25 @@
 //! ring `r`, counter-clockwise seen from ring `r + 1`, and 4–7 the same
 //! nodes on ring `r + 1`.
 
+use crate::core::config::HexConfig;
 use glam::{DVec2, DVec3};
-use serde::{Deserialize, Serialize};
 
 use crate::core::error::{Error, Result};
-use crate::export::RingSet;
+use crate::mesh::ringlog::RingSet;
 
-/// How the O-grid is laid out. A `[hex]` section of the config.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct HexParams {
-    /// Cells across the four outer blocks, from the core block's edge to
-    /// the wall.
-    pub radial_layers: usize,
-    /// Geometric growth of the radial cell height from the wall inward: the
-    /// wall cell is the thinnest and each next one `wall_growth` times
-    /// thicker (1 = uniform layers; > 1 clusters the layers at the wall).
-    pub wall_growth: f64,
-    /// Gauss–Seidel sweeps of the Laplace smoothing of each section
-    /// (0 = transfinite interpolation only).
-    pub smoothing_iterations: usize,
-    /// Size of the core block: its corners lie `core_fraction · √2` of the
-    /// way from the ring's centre to the wall, so that in a circle of
-    /// radius R the core is a square of half-width `core_fraction · R`.
-    pub core_fraction: f64,
-}
-
-impl Default for HexParams {
-    fn default() -> Self {
-        HexParams {
-            radial_layers: 8,
-            wall_growth: 1.15,
-            smoothing_iterations: 30,
-            core_fraction: 0.5,
-        }
+/// Radial parameter of each loop layer, 0 at the core block's edge to 1
+/// at the wall, heights growing by `wall_growth` from the wall inward.
+fn layer_params(cfg: &HexConfig) -> Vec<f64> {
+    let l = cfg.radial_layers;
+    let heights: Vec<f64> = (0..l).map(|j| cfg.wall_growth.powi(j as i32)).collect();
+    let total: f64 = heights.iter().sum();
+    let mut t = vec![0.0; l + 1];
+    t[l] = 1.0;
+    for k in (0..l).rev() {
+        t[k] = t[k + 1] - heights[l - 1 - k] / total;
     }
-}
-
-impl HexParams {
-    /// Checks every value's range.
-    pub fn validate(&self) -> Result<()> {
-        let check = |ok: bool, msg: &str| {
-            if ok {
-                Ok(())
-            } else {
-                Err(Error::Config(msg.to_string()))
-            }
-        };
-        check(
-            (1..=200).contains(&self.radial_layers),
-            "hex.radial_layers must be in 1..=200",
-        )?;
-        check(
-            self.wall_growth.is_finite() && (1.0..=3.0).contains(&self.wall_growth),
-            "hex.wall_growth must be in [1, 3] (1 = uniform layers)",
-        )?;
-        check(
-            self.smoothing_iterations <= 100_000,
-            "hex.smoothing_iterations must be at most 100000",
-        )?;
-        check(
-            self.core_fraction.is_finite() && (0.1..=0.65).contains(&self.core_fraction),
-            "hex.core_fraction must be in [0.1, 0.65]",
-        )
-    }
-
-    /// Radial parameter of each loop layer, 0 at the core block's edge to 1
-    /// at the wall, heights growing by `wall_growth` from the wall inward.
-    fn layer_params(&self) -> Vec<f64> {
-        let l = self.radial_layers;
-        let heights: Vec<f64> = (0..l).map(|j| self.wall_growth.powi(j as i32)).collect();
-        let total: f64 = heights.iter().sum();
-        let mut t = vec![0.0; l + 1];
-        t[l] = 1.0;
-        for k in (0..l).rev() {
-            t[k] = t[k + 1] - heights[l - 1 - k] / total;
-        }
-        t[0] = 0.0;
-        t
-    }
+    t[0] = 0.0;
+    t
 }
 
 /// One structured block of the mesh (for Plot3D): `dims` points along
@@ -519,11 +459,11 @@ fn quad_ok(p: &[DVec2], q: &[u32; 4]) -> bool {
 /// The 2-D grid of one section in its plane (the ring's nodes first).
 /// `scratch` is reused from section to section.
 /// Where the core's corners sit between the centre (0) and the wall (1).
-fn core_scale(p: &HexParams) -> f64 {
+fn core_scale(p: &HexConfig) -> f64 {
     p.core_fraction * std::f64::consts::SQRT_2
 }
 
-fn section(lay: &Layout, wall: &[DVec2], t: &[f64], p: &HexParams, x: &mut Vec<DVec2>) {
+fn section(lay: &Layout, wall: &[DVec2], t: &[f64], p: &HexConfig, x: &mut Vec<DVec2>) {
     let (n, m, l) = (lay.n, lay.m, lay.l);
     x.clear();
     x.resize(lay.p2, DVec2::ZERO);
@@ -701,7 +641,7 @@ fn jacobian(x: &[DVec3; 8], u: f64, v: f64, w: f64) -> f64 {
 /// are fewer than two rings, a ring is degenerate or runs clockwise about
 /// its tangent, or a cell comes out inverted (non-positive Jacobian at a
 /// corner), naming the cell and its rings.
-pub fn build(set: &RingSet, p: &HexParams) -> Result<HexMesh> {
+pub fn build(set: &RingSet, p: &HexConfig) -> Result<HexMesh> {
     let _span = tracing::info_span!("hex_build", rings = set.rings.len()).entered();
     p.validate()?;
     let n = set.nodes_per_ring;
@@ -739,7 +679,7 @@ pub fn build(set: &RingSet, p: &HexParams) -> Result<HexMesh> {
     }
     let (c0, mu) = choose_core(&walls, n / 4, core_scale(p));
     let lay = Layout::new(n, p.radial_layers, c0, mu);
-    let t = p.layer_params();
+    let t = layer_params(p);
     let p2 = lay.p2;
     let c2 = lay.quads.len();
     let mut points = Vec::with_capacity(rc * p2);
@@ -1075,7 +1015,7 @@ impl HexMesh {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::stream::report::{RingEntry, RingLine};
+    use crate::mesh::ringlog::{RingEntry, RingLine};
     use std::f64::consts::PI;
 
     /// A ring set from centres, tangents and semi-axes: ellipse `(a, b)`
@@ -1154,7 +1094,7 @@ pub(crate) mod tests {
     fn cylinder_volume_cells_and_patches() {
         let (n, rings, radius, len) = (100, 41, 3.0, 40.0);
         let set = cylinder(n, rings, radius, len);
-        let p = HexParams::default();
+        let p = HexConfig::default();
         let hex = build(&set, &p).unwrap();
         hex.sanity_check().unwrap();
         let exact = PI * radius * radius * len;
@@ -1188,7 +1128,7 @@ pub(crate) mod tests {
     #[test]
     fn faces_point_out_of_their_cells_and_close_every_cell() {
         let set = cylinder(16, 4, 2.0, 3.0);
-        let hex = build(&set, &HexParams::default()).unwrap();
+        let hex = build(&set, &HexConfig::default()).unwrap();
         let centre = |c: u32| hex.cell_points(c as usize).iter().sum::<DVec3>() / 8.0;
         let fc = |f: &[u32; 4]| f.iter().map(|&v| hex.points[v as usize]).sum::<DVec3>() / 4.0;
         let area = |f: &[u32; 4]| {
@@ -1229,7 +1169,7 @@ pub(crate) mod tests {
         // Tube radius 3 mm on a bend of 12 mm radius, 90°.
         let (n, rings, radius, bend, angle) = (100, 61, 3.0, 12.0, PI / 2.0);
         let set = torus_arc(n, rings, radius, bend, angle);
-        let hex = build(&set, &HexParams::default()).unwrap();
+        let hex = build(&set, &HexConfig::default()).unwrap();
         hex.sanity_check().unwrap();
         assert!((0..hex.cells.len()).all(|c| hex.cell_volume_mm3(c) > 0.0));
         // Pappus: area × length of the centre's path.
@@ -1248,7 +1188,7 @@ pub(crate) mod tests {
             .map(|r| (DVec3::Z * r as f64, DVec3::Z, DVec3::X, 4.5, 2.0))
             .collect();
         let set = ring_set(100, &s);
-        let hex = build(&set, &HexParams::default()).unwrap();
+        let hex = build(&set, &HexConfig::default()).unwrap();
         // Node 0 is on the major axis: the core's corners sit near the
         // diagonals (nodes 12–13 of the 25 a side), not on the axes.
         assert!((10..=15).contains(&hex.layout.c0), "{}", hex.layout.c0);
@@ -1313,7 +1253,7 @@ pub(crate) mod tests {
             nodes_per_ring: n,
             rings,
         };
-        let hex = build(&set, &HexParams::default()).unwrap();
+        let hex = build(&set, &HexConfig::default()).unwrap();
         hex.sanity_check().unwrap();
         let q = hex.quality();
         assert!(q.min_corner_jacobian_mm3 > 0.0, "{q:?}");
@@ -1322,8 +1262,8 @@ pub(crate) mod tests {
 
     #[test]
     fn wall_layers_cluster_towards_the_wall() {
-        let p = HexParams::default();
-        let t = p.layer_params();
+        let p = HexConfig::default();
+        let t = layer_params(&p);
         assert_eq!(t.len(), p.radial_layers + 1);
         assert!(t[0] == 0.0 && t[p.radial_layers] == 1.0);
         let h: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
@@ -1336,15 +1276,15 @@ pub(crate) mod tests {
     #[test]
     fn wrong_inputs_are_clear_errors() {
         let set = cylinder(102, 3, 2.0, 2.0);
-        let e = build(&set, &HexParams::default()).unwrap_err();
+        let e = build(&set, &HexConfig::default()).unwrap_err();
         assert!(
             matches!(e, Error::Config(ref m) if m.contains("multiple of 4")),
             "{e}"
         );
         let set = cylinder(100, 3, 2.0, 2.0);
-        let bad = HexParams {
+        let bad = HexConfig {
             core_fraction: 0.9,
-            ..HexParams::default()
+            ..HexConfig::default()
         };
         assert!(matches!(build(&set, &bad), Err(Error::Config(_))));
         // Clockwise rings.
@@ -1352,7 +1292,7 @@ pub(crate) mod tests {
         for r in &mut set.rings {
             r.nodes[1..].reverse();
         }
-        let e = build(&set, &HexParams::default()).unwrap_err();
+        let e = build(&set, &HexConfig::default()).unwrap_err();
         assert!(e.to_string().contains("clockwise"), "{e}");
         // Crossing rings: the middle one behind the first.
         let mut set = cylinder(100, 3, 2.0, 2.0);
@@ -1360,15 +1300,15 @@ pub(crate) mod tests {
             v[2] = -0.5;
         }
         set.rings[1].ring.center[2] = -0.5;
-        let e = build(&set, &HexParams::default()).unwrap_err();
+        let e = build(&set, &HexConfig::default()).unwrap_err();
         assert!(e.to_string().contains("inverted"), "{e}");
     }
 
     #[test]
     fn params_toml_round_trip_and_reject_unknown_keys() {
-        let p: HexParams = toml::from_str("radial_layers = 6\nwall_growth = 1.2").unwrap();
+        let p: HexConfig = toml::from_str("radial_layers = 6\nwall_growth = 1.2").unwrap();
         assert_eq!(p.radial_layers, 6);
-        assert_eq!(p.core_fraction, HexParams::default().core_fraction);
-        assert!(toml::from_str::<HexParams>("layers = 6").is_err());
+        assert_eq!(p.core_fraction, HexConfig::default().core_fraction);
+        assert!(toml::from_str::<HexConfig>("layers = 6").is_err());
     }
 }

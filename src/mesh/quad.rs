@@ -103,7 +103,7 @@ impl QuadMesh {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::method::section::Plane;
+    use crate::core::geometry::Plane;
     use std::f64::consts::PI;
 
     #[test]

@@ -4,7 +4,8 @@
 
 use glam::DVec3;
 
-use crate::method::section::Plane;
+use crate::core::frame::WorldFrame;
+use crate::core::geometry::Plane;
 
 /// One accepted, aligned ring of the mesh.
 #[derive(Debug, Clone, PartialEq)]
@@ -103,6 +104,31 @@ pub fn align(prev: &[DVec3], cur: &mut [DVec3]) {
     cur.rotate_left(s);
 }
 
+impl Ring {
+    /// The ring in `frame`: nodes, centre and plane mapped; a mirroring
+    /// frame also reverses the node order (node 0 kept first), so that the
+    /// quads' normals still point out of the lumen.
+    pub fn in_frame<'a>(&'a self, frame: &WorldFrame) -> std::borrow::Cow<'a, Ring> {
+        let r = self;
+        if frame.is_identity() {
+            return std::borrow::Cow::Borrowed(r);
+        }
+        let mut out = r.clone();
+        out.nodes = r.nodes.iter().map(|&p| frame.point(p)).collect();
+        if frame.mirrors() && out.nodes.len() > 1 {
+            out.nodes[1..].reverse();
+        }
+        out.center = frame.point(r.center);
+        out.plane = Plane {
+            origin: frame.point(r.plane.origin),
+            normal: frame.direction(r.plane.normal),
+            e1: frame.direction(r.plane.e1),
+            e2: frame.direction(r.plane.e2),
+        };
+        std::borrow::Cow::Owned(out)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -166,5 +192,51 @@ mod tests {
             check_crossing(&p0, &ring0, &p2, &ring2),
             Some(Crossing::NewBehindPrevious)
         );
+    }
+
+    /// A mirroring frame (a slice order reversed) keeps the quads' normals
+    /// outward: node 0 stays first and the others run the other way round.
+    #[test]
+    fn a_mirroring_frame_reverses_the_ring_order() {
+        use crate::core::frame::WorldFrame;
+        use glam::DMat3;
+        let n = 8;
+        let nodes: Vec<DVec3> = (0..n)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / n as f64;
+                DVec3::new(a.cos(), a.sin(), 0.0)
+            })
+            .collect();
+        let ring = Ring {
+            index: 0,
+            plane: Plane::normal_to(DVec3::ZERO, DVec3::Z),
+            nodes: nodes.clone(),
+            center: DVec3::ZERO,
+            area_mm2: 0.0,
+            perimeter_mm: 0.0,
+            min_diameter_mm: 0.0,
+            max_diameter_mm: 0.0,
+            arc_length_mm: 0.0,
+            finalized_by_slice: 0,
+            emitted_ms: 0.0,
+            cut_by_border: false,
+        };
+        let f = WorldFrame {
+            name: "mirror".into(),
+            rotation: DMat3::from_diagonal(DVec3::new(1.0, 1.0, -1.0)),
+            origin_mm: DVec3::new(0.0, 0.0, 5.0),
+        };
+        assert!(f.mirrors());
+        let w = ring.in_frame(&f);
+        assert_eq!(w.nodes[0], f.point(nodes[0]));
+        for k in 1..n {
+            assert_eq!(w.nodes[k], f.point(nodes[n - k]), "node {k}");
+        }
+        assert_eq!(w.plane.normal, DVec3::NEG_Z);
+        // in the identity frame the ring is not copied
+        assert!(matches!(
+            ring.in_frame(&WorldFrame::voxel()),
+            std::borrow::Cow::Borrowed(_)
+        ));
     }
 }

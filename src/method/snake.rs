@@ -7,6 +7,7 @@
 
 use glam::DVec3;
 
+use crate::core::geometry::any_perpendicular;
 use crate::method::gvf::GvfField;
 
 /// Unit tangents of a polyline by a centred difference over up to
@@ -47,12 +48,6 @@ pub fn rotation_minimising_frame(points: &[DVec3], tangents: &[DVec3]) -> Vec<(D
         out.push((e1, t.cross(e1)));
     }
     out
-}
-
-/// A unit vector perpendicular to `t`.
-pub fn any_perpendicular(t: DVec3) -> DVec3 {
-    let helper = if t.x.abs() < 0.9 { DVec3::X } else { DVec3::Y };
-    (helper - t * helper.dot(t)).normalize()
 }
 
 /// One step of the double-reflection frame: the `e1` at `(p1, t1)` carried

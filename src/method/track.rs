@@ -19,11 +19,12 @@
 use glam::DVec3;
 
 use crate::core::config::Config;
+use crate::core::geometry::Plane;
+use crate::core::geometry::any_perpendicular;
 use crate::field::volume::{LumenField, NotReady};
 use crate::field::window::SliceWindow;
 use crate::method::gvf;
 use crate::method::ring::{self, Ring};
-use crate::method::section::Plane;
 use crate::method::snake::{self, SnakeParams};
 use crate::stream::mesher::{Discard, SectionFault, Sectioner};
 
@@ -329,7 +330,7 @@ impl Tracker {
             // that section is cut (the blob runs out through an image
             // corner), a width further in, a few times, before the blob's
             // own point stands (off the axis: a tilted first step).
-            let e1 = snake::any_perpendicular(b.major);
+            let e1 = any_perpendicular(b.major);
             let mut start = None;
             for j in 0..=START_INWARD_TRIES {
                 let inward = if j == 0 { 0.5 } else { 2.0 * j as f64 };
@@ -868,7 +869,7 @@ impl Tracker {
             };
             let p = self.nodes[i];
             let e1 = match self.frame {
-                None => snake::any_perpendicular(t),
+                None => any_perpendicular(t),
                 Some((r, ti, pi)) => snake::reflect_frame(pi, ti, r, p, t),
             };
             let plane = Plane {

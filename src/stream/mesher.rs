@@ -11,12 +11,13 @@ use ndarray::Array3;
 
 use crate::core::config::Config;
 use crate::core::error::{Error, Result};
+use crate::core::geometry::Plane;
 use crate::field::volume::LumenField;
 use crate::field::window::{Layer, SliceWindow};
 use crate::mesh::quad::QuadMesh;
 use crate::method::contour::{self, ContourError};
 use crate::method::ring::Ring;
-use crate::method::section::{Plane, Region, SectionMiss, SectionSampler};
+use crate::method::section::{Region, SectionMiss, SectionSampler};
 use crate::method::track::{Output, TrackStats, Tracker};
 
 /// A study in memory: lumen membership (0..=255, see [`crate::intake::series::FULL`])

@@ -4,4 +4,4 @@
 pub mod mesher;
 pub mod pipeline;
 pub mod report;
-pub mod sink;
+pub mod ringlog;

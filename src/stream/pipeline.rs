@@ -18,12 +18,16 @@ use glam::DVec3;
 
 use crate::core::config::Config;
 use crate::core::error::{Error, Result};
+use crate::core::files;
+use crate::export::vtk;
 use crate::intake::series::{SeriesInfo, slice_name};
+use crate::mesh::ringlog::RingLine;
+use crate::mesh::ringlog::nodes_crc;
 use crate::method::ring::Ring;
 use crate::method::track::Output;
 use crate::stream::mesher::{Discard, MeshResult, Mesher};
-use crate::stream::report::{self, DiscardEntry, Report, RingLine, StageTotals};
-use crate::stream::sink;
+use crate::stream::report::{self, DiscardEntry, Report, StageTotals};
+use crate::stream::ringlog::{Recovered, RingLog};
 
 /// How intake finds slices.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -304,7 +308,7 @@ const STATUS_SAMPLES: usize = 512;
 /// What the sink needs besides its channel and the log.
 struct SinkSetup<'a> {
     /// Rings already in the log (`--resume`).
-    recovered: &'a sink::Recovered,
+    recovered: &'a Recovered,
     /// The frame every written point is in.
     frame: &'a crate::core::frame::WorldFrame,
     sz_mm: f64,
@@ -315,11 +319,7 @@ struct SinkSetup<'a> {
     keep: bool,
 }
 
-fn run_sink(
-    rx: Receiver<SinkMsg>,
-    log: &mut sink::RingLog,
-    setup: SinkSetup<'_>,
-) -> Result<SinkState> {
+fn run_sink(rx: Receiver<SinkMsg>, log: &mut RingLog, setup: SinkSetup<'_>) -> Result<SinkState> {
     let SinkSetup {
         recovered,
         frame,
@@ -356,13 +356,13 @@ fn run_sink(
                 r.emitted_ms = t0.elapsed().as_secs_f64() * 1e3;
                 // The log, the report and every mesh file are in the
                 // input's frame; `keep` holds the method's own (voxel) frame.
-                let line = RingLine::new(&frame.ring(&r));
+                let line = RingLine::new(&r.in_frame(frame));
                 match recovered.node_crcs.get(r.index) {
                     // Resuming: the log has this ring already; it must be
                     // the one this run computes, or the log belongs to
                     // another series or configuration.
                     Some(&crc) => {
-                        if sink::nodes_crc(line.nodes.iter().copied()) != crc {
+                        if nodes_crc(line.nodes.iter().copied()) != crc {
                             return Err(Error::bad_file(
                                 log.path(),
                                 format!(
@@ -459,15 +459,12 @@ pub fn run(
         Mode::Live => wait_for_series(series_dir, cfg, stop, opts.status)?,
     };
     info.check_threshold()?;
-    sink::prepare_out_dir(out_dir)?;
+    files::prepare_out_dir(out_dir)?;
     let log_path = out_dir.join("rings.jsonl");
     let (mut log, recovered) = if resume {
-        sink::RingLog::resume(&log_path)?
+        RingLog::resume(&log_path)?
     } else {
-        (
-            sink::RingLog::create(&log_path)?,
-            sink::Recovered::default(),
-        )
+        (RingLog::create(&log_path)?, Recovered::default())
     };
     if resume {
         eprintln!(
@@ -634,14 +631,14 @@ pub fn run(
     let ring_count = st.summary.count;
     let tw = Instant::now();
     let n = cfg.ring.nodes_per_ring;
-    sink::write_mesh_from_log(
+    vtk::write_mesh_from_log(
         &out_dir.join("rings.jsonl"),
         &out_dir.join("mesh.vtk"),
         &out_dir.join("mesh.stl"),
         ring_count,
         n,
     )?;
-    sink::write_centerline_vtk(&out_dir.join("centerline.vtk"), &log_path, ring_count)?;
+    vtk::write_centerline_vtk(&out_dir.join("centerline.vtk"), &log_path, ring_count)?;
     let exported = crate::export::write_all(exports, &log_path, ring_count, n, out_dir, cfg)?;
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
 
@@ -707,7 +704,7 @@ pub fn run(
     };
     report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
     report.tail_ms = report.total_ms - last_arrival;
-    sink::write_json(&out_dir.join("report.json"), &report)?;
+    files::write_json(&out_dir.join("report.json"), &report)?;
     // The final geometry, with the sink's emission times.
     let result = MeshResult {
         rings: st.rings,

@@ -1,70 +1,10 @@
-//! `report.json` (DESIGN §3) and the per-ring JSON of `rings.jsonl`.
+//! `report.json` (DESIGN §3): the rings' figures gathered as they pass,
+//! latency and stage distributions, CPU and RSS.
 
-use glam::DVec3;
 use serde::Serialize;
 
-use crate::method::ring::Ring;
+use crate::mesh::ringlog::RingEntry;
 use crate::method::track::TrackStats;
-
-fn arr(v: DVec3) -> [f64; 3] {
-    v.to_array()
-}
-
-/// One ring as written to `report.json` (without its nodes).
-#[derive(Debug, Clone, Serialize, serde::Deserialize)]
-pub struct RingEntry {
-    pub index: usize,
-    pub center: [f64; 3],
-    pub normal: [f64; 3],
-    pub area_mm2: f64,
-    pub perimeter_mm: f64,
-    pub equivalent_diameter_mm: f64,
-    pub min_diameter_mm: f64,
-    pub max_diameter_mm: f64,
-    pub arc_length_mm: f64,
-    pub finalized_by_slice: usize,
-    pub emitted_ms: f64,
-    /// Closed along the image's side border (the lumen runs past the field
-    /// of view): the part the image shows.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub cut_by_border: bool,
-}
-
-impl RingEntry {
-    pub fn new(r: &Ring) -> Self {
-        RingEntry {
-            index: r.index,
-            center: arr(r.center),
-            normal: arr(r.plane.normal),
-            area_mm2: r.area_mm2,
-            perimeter_mm: r.perimeter_mm,
-            equivalent_diameter_mm: r.equivalent_diameter_mm(),
-            min_diameter_mm: r.min_diameter_mm,
-            max_diameter_mm: r.max_diameter_mm,
-            arc_length_mm: r.arc_length_mm,
-            finalized_by_slice: r.finalized_by_slice,
-            emitted_ms: r.emitted_ms,
-            cut_by_border: r.cut_by_border,
-        }
-    }
-}
-
-/// One line of `rings.jsonl`: the ring plus its N aligned nodes.
-#[derive(Debug, Clone, Serialize, serde::Deserialize)]
-pub struct RingLine {
-    #[serde(flatten)]
-    pub ring: RingEntry,
-    pub nodes: Vec<[f64; 3]>,
-}
-
-impl RingLine {
-    pub fn new(r: &Ring) -> Self {
-        RingLine {
-            ring: RingEntry::new(r),
-            nodes: r.nodes.iter().map(|p| arr(*p)).collect(),
-        }
-    }
-}
 
 #[derive(Debug, Serialize)]
 pub struct DiscardEntry {
@@ -98,7 +38,7 @@ impl Serialize for LogRings {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         use serde::ser::{Error, SerializeSeq};
         let mut seq = s.serialize_seq(Some(self.count))?;
-        for r in crate::stream::sink::log_rings(&self.log, self.count).map_err(S::Error::custom)? {
+        for r in crate::mesh::ringlog::log_rings(&self.log, self.count).map_err(S::Error::custom)? {
             seq.serialize_element(&r.map_err(S::Error::custom)?.ring)?;
         }
         seq.end()
@@ -193,8 +133,8 @@ impl RingSummary {
     /// Takes a gap (before the rings after it).
     pub fn add_gap(&mut self, g: &crate::method::track::Gap) {
         self.gaps.push(GapEntry {
-            from: arr(g.from),
-            to: arr(g.to),
+            from: g.from.to_array(),
+            to: g.to.to_array(),
             length_mm: (g.to - g.from).length(),
             from_arc_mm: g.from_arc_mm,
             to_arc_mm: g.to_arc_mm,
