@@ -3,8 +3,8 @@
 //! centroid used to centre nodes.
 use criterion::{Criterion, criterion_group, criterion_main};
 use lumenmesh::core::geometry::Plane;
+use lumenmesh::method::sectioner::Sectioner;
 use lumenmesh::method::snake;
-use lumenmesh::stream::mesher::Sectioner;
 
 mod common;
 

@@ -4,7 +4,7 @@ use glam::DVec3;
 use lumenmesh::Config;
 use lumenmesh::core::geometry::Plane;
 use lumenmesh::field::volume::{Field3, gaussian_blur};
-use lumenmesh::stream::mesher::Sectioner;
+use lumenmesh::method::sectioner::Sectioner;
 use ndarray::Array3;
 
 fn main() {

@@ -2,7 +2,7 @@
 //! `cargo run --release --example probe PRESET SX SY SZ [u8|i16]`.
 
 use lumenmesh::Config;
-use lumenmesh::intake::series::Dtype;
+use lumenmesh::intake::decode::Dtype;
 use lumenmesh::phantom::{PhantomSpec, Preset, write_series};
 use lumenmesh::stream::pipeline::run_batch;
 

@@ -33,7 +33,7 @@ use glam::{DQuat, DVec3};
 use lumenmesh::Config;
 use lumenmesh::field::volume::LumenField;
 use lumenmesh::field::window::SliceWindow;
-use lumenmesh::intake::series::Dtype;
+use lumenmesh::intake::decode::Dtype;
 use lumenmesh::method::track::{Output, Tracker};
 use lumenmesh::phantom::evaluate::{Accuracy, evaluate};
 use lumenmesh::phantom::{

@@ -4,7 +4,7 @@
 //! (`SWEEP_NOISE_HU`, `SWEEP_CT_ONLY`, `SWEEP_SPACINGS`: see `main`).
 
 use lumenmesh::Config;
-use lumenmesh::intake::series::Dtype;
+use lumenmesh::intake::decode::Dtype;
 use lumenmesh::phantom::evaluate::evaluate;
 use lumenmesh::phantom::{PhantomSpec, Preset, write_series};
 use lumenmesh::stream::pipeline::run_batch;

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use lumenmesh::core::config::Config;
-use lumenmesh::intake::series::Dtype;
+use lumenmesh::intake::decode::Dtype;
 use lumenmesh::phantom::{self, PhantomSpec, Preset};
 use lumenmesh::stream::pipeline::{self, Mode};
 use std::sync::Arc;
@@ -349,8 +349,8 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                         ));
                     }
                     let truth = phantom::TubeTruth::new(&spec);
-                    lumenmesh::intake::dicom::write_phantom(&spec, &truth, &out, origin_mm)?;
-                    let frame = lumenmesh::intake::dicom::phantom_frame(origin_mm);
+                    lumenmesh::phantom::dicom::write_phantom(&spec, &truth, &out, origin_mm)?;
+                    let frame = lumenmesh::phantom::dicom::phantom_frame(origin_mm);
                     phantom::write_truth(&spec, &truth, &out, &frame)?;
                     eprintln!(
                         "phantom: wrote {} ({} .dcm files, truth.json)",
@@ -362,8 +362,8 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
                     std::fs::create_dir_all(&out).map_err(|e| lumenmesh::Error::io(&out, e))?;
                     let truth = phantom::TubeTruth::new(&spec);
                     let file = out.join("phantom.nii.gz");
-                    lumenmesh::intake::nifti::write_phantom(&spec, &truth, &file, origin_mm)?;
-                    let frame = lumenmesh::intake::nifti::phantom_frame(origin_mm);
+                    lumenmesh::phantom::nifti::write_phantom(&spec, &truth, &file, origin_mm)?;
+                    let frame = lumenmesh::phantom::nifti::phantom_frame(origin_mm);
                     phantom::write_truth(&spec, &truth, &out, &frame)?;
                     eprintln!("phantom: wrote {} and truth.json", file.display());
                 }

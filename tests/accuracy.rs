@@ -3,7 +3,7 @@
 //! output of the program).
 
 use lumenmesh::Config;
-use lumenmesh::intake::series::Dtype;
+use lumenmesh::intake::decode::Dtype;
 use lumenmesh::phantom::evaluate::{Accuracy, evaluate};
 use lumenmesh::phantom::{PhantomSpec, Preset, write_series};
 use lumenmesh::stream::pipeline::run_batch;

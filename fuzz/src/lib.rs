@@ -15,8 +15,10 @@ use std::path::Path;
 
 use glam::DVec3;
 use lumenmesh::core::config::{Config, InputConfig};
+use lumenmesh::core::membership::{FULL, HALF};
 use lumenmesh::field::window::Smoother;
-use lumenmesh::intake::series::{Decoder, Dtype, FULL, HALF, SeriesInfo, slice_name};
+use lumenmesh::intake::decode::{Decoder, Dtype};
+use lumenmesh::intake::series::{SeriesInfo, slice_name};
 use lumenmesh::{Error, Result};
 
 /// Largest slice, in bytes, that the harness decodes after fitting the

@@ -6,3 +6,4 @@ pub mod error;
 pub mod files;
 pub mod frame;
 pub mod geometry;
+pub mod membership;

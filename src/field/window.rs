@@ -14,8 +14,8 @@ use std::collections::VecDeque;
 
 use ringbuf::HeapRb;
 
+use crate::core::membership::{FULL, HALF};
 use crate::field::volume::{Field3, LumenField, NotReady};
-use crate::intake::series::{FULL, HALF};
 
 /// Side of the square tiles a smoothed slice is stored in, pixels. Only
 /// tiles with lumen (membership ≥ ½) and their neighbours are smoothed and

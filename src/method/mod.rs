@@ -6,5 +6,6 @@ pub mod contour;
 pub mod gvf;
 pub mod ring;
 pub mod section;
+pub mod sectioner;
 pub mod snake;
 pub mod track;

@@ -25,8 +25,8 @@ use crate::field::volume::{LumenField, NotReady};
 use crate::field::window::SliceWindow;
 use crate::method::gvf;
 use crate::method::ring::{self, Ring};
+use crate::method::sectioner::{Discard, SectionFault, Sectioner};
 use crate::method::snake::{self, SnakeParams};
-use crate::stream::mesher::{Discard, SectionFault, Sectioner};
 
 /// What the tracker emits.
 #[derive(Debug, Clone)]
@@ -1015,7 +1015,7 @@ impl Tracker {
         &mut self,
         win: &SliceWindow,
         plane: Plane,
-        c: crate::stream::mesher::PlaneContour,
+        c: crate::method::sectioner::PlaneContour,
         arc_mm: f64,
         now_ms: &dyn Fn() -> f64,
         out: &mut Vec<Output>,

@@ -4,7 +4,9 @@
 //! that may vary along it; it is voxelised into a series folder (DESIGN §3)
 //! and knows its own truth (centerline, wall, areas) to check meshes against.
 
+pub mod dicom;
 pub mod evaluate;
+pub mod nifti;
 pub mod simulate;
 
 use std::io::Write;
@@ -14,7 +16,8 @@ use glam::DVec3;
 use serde::Serialize;
 
 use crate::core::error::{Error, Result};
-use crate::intake::series::{Dtype, slice_name};
+use crate::intake::decode::Dtype;
+use crate::intake::series::slice_name;
 use crate::method::snake;
 
 /// The shapes of phantom.
@@ -648,7 +651,7 @@ pub fn study(
         encode(spec, &vals, &mut bytes);
         let mut slice = mask.index_axis_mut(ndarray::Axis(0), k);
         if let Some(out) = slice.as_slice_mut() {
-            crate::intake::series::decode_slice(&bytes, spec.dtype, thr, input.ramp_width, out);
+            crate::intake::decode::decode_slice(&bytes, spec.dtype, thr, input.ramp_width, out);
         }
     }
     let study = crate::stream::mesher::Study {
@@ -759,6 +762,25 @@ pub fn write_truth(
     let text =
         serde_json::to_string_pretty(&file).map_err(|e| Error::bad_file(&p, e.to_string()))?;
     std::fs::write(&p, text).map_err(|e| Error::io(&p, e))?;
+    Ok(())
+}
+
+/// Checks that a rotation is orthonormal (and, if `right_handed`, proper).
+pub(crate) fn check_rotation(r: &glam::DMat3, right_handed: bool) -> Result<()> {
+    let cols = [r.x_axis, r.y_axis, r.z_axis];
+    let unit = cols.iter().all(|c| (c.length() - 1.0).abs() < 1e-9);
+    let orth = (0..3).all(|a| (a + 1..3).all(|b| cols[a].dot(cols[b]).abs() < 1e-9));
+    if !(unit && orth && cols.iter().all(|c| c.is_finite())) {
+        return Err(Error::Config(format!(
+            "phantom frame rotation {r:?} is not orthonormal"
+        )));
+    }
+    if right_handed && r.determinant() < 0.0 {
+        return Err(Error::Config(
+            "phantom frame rotation must be right-handed for DICOM (slice normal = row × column)"
+                .into(),
+        ));
+    }
     Ok(())
 }
 

@@ -24,8 +24,9 @@ use crate::intake::series::{SeriesInfo, slice_name};
 use crate::mesh::ringlog::RingLine;
 use crate::mesh::ringlog::nodes_crc;
 use crate::method::ring::Ring;
+use crate::method::sectioner::Discard;
 use crate::method::track::Output;
-use crate::stream::mesher::{Discard, MeshResult, Mesher};
+use crate::stream::mesher::{MeshResult, Mesher};
 use crate::stream::report::{self, DiscardEntry, Report, StageTotals};
 use crate::stream::ringlog::{Recovered, RingLog};
 

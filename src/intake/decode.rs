@@ -1,0 +1,145 @@
+//! Stored values to lumen membership: the slice types, the threshold's
+//! partial-volume ramp, and the lookup table that decodes a slice.
+
+use serde::Deserialize;
+
+use crate::core::membership::{FULL, HALF};
+
+/// Pixel type of the slice files (little-endian).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Dtype {
+    U8,
+    U16,
+    I16,
+}
+
+impl Dtype {
+    pub fn bytes(self) -> usize {
+        match self {
+            Dtype::U8 => 1,
+            Dtype::U16 | Dtype::I16 => 2,
+        }
+    }
+}
+
+/// Finest voxel spacing accepted, mm (1 µm). The smoothing's kernels and
+/// its window of pending slices grow as σ / spacing: a spacing of 1e-300 mm
+/// made the first stage ask for an impossible allocation.
+pub const MIN_SPACING_MM: f64 = 1e-3;
+
+/// Distinct non-zero values a 16-bit slice without a threshold may hold and
+/// still be a mask (a label map); more are intensities.
+pub const MASK_LABELS_MAX: usize = 16;
+
+/// Turns the raw bytes of one slice into lumen membership (0..=255).
+///
+/// Without a threshold any non-zero value is lumen (a mask). With one, a
+/// value `v` has membership `clamp(0.5 + (v − threshold) / ramp_width)`,
+/// or `v ≥ threshold` when `ramp_width` is 0.
+pub fn decode_slice(
+    bytes: &[u8],
+    dtype: Dtype,
+    threshold: Option<f64>,
+    ramp_width: f64,
+    out: &mut [u8],
+) {
+    Decoder::new(dtype, threshold, ramp_width).decode(bytes, out);
+}
+
+/// Membership of every possible stored value, looked up per pixel (built
+/// once per series: 256 or 65,536 entries).
+#[derive(Debug, Clone)]
+pub struct Decoder {
+    dtype: Dtype,
+    lut: Vec<u8>,
+}
+
+/// The lumen membership of one value (see [`decode_slice`]).
+pub fn membership(v: f64, threshold: Option<f64>, ramp_width: f64) -> u8 {
+    match threshold {
+        None => {
+            if v != 0.0 {
+                FULL
+            } else {
+                0
+            }
+        }
+        Some(t) if ramp_width > 0.0 => {
+            let m = (0.5 + (v - t) / ramp_width).clamp(0.0, 1.0);
+            // at the threshold itself membership is exactly HALF
+            if v >= t {
+                ((m * 254.0).round() as u8 + 1).max(HALF)
+            } else {
+                ((m * 254.0).round() as u8).min(HALF - 1)
+            }
+        }
+        Some(t) => {
+            if v >= t {
+                FULL
+            } else {
+                0
+            }
+        }
+    }
+}
+
+impl Decoder {
+    pub fn new(dtype: Dtype, threshold: Option<f64>, ramp_width: f64) -> Self {
+        let member = |v: f64| membership(v, threshold, ramp_width);
+        let lut = match dtype {
+            Dtype::U8 => (0..=255u32).map(|v| member(v as f64)).collect(),
+            Dtype::U16 => (0..=65535u32).map(|v| member(v as f64)).collect(),
+            // index by the raw bits: i16::from_le_bytes of the two bytes
+            Dtype::I16 => (0..=65535u32)
+                .map(|v| member(v as u16 as i16 as f64))
+                .collect(),
+        };
+        Decoder { dtype, lut }
+    }
+
+    pub fn decode(&self, bytes: &[u8], out: &mut [u8]) {
+        match self.dtype {
+            Dtype::U8 => {
+                for (o, &b) in out.iter_mut().zip(bytes) {
+                    *o = self.lut[b as usize];
+                }
+            }
+            Dtype::U16 | Dtype::I16 => {
+                for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+                    *o = self.lut[u16::from_le_bytes([c[0], c[1]]) as usize];
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn membership_of_masks_thresholds_and_ramps() {
+        let mut out = [0u8; 4];
+        decode_slice(&[0, 1, 255, 7], Dtype::U8, None, 100.0, &mut out);
+        assert_eq!(out, [0, FULL, FULL, FULL]);
+        let vals: Vec<u8> = [-100i16, 164, 165, 400]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        decode_slice(&vals, Dtype::I16, Some(165.0), 0.0, &mut out);
+        assert_eq!(out, [0, 0, FULL, FULL]);
+        decode_slice(&vals, Dtype::I16, Some(165.0), 100.0, &mut out);
+        assert_eq!(out[0], 0);
+        assert!(out[1] < HALF && out[1] > 100);
+        assert!(out[2] >= HALF);
+        assert_eq!(out[3], FULL);
+        let vals: Vec<u8> = [1000u16, 1189, 1190]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        let mut out = [0u8; 3];
+        decode_slice(&vals, Dtype::U16, Some(1189.0), 0.0, &mut out);
+        assert_eq!(out, [0, FULL, FULL]);
+    }
+}

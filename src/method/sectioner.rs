@@ -1,0 +1,207 @@
+//! Steps 4 to 8 on one plane: [`Sectioner`] turns a section plane into a
+//! contour (region growing, alpha shape, orientation, bias correction,
+//! resampling), or says why it gave none.
+
+use glam::DVec3;
+
+use crate::core::config::Config;
+use crate::core::geometry::Plane;
+use crate::field::volume::LumenField;
+use crate::method::contour::{self, ContourError};
+use crate::method::section::{Region, SectionMiss, SectionSampler};
+
+/// A section left out of the mesh, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Discard {
+    pub center: DVec3,
+    pub reason: String,
+}
+
+/// A contour in plane coordinates, counter-clockwise, N nodes.
+#[derive(Debug, Clone)]
+pub struct PlaneContour {
+    pub nodes: Vec<[f64; 2]>,
+    pub area_mm2: f64,
+    pub perimeter_mm: f64,
+    pub centroid: [f64; 2],
+    /// Closed along the image's side border: the lumen runs on past the
+    /// field of view there (the ring is the part the image shows).
+    pub cut_by_border: bool,
+}
+
+/// The largest share (num, den) of a section's wall that may lie on the
+/// image's border for its contour to be closed along it; past that the
+/// section is cut off like one leaving the slices.
+const BORDER_SHARE_MAX: (usize, usize) = (1, 3);
+
+/// Why a section gave no contour.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SectionFault {
+    NoLumen,
+    /// The data has not arrived yet (streaming): try again later.
+    NotReady,
+    Truncated,
+    TooWide,
+    Contour(ContourError),
+}
+
+impl SectionFault {
+    pub fn reason(&self) -> String {
+        match self {
+            SectionFault::NoLumen => "no lumen at the centerline node".into(),
+            SectionFault::NotReady => "the slices this section needs have not arrived".into(),
+            SectionFault::Truncated => "section leaves the scanned volume".into(),
+            SectionFault::TooWide => {
+                "lumen reaches the edge of the section (section.half_extent_mm)".into()
+            }
+            SectionFault::Contour(e) => format!("no contour: {e}"),
+        }
+    }
+}
+
+/// Sections a field and extracts contours; owns the reusable scratch.
+pub struct Sectioner {
+    sampler: SectionSampler,
+    region: Region,
+    points: Vec<[f64; 2]>,
+    iso: f64,
+    alpha_mm: f64,
+    sigma_mm: f64,
+    correct: bool,
+    nodes_per_ring: usize,
+}
+
+impl Sectioner {
+    pub fn new(cfg: &Config, spacing_mm: DVec3) -> Self {
+        let finest = spacing_mm.min_element();
+        let px = if cfg.section.pixel_mm > 0.0 {
+            cfg.section.pixel_mm.min(finest)
+        } else {
+            0.5 * finest
+        };
+        Sectioner {
+            sampler: SectionSampler::new(px, cfg.section.half_extent_mm),
+            region: Region::default(),
+            points: Vec::new(),
+            iso: cfg.contour.iso_level,
+            alpha_mm: cfg.contour.alpha_px * px,
+            sigma_mm: cfg.field.sigma_mm,
+            correct: cfg.contour.curvature_correction,
+            nodes_per_ring: cfg.ring.nodes_per_ring,
+        }
+    }
+
+    fn region<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+        seed_px: usize,
+    ) -> Result<(), SectionFault> {
+        self.sampler
+            .grow_near(field, plane, self.iso, seed_px, &mut self.region)
+            .map_err(|m| match m {
+                SectionMiss::NoLumen => SectionFault::NoLumen,
+                SectionMiss::NotReady => SectionFault::NotReady,
+            })?;
+        if self.region.truncated {
+            return Err(SectionFault::Truncated);
+        }
+        if self.region.at_extent {
+            return Err(SectionFault::TooWide);
+        }
+        Ok(())
+    }
+
+    /// A region cut by the image's border is used (closed along it) while
+    /// the border holds a small share of its wall; past that it is cut off.
+    fn check_border(&self) -> Result<(), SectionFault> {
+        let (num, den) = BORDER_SHARE_MAX;
+        if self.region.border_wall * den > self.region.wall_mm.len() * num {
+            return Err(SectionFault::Truncated);
+        }
+        Ok(())
+    }
+
+    /// The lumen region nearest the plane origin within `radius_mm`: its
+    /// centroid (plane coordinates, mm) and area (mm²). For finding the
+    /// lumen again after a gap.
+    pub fn find_near<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+        radius_mm: f64,
+    ) -> Result<([f64; 2], f64), SectionFault> {
+        let px_mm = self.sampler.pixel_mm();
+        let seed_px = (radius_mm / px_mm).ceil().max(3.0) as usize;
+        self.region(field, plane, seed_px)?;
+        let px = &self.region.pixels_mm;
+        let n = px.len() as f64;
+        let c = px
+            .iter()
+            .fold([0.0, 0.0], |s, p| [s[0] + p[0] / n, s[1] + p[1] / n]);
+        Ok((c, n * px_mm * px_mm))
+    }
+
+    /// Centroid and largest width of the lumen region at the plane origin
+    /// (plane coordinates, mm): the region's pixels, no contour. Cheap, for
+    /// centering nodes; rings use [`Sectioner::contour`]. A region cut by
+    /// the image's border counts only if the image shows at least
+    /// `min_cut_area_mm2` of it (else its centroid would steer a node along
+    /// the border after a lumen that leaves the image).
+    pub fn centroid<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+        min_cut_area_mm2: f64,
+    ) -> Result<([f64; 2], f64), SectionFault> {
+        self.region(field, plane, 3)?;
+        self.check_border()?;
+        let px_mm = self.sampler.pixel_mm();
+        if self.region.border_wall > 0
+            && (self.region.pixels_mm.len() as f64) * px_mm * px_mm < min_cut_area_mm2
+        {
+            return Err(SectionFault::Truncated);
+        }
+        let px = &self.region.pixels_mm;
+        let n = px.len() as f64;
+        let c = px
+            .iter()
+            .fold([0.0, 0.0], |s, p| [s[0] + p[0] / n, s[1] + p[1] / n]);
+        let reach = self
+            .region
+            .wall_mm
+            .iter()
+            .map(|w| ((w[0] - c[0]).powi(2) + (w[1] - c[1]).powi(2)).sqrt())
+            .fold(0.0, f64::max);
+        Ok((c, 2.0 * reach))
+    }
+
+    /// The contour of the lumen component at the plane origin.
+    pub fn contour<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+    ) -> Result<PlaneContour, SectionFault> {
+        self.region(field, plane, 3)?;
+        self.check_border()?;
+        let border = self.region.border_wall;
+        self.points.clear();
+        self.points.extend_from_slice(&self.region.pixels_mm);
+        self.points.extend_from_slice(&self.region.wall_mm);
+        let outline = contour::alpha_shape_boundary(&self.points, self.alpha_mm)
+            .map_err(SectionFault::Contour)?;
+        let n = self.nodes_per_ring;
+        let mut nodes = contour::resample_closed(&outline, n);
+        if self.correct && self.sigma_mm > 0.0 {
+            contour::correct_smoothing_bias(&mut nodes, self.sigma_mm, (n / 16).max(1));
+            nodes = contour::resample_closed(&nodes, n);
+        }
+        Ok(PlaneContour {
+            area_mm2: contour::signed_area(&nodes),
+            perimeter_mm: contour::perimeter(&nodes),
+            centroid: contour::centroid(&nodes),
+            nodes,
+            cut_by_border: border > 0,
+        })
+    }
+}
