@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Fingerprint of the meshes a lumenmesh binary makes: every phantom preset at
 # two spacings and both dtypes (u8 mask, i16 CT), meshed with the hex exports.
-# Prints one line per output file: sha256 and case/file. Two binaries that
-# print the same lines make the same meshes byte for byte, so a refactor is
-# checked with
+# Prints one line per output file: sha256 and case/file (report.json and
+# rings.jsonl are left out: they carry timings). Two binaries that print the
+# same lines make the same meshes byte for byte, so a refactor is checked with
 #   hil/fingerprint.sh old-binary > before.txt
 #   hil/fingerprint.sh target/release/lumenmesh > after.txt
 #   diff before.txt after.txt
@@ -20,7 +20,7 @@ for preset in straight oblique curved stenosis urethra elliptic; do
       if "$bin" mesh "$work/$case/series" --out "$work/$case/out" \
         --export vts,vtp,ply,obj,csv,openfoam,plot3d,vtu >/dev/null 2>"$work/$case.err"; then
         (cd "$work/$case/out" && find . -type f \
-          ! -name report.json ! -name '*.svg' -print0 | sort -z |
+          ! -name report.json ! -name rings.jsonl -print0 | sort -z |
           xargs -0 sha256sum | sed "s|  \./|  $case/|")
       else
         echo "FAILED  $case/$(tail -1 "$work/$case.err")"
