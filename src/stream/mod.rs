@@ -1,7 +1,9 @@
 //! The streaming pipeline: the mesher, the threads that run it, the ring
 //! log and the report.
 
+pub mod intake;
 pub mod mesher;
 pub mod pipeline;
 pub mod report;
 pub mod ringlog;
+pub mod sink;

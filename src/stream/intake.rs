@@ -1,0 +1,323 @@
+//! The intake thread: finds each next slice of the series (at once in a
+//! batch run, by polling the folder in a live one), reads it into lumen
+//! membership and sends it on with the time it arrived. It alone holds the
+//! stop signal: when it returns, its sender drops and the stages after it
+//! drain and finish.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime};
+
+use crossbeam_channel::Sender;
+
+use crate::core::config::Config;
+use crate::core::error::{Error, Result};
+use crate::intake::dicom::dicom_files;
+use crate::intake::series::{SeriesInfo, Source, slice_name};
+use crate::stream::pipeline::Mode;
+
+/// One slice from intake: its membership and when it arrived.
+pub(crate) struct SliceMsg {
+    pub k: usize,
+    pub membership: Vec<u8>,
+    pub arrival_ms: f64,
+}
+
+/// Why the intake loop ended without an error.
+pub(crate) enum IntakeEnd {
+    /// Every slice arrived (the promised count, or `END`).
+    Complete,
+    /// Ctrl-C, or the mesher stopped.
+    Stopped,
+}
+
+/// The run's clock: its start, as an `Instant` (for durations) and as wall
+/// time (to compare with the files' modification times).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RunClock {
+    pub t0: Instant,
+    pub t0_wall: SystemTime,
+}
+
+impl RunClock {
+    pub fn start() -> Self {
+        RunClock {
+            t0: Instant::now(),
+            t0_wall: SystemTime::now(),
+        }
+    }
+
+    /// Milliseconds since the run started.
+    pub fn now_ms(&self) -> f64 {
+        self.t0.elapsed().as_secs_f64() * 1e3
+    }
+}
+
+/// Live: how long a raw slice shorter than a slice may go without growing
+/// before it is read (and refused as truncated), and how long a series
+/// description or first DICOM files that do not read are tried again
+/// before the error stands, ms (for writers that do not rename into place).
+const SETTLE_MS: u64 = 500;
+
+/// Live: waits for the series to start: `series.toml` (the scanner writes
+/// it first) or the first two files of a DICOM series.
+///
+/// # Errors
+/// Neither appears within `stream.start_timeout_ms`; what appeared does not
+/// read as a series.
+pub(crate) fn wait_for_series(
+    dir: &Path,
+    cfg: &Config,
+    stop: &AtomicBool,
+    status: bool,
+) -> Result<SeriesInfo> {
+    let t = Instant::now();
+    let path = dir.join("series.toml");
+    let mut told = false;
+    // A description or first files that do not read yet may still be being
+    // written (a writer that does not rename into place): tried again until
+    // they read, or have read the same way for SETTLE_MS.
+    let mut failing_since: Option<Instant> = None;
+    let mut settle = |r: Result<SeriesInfo>| -> Option<Result<SeriesInfo>> {
+        match r {
+            Err(e)
+                if failing_since.get_or_insert_with(Instant::now).elapsed()
+                    < Duration::from_millis(SETTLE_MS) =>
+            {
+                tracing::debug!("series not readable yet: {e}");
+                None
+            }
+            r => Some(r),
+        }
+    };
+    loop {
+        if path.is_file() {
+            if let Some(r) = settle(SeriesInfo::open(dir, &cfg.input)) {
+                return r;
+            }
+        }
+        // A DICOM series has no description: its first two files (the
+        // earliest written) give its grid, spacing and frame.
+        else if let Ok(mut files) = dicom_files(dir)
+            && files.len() >= 2
+        {
+            let mtime = |p: &PathBuf| {
+                std::fs::metadata(p)
+                    .and_then(|m| m.modified())
+                    .unwrap_or(std::time::SystemTime::UNIX_EPOCH)
+            };
+            files.sort_by_key(|p| (mtime(p), p.clone()));
+            let r = SeriesInfo::open_dicom_live(dir, &files[0], &files[1], &cfg.input);
+            if let Some(r) = settle(r) {
+                return r;
+            }
+        }
+        if stop.load(Ordering::Relaxed)
+            || t.elapsed() > Duration::from_millis(cfg.stream.start_timeout_ms)
+        {
+            return Err(Error::bad_file(
+                &path,
+                format!(
+                    "missing: no series description (nor two DICOM files) appeared within {} ms (stream.start_timeout_ms)",
+                    cfg.stream.start_timeout_ms
+                ),
+            ));
+        }
+        if status && !told && t.elapsed() > Duration::from_secs(1) {
+            told = true;
+            eprintln!(
+                "lumenmesh: waiting for the acquisition to start in {} (series.toml or DICOM files; up to {:.1} s, stream.start_timeout_ms)",
+                dir.display(),
+                cfg.stream.start_timeout_ms as f64 / 1000.0
+            );
+        }
+        std::thread::sleep(Duration::from_millis(cfg.stream.poll_ms));
+    }
+}
+
+/// The intake loop: sends slice 0, 1, … until the series is complete, the
+/// run is stopped or the mesher has gone; adds the time spent reading to
+/// `busy_ms`.
+///
+/// # Errors
+/// A batch folder that lacks a promised slice; a live slice that does not
+/// come within its time-out; a slice that cannot be read (named).
+pub(crate) fn run_intake(
+    info: &SeriesInfo,
+    cfg: &Config,
+    mode: Mode,
+    stop: &AtomicBool,
+    clock: RunClock,
+    tx: Sender<SliceMsg>,
+    busy_ms: &mut f64,
+) -> Result<IntakeEnd> {
+    let expected = match mode {
+        Mode::Batch => Some(batch_slice_count(info)?),
+        Mode::Live => info.slices,
+    };
+    let mut k = 0usize;
+    loop {
+        if expected.is_some_and(|n| k >= n) {
+            return Ok(IntakeEnd::Complete);
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(IntakeEnd::Stopped);
+        }
+        let path = match mode {
+            Mode::Batch => info.slice_path(k),
+            Mode::Live => match wait_for_slice(info, cfg, k, stop, clock)? {
+                Some(path) => path,
+                None if stop.load(Ordering::Relaxed) => return Ok(IntakeEnd::Stopped),
+                None => return Ok(IntakeEnd::Complete),
+            },
+        };
+        let ts = Instant::now();
+        let mut membership = vec![0u8; info.width * info.height];
+        info.read_slice(k, &mut membership)?;
+        let arrival_ms = arrival_ms(&path, clock);
+        *busy_ms += ts.elapsed().as_secs_f64() * 1e3;
+        let msg = SliceMsg {
+            k,
+            membership,
+            arrival_ms,
+        };
+        if tx.send(msg).is_err() {
+            // The mesher stopped (it failed): nothing more to do.
+            return Ok(IntakeEnd::Stopped);
+        }
+        k += 1;
+    }
+}
+
+/// Batch: the folder must hold every promised slice, with no gap; without a
+/// promised count, the slices from 0 on that are there (and none after a
+/// missing one).
+fn batch_slice_count(info: &SeriesInfo) -> Result<usize> {
+    let present = info.count_present();
+    match info.slices {
+        Some(want) if present < want => Err(Error::bad_file(
+            info.slice_path(present),
+            format!(
+                "missing: the series promises {want} slices but only {present} are present from slice 0"
+            ),
+        )),
+        Some(want) => Ok(want),
+        None => {
+            if present == 0 {
+                return Err(Error::bad_file(
+                    info.slice_path(0),
+                    "missing: the series holds no slice",
+                ));
+            }
+            for k in present + 1..present + 64 {
+                if info.slice_path(k).is_file() {
+                    return Err(Error::bad_file(
+                        info.slice_path(present),
+                        format!("missing, but {} exists", slice_name(k)),
+                    ));
+                }
+            }
+            Ok(present)
+        }
+    }
+}
+
+/// Live: waits for slice `k` to appear (and, for a raw slice, to be
+/// whole). `None` when the acquisition ended first (`END`) or the run was
+/// stopped.
+///
+/// # Errors
+/// No slice within `stream.start_timeout_ms` of the run's start (slice 0)
+/// or within `stream.slice_timeout_ms` of the wait's start (later slices).
+fn wait_for_slice(
+    info: &SeriesInfo,
+    cfg: &Config,
+    k: usize,
+    stop: &AtomicBool,
+    clock: RunClock,
+) -> Result<Option<PathBuf>> {
+    let end_file = info.dir.join("END");
+    let poll = Duration::from_millis(cfg.stream.poll_ms);
+    let wait_start = Instant::now();
+    let mut path = info.slice_path(k);
+    while !path.is_file() {
+        if end_file.exists() {
+            // A last look: the slice may have landed just before END (a
+            // live DICOM series finds its files afresh).
+            path = info.slice_path(k);
+            if !path.is_file() {
+                return Ok(None);
+            }
+            break;
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        // The first slice: within the start time-out of the run's start
+        // (which the wait for the series counts too).
+        let (waited, key, limit_ms) = if k == 0 {
+            (
+                clock.t0.elapsed(),
+                "stream.start_timeout_ms",
+                cfg.stream.start_timeout_ms,
+            )
+        } else {
+            (
+                wait_start.elapsed(),
+                "stream.slice_timeout_ms",
+                cfg.stream.slice_timeout_ms,
+            )
+        };
+        if waited > Duration::from_millis(limit_ms) {
+            return Err(Error::bad_file(
+                &path,
+                format!(
+                    "no new slice for {limit_ms} ms ({key}){}",
+                    info.live_problem()
+                        .map_or(String::new(), |p| format!("; last unreadable file: {p}"))
+                ),
+            ));
+        }
+        std::thread::sleep(poll);
+        path = info.slice_path(k);
+    }
+    if matches!(info.source, Source::Raw) {
+        wait_until_whole(&path, info.slice_bytes() as u64, poll, stop);
+    }
+    Ok(Some(path))
+}
+
+/// Arrival of a slice: when its file was complete (its modification time:
+/// the writer renames it into place), so that a slice waiting behind a busy
+/// mesher counts its wait; never before the run started, never after now.
+fn arrival_ms(path: &Path, clock: RunClock) -> f64 {
+    let seen_ms = clock.now_ms();
+    std::fs::metadata(path)
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|m| m.duration_since(clock.t0_wall).ok())
+        .map_or(seen_ms, |d| (d.as_secs_f64() * 1e3).min(seen_ms))
+}
+
+/// A raw slice written in place, rather than renamed into place as the
+/// series contract asks, can be seen before it is whole: waits while it is
+/// short of `want` bytes and still growing (up to [`SETTLE_MS`] without
+/// growth), so that such a writer works too and a truncated file is still
+/// refused.
+fn wait_until_whole(path: &Path, want: u64, poll: Duration, stop: &AtomicBool) {
+    let mut last = None;
+    let mut since = Instant::now();
+    loop {
+        let len = std::fs::metadata(path).map_or(0, |m| m.len());
+        if len >= want || stop.load(Ordering::Relaxed) {
+            return;
+        }
+        if last != Some(len) {
+            last = Some(len);
+            since = Instant::now();
+        } else if since.elapsed() > Duration::from_millis(SETTLE_MS) {
+            return;
+        }
+        std::thread::sleep(poll);
+    }
+}
