@@ -1,5 +1,5 @@
 //! The physical frame the outputs are written in. The method works in the
-//! voxel frame of DESIGN §3 (voxel `(i, j, k)` at `(i·sx, j·sy, k·sz)` mm);
+//! voxel frame of CONTRACTS §2 (voxel `(i, j, k)` at `(i·sx, j·sy, k·sz)` mm);
 //! a [`WorldFrame`] maps that onto the input's own frame (patient LPS for
 //! DICOM, the sform/qform frame for NIfTI, the voxel frame itself for a raw
 //! series), so that the mesh overlays the image in 3D Slicer or ParaView.

@@ -3,7 +3,7 @@
 //!
 //! [`scan`] reads every DICOM file of a folder (any order, any names),
 //! picks one series, sorts its slices along the slice normal and checks
-//! that they stack into the voxel frame of DESIGN §3: the same grid on
+//! that they stack into the voxel frame of CONTRACTS §2: the same grid on
 //! every slice, one orientation, evenly spaced positions on one line.
 //! [`DicomSeries::read_hu`] then gives one slice's values in HU. The world
 //! frame is DICOM's patient frame (LPS, mm): voxel `(i, j, k)` (column,

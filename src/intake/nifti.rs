@@ -4,7 +4,7 @@
 //!
 //! [`read`] gives the whole volume in memory as f32 (scl_slope/scl_inter
 //! applied), i fastest, and the rigid frame that maps the voxel frame of
-//! DESIGN §3 (voxel `(i, j, k)` at `(i·sx, j·sy, k·sz)` mm) onto the file's
+//! CONTRACTS §2 (voxel `(i, j, k)` at `(i·sx, j·sy, k·sz)` mm) onto the file's
 //! world frame (RAS+, mm): from the sform when `sform_code > 0`, else from
 //! the qform, else the bare voxel grid. A sheared affine (as a tilted-gantry
 //! CT converted without resampling gives) is refused: the method's voxel

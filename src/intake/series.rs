@@ -1,4 +1,4 @@
-//! Series intake (DESIGN §3): `series.toml` plus `slice_NNNNN.raw` files,
+//! Series intake (CONTRACTS §1): `series.toml` plus `slice_NNNNN.raw` files,
 //! read through `memmap2` (or a DICOM or NIfTI source) and turned into
 //! lumen membership by [`crate::intake::decode`].
 
@@ -49,7 +49,7 @@ pub struct SeriesInfo {
 /// Where a series' slices come from.
 #[derive(Debug, Clone)]
 pub enum Source {
-    /// `series.toml` + `slice_NNNNN.raw` (DESIGN §3).
+    /// `series.toml` + `slice_NNNNN.raw` (CONTRACTS §1).
     Raw,
     /// A DICOM CT series, one file per slice, sorted along the normal;
     /// values in HU.

@@ -154,7 +154,7 @@ pub fn log_rings_of(
 }
 
 /// The finished rings, read back from the ring log: ring `r`, node `i` of
-/// the quad surface (DESIGN §3's topology), with each ring's figures.
+/// the quad surface (CONTRACTS §3), with each ring's figures.
 #[derive(Debug)]
 pub struct RingSet {
     pub nodes_per_ring: usize,

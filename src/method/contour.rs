@@ -1,7 +1,7 @@
 //! Step 5 (second half), 6 and 8: the alpha shape of a section's lumen
 //! region on spade's Delaunay triangulation, its outer boundary as a polygon
 //! running counter-clockwise in the plane frame (clockwise seen looking along
-//! the tangent, DESIGN §1.6), the correction of the smoothing's inward bias,
+//! the tangent, CONTRACTS §3), the correction of the smoothing's inward bias,
 //! and arc-length resampling to N nodes. All in plane coordinates (mm).
 
 use spade::{DelaunayTriangulation, Point2, Triangulation};

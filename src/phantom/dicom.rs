@@ -13,10 +13,9 @@ use crate::core::error::{Error, Result};
 use crate::core::frame::WorldFrame;
 use crate::intake::decode::Dtype;
 use crate::intake::dicom::{FRAME_NAME, error_chain};
-use crate::phantom::{LUMEN_HU, PhantomSpec, TISSUE_HU, TubeTruth, check_rotation, render_slice};
-
-/// Stored value offset of the phantom's CT: stored = HU + 1024, unsigned.
-const STORED_OFFSET_HU: f64 = 1024.0;
+use crate::phantom::{
+    CT_STORAGE_OFFSET_HU, LUMEN_HU, PhantomSpec, TISSUE_HU, TubeTruth, check_rotation, render_slice,
+};
 
 /// Writes a phantom as a CT series of `.dcm` files into `dir` (created if
 /// needed): Explicit VR Little Endian, 16-bit unsigned stored values with
@@ -174,7 +173,7 @@ fn write_series(
                     }
                     Dtype::I16 | Dtype::U16 => v,
                 };
-                (hu.round() + STORED_OFFSET_HU).clamp(0.0, 65535.0) as u16
+                (hu.round() + CT_STORAGE_OFFSET_HU).clamp(0.0, 65535.0) as u16
             })
             .collect();
         let sop_uid = uid_from(&format!("{key}|sop|{k}"));
@@ -298,7 +297,7 @@ fn write_series(
             &mut obj,
             tags::RESCALE_INTERCEPT,
             VR::DS,
-            s(&ds(-STORED_OFFSET_HU)),
+            s(&ds(-CT_STORAGE_OFFSET_HU)),
         );
         put(&mut obj, tags::RESCALE_SLOPE, VR::DS, s("1"));
         put(&mut obj, tags::RESCALE_TYPE, VR::LO, s("HU"));

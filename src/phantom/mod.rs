@@ -1,7 +1,7 @@
 //! Analytic tube phantoms: the project's own test data and the README's
 //! built-in example. A phantom is a centerline curve with a rotation-
 //! minimising frame and an elliptical section (semi-axes along the frame)
-//! that may vary along it; it is voxelised into a series folder (DESIGN §3)
+//! that may vary along it; it is voxelised into a series folder (CONTRACTS §1)
 //! and knows its own truth (centerline, wall, areas) to check meshes against.
 
 pub mod dicom;
@@ -61,7 +61,7 @@ pub struct PhantomSpec {
     pub spacing_mm: [f64; 3],
     /// `u8`: binary mask (255 = lumen); `i16`: CT in HU (lumen with
     /// contrast, tissue, noise, a disconnected bright structure); `u16`: the
-    /// same CT values + 1024.
+    /// same CT values + [`CT_STORAGE_OFFSET_HU`].
     pub dtype: Dtype,
     /// Lumen radius (mm); for the elliptic preset the equivalent radius
     /// `sqrt(a·b)`, with `b/a = ellipse_ratio`.
@@ -138,6 +138,17 @@ pub const TISSUE_HU: f64 = 30.0;
 pub const BRIGHT_HU: f64 = 900.0;
 /// The threshold written into CT phantoms' `series.toml`.
 pub const CT_THRESHOLD_HU: f64 = 0.5 * (LUMEN_HU + TISSUE_HU);
+
+/// Offset of the phantoms' unsigned CT (`u16` raw and NIfTI slices, DICOM
+/// files): stored = HU + 1024, so that HU from −1024 up are kept (the
+/// DICOM files say so with RescaleIntercept −1024, NIfTI with scl_inter).
+pub const CT_STORAGE_OFFSET_HU: f64 = 1024.0;
+
+/// A CT value (HU) as the phantoms store it unsigned: offset by
+/// [`CT_STORAGE_OFFSET_HU`], rounded, clamped to the u16 range.
+pub(crate) fn ct_stored_u16(hu: f64) -> u16 {
+    (hu + CT_STORAGE_OFFSET_HU).round().clamp(0.0, 65535.0) as u16
+}
 
 /// One sample of the analytic tube.
 #[derive(Debug, Clone, Copy)]
@@ -598,9 +609,7 @@ pub fn encode(spec: &PhantomSpec, vals: &[f64], bytes: &mut Vec<u8>) {
             Dtype::I16 => {
                 bytes.extend_from_slice(&(v.round().clamp(-32768.0, 32767.0) as i16).to_le_bytes())
             }
-            Dtype::U16 => bytes.extend_from_slice(
-                &((v + 1024.0).round().clamp(0.0, 65535.0) as u16).to_le_bytes(),
-            ),
+            Dtype::U16 => bytes.extend_from_slice(&ct_stored_u16(*v).to_le_bytes()),
         }
     }
 }
@@ -631,7 +640,7 @@ pub fn series_toml(spec: &PhantomSpec) -> String {
 pub fn threshold(spec: &PhantomSpec) -> Option<f64> {
     match spec.dtype {
         Dtype::I16 => Some(CT_THRESHOLD_HU),
-        Dtype::U16 => Some(CT_THRESHOLD_HU + 1024.0),
+        Dtype::U16 => Some(CT_THRESHOLD_HU + CT_STORAGE_OFFSET_HU),
         Dtype::U8 => None,
     }
 }

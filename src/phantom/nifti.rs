@@ -14,7 +14,9 @@ use crate::core::error::{Error, Result};
 use crate::core::frame::WorldFrame;
 use crate::intake::decode::Dtype;
 use crate::intake::nifti::{HEADER_BYTES, MIN_VOX_OFFSET, NiftiDtype, bad};
-use crate::phantom::{PhantomSpec, TubeTruth, check_rotation, render_slice};
+use crate::phantom::{
+    CT_STORAGE_OFFSET_HU, PhantomSpec, TubeTruth, check_rotation, ct_stored_u16, render_slice,
+};
 
 /// The grid and the stored type of a volume to write.
 pub(crate) struct NiftiLayout<'a> {
@@ -170,8 +172,8 @@ pub(crate) fn write_volume(
 /// NIfTI: i towards −x, j towards −y, k towards +z (RAS+; rotation
 /// diag(−1, −1, 1), a proper rotation).
 ///
-/// CT specs: `i16` as i16 HU (rounded), `u16` as u16 stored HU + 1024 with
-/// scl_inter −1024 (so that [`read`] gives HU again); a `u8` mask as u8
+/// CT specs: `i16` as i16 HU (rounded), `u16` as u16 stored HU + [`CT_STORAGE_OFFSET_HU`]
+/// with scl_inter −1024 (so that [`read`] gives HU again); a `u8` mask as u8
 /// 0/255. The volume is written slice by slice as `*.tmp`, then renamed.
 ///
 /// # Errors
@@ -211,7 +213,7 @@ pub fn write_phantom_in(
     let (stored, inter) = match spec.dtype {
         Dtype::U8 => (NiftiDtype::U8, 0.0),
         Dtype::I16 => (NiftiDtype::I16, 0.0),
-        Dtype::U16 => (NiftiDtype::U16, -1024.0),
+        Dtype::U16 => (NiftiDtype::U16, -CT_STORAGE_OFFSET_HU as f32),
     };
     let description = format!("lumenmesh {:?} phantom", spec.preset);
     let layout = NiftiLayout {
@@ -232,9 +234,7 @@ pub fn write_phantom_in(
                 Dtype::U8 => bytes.push(v.round().clamp(0.0, 255.0) as u8),
                 Dtype::I16 => bytes
                     .extend_from_slice(&(v.round().clamp(-32768.0, 32767.0) as i16).to_le_bytes()),
-                Dtype::U16 => bytes.extend_from_slice(
-                    &((v + 1024.0).round().clamp(0.0, 65535.0) as u16).to_le_bytes(),
-                ),
+                Dtype::U16 => bytes.extend_from_slice(&ct_stored_u16(v).to_le_bytes()),
             }
         }
     })

@@ -14,7 +14,24 @@ use crate::core::config::Config;
 use crate::core::error::{Error, Result};
 use crate::intake::dicom::dicom_files;
 use crate::intake::series::{SeriesInfo, Source, slice_name};
-use crate::stream::pipeline::Mode;
+
+/// How intake finds slices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Every slice is in the folder already (`lumenmesh mesh`).
+    Batch,
+    /// Slices appear while we run (`lumenmesh watch`).
+    Live,
+}
+
+impl Mode {
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            Mode::Batch => "batch",
+            Mode::Live => "live",
+        }
+    }
+}
 
 /// One slice from intake: its membership and when it arrived.
 pub(crate) struct SliceMsg {

@@ -23,29 +23,12 @@ use crate::core::files;
 use crate::export::{Export, ExportEntry, vtk};
 use crate::field::window::{Layer, Smoother};
 use crate::intake::series::SeriesInfo;
+pub use crate::stream::intake::Mode;
 use crate::stream::intake::{IntakeEnd, RunClock, SliceMsg, run_intake, wait_for_series};
 use crate::stream::mesher::{MeshResult, Mesher};
 use crate::stream::report::{self, DiscardEntry, Report, StageTotals};
 use crate::stream::ringlog::{Recovered, RingLog};
 use crate::stream::sink::{SinkMsg, SinkSetup, SinkState, run_sink};
-
-/// How intake finds slices.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Mode {
-    /// Every slice is in the folder already (`lumenmesh mesh`).
-    Batch,
-    /// Slices appear while we run (`lumenmesh watch`).
-    Live,
-}
-
-impl Mode {
-    fn name(self) -> &'static str {
-        match self {
-            Mode::Batch => "batch",
-            Mode::Live => "live",
-        }
-    }
-}
 
 /// From the smoothing stage to the mesher.
 enum FieldMsg {

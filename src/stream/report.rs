@@ -1,4 +1,4 @@
-//! `report.json` (DESIGN §3): the rings' figures gathered as they pass,
+//! `report.json` (CONTRACTS §5): the rings' figures gathered as they pass,
 //! latency and stage distributions, CPU and RSS.
 
 use serde::Serialize;
@@ -201,7 +201,7 @@ pub struct Report {
     pub series: String,
     /// `batch` (lumenmesh mesh) or `live` (lumenmesh watch): one pipeline.
     pub mode: &'static str,
-    /// Coordinate frame of every point (mm): DESIGN §3's voxel frame for a
+    /// Coordinate frame of every point (mm): the voxel frame (CONTRACTS §2) for a
     /// raw series, the input's physical frame for DICOM and NIfTI.
     pub frame: String,
     pub slices: usize,

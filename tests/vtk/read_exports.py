@@ -10,7 +10,7 @@ rings.csv, area_profile.svg. `--require` names formats (as `--export` does)
 whose files must be there. Prints one line for each check; exits 1 if any
 check fails or a required file is missing, 2 if the folder cannot be read.
 
-The surface checks (DESIGN section 3: M rings x N nodes, ring r node i is
+The surface checks (CONTRACTS §3: M rings x N nodes, ring r node i is
 point r*N+i, quad (r,i)(r,i+1)(r+1,i+1)(r+1,i), normals outward):
   * point and cell counts (M*N points, (M-1)*N quads; vts: (N+1) x M x 1);
   * points equal the ring log's nodes, in order; cells equal the quads;
@@ -249,7 +249,7 @@ def check_quad_surface(ck, pts, cells, st, tol, ordered=True):
        f"{len(cells)} cells (want {(m - 1) * n}), sizes {sorted({len(c) for c in cells})}")
     if ordered:
         check_points(ck, pts, st, tol)
-        ck("cells = DESIGN section 3 quads, in order", cells == st.quads())
+        ck("cells = CONTRACTS §3 quads, in order", cells == st.quads())
     return closed_surface(ck, pts, cells, st)
 
 
@@ -309,7 +309,7 @@ def check_vts(ck, path, st):
     seam = float(np.max(np.abs(pts[:, n] - pts[:, 0])))
     ck("closing column i = N repeats i = 0", seam == 0.0, f"max |diff| {seam:.3g} mm")
     check_point_data(ck, grid, st, n + 1)
-    # VTK's own cells of the grid, numbered as DESIGN section 3's vertices
+    # VTK's own cells of the grid, numbered as CONTRACTS §3's vertices
     cells = []
     for c in range(grid.GetNumberOfCells()):
         cell = grid.GetCell(c)
