@@ -2,6 +2,7 @@
 //! `cargo run --release --example probe PRESET SX SY SZ [u8|i16]`.
 
 use lumenmesh::Config;
+use lumenmesh::core::geometry::line_angle_deg;
 use lumenmesh::intake::decode::Dtype;
 use lumenmesh::phantom::{PhantomSpec, Preset, write_series};
 use lumenmesh::stream::pipeline::run_batch;
@@ -45,14 +46,7 @@ fn main() {
         let i = truth.nearest_index(r.center);
         let t = truth.samples[i];
         let l = truth.local_at(r.center, i);
-        let ang = r
-            .plane
-            .normal
-            .dot(t.tangent)
-            .abs()
-            .min(1.0)
-            .acos()
-            .to_degrees();
+        let ang = line_angle_deg(r.plane.normal, t.tangent);
         println!(
             "{:3} s {:6.1} c_err {:.3} area {:6.2} true {:6.2} ang {:5.2}",
             r.index,

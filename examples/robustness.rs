@@ -31,6 +31,7 @@ use std::time::Instant;
 
 use glam::{DQuat, DVec3};
 use lumenmesh::Config;
+use lumenmesh::core::geometry::line_angle_deg;
 use lumenmesh::field::volume::LumenField;
 use lumenmesh::field::window::SliceWindow;
 use lumenmesh::intake::decode::Dtype;
@@ -44,9 +45,10 @@ use lumenmesh::stream::pipeline::run_batch;
 
 /// Path sample distance, mm.
 const DS: f64 = 0.05;
-const FINE: [f64; 3] = [0.5, 0.5, 0.8];
-const MID: [f64; 3] = [0.6, 0.6, 1.0];
-const COARSE: [f64; 3] = [0.7, 0.7, 1.5];
+use lumenmesh::phantom::evaluate::bounds_text;
+use lumenmesh::phantom::{
+    COARSE_SPACING_MM as COARSE, FINE_SPACING_MM as FINE, MID_SPACING_MM as MID,
+};
 
 /// One robustness case.
 struct Case {
@@ -488,52 +490,6 @@ fn cases() -> Vec<Case> {
     out
 }
 
-/// The bounds of the issue a case misses.
-fn failures(a: &Accuracy, narrowing: bool) -> Vec<&'static str> {
-    let mut f = Vec::new();
-    let ok = |x: f64, b: f64| x <= b; // NaN fails
-    if !ok(a.center_mean_mm, 0.25) {
-        f.push("c_mean");
-    }
-    if !ok(a.center_max_mm, 0.7) {
-        f.push("c_max");
-    }
-    if !ok(a.wall_mean_mm, 0.15) {
-        f.push("w_mean");
-    }
-    if !ok(a.wall_p99_mm, 0.5) {
-        f.push("w_p99");
-    }
-    if !ok(a.area_median_rel, 0.03) {
-        f.push("a_med");
-    }
-    if !ok(a.area_max_rel, 0.10) {
-        f.push("a_max");
-    }
-    if !ok(a.angle_median_deg, 4.0) {
-        f.push("ang50");
-    }
-    if !ok(a.angle_max_deg, 15.0) {
-        f.push("angmx");
-    }
-    if a.coverage_sectionable.is_nan() || a.coverage_sectionable < 0.95 {
-        f.push("csec");
-    }
-    if a.crossings > 0 {
-        f.push("cross");
-    }
-    if a.inward_quads > 0 {
-        f.push("inward");
-    }
-    if !ok((a.twist_ratio - 1.0).abs(), 0.10) {
-        f.push("twist");
-    }
-    if narrowing && !ok(a.narrowest_offset_mm, 2.0) {
-        f.push("narr");
-    }
-    f
-}
-
 fn header() -> String {
     format!(
         "{:<40} {:>5} {:>4} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>5} {:>5} {:>5} {:>3} {:>4} {:>5}  fails",
@@ -558,7 +514,7 @@ fn header() -> String {
 }
 
 fn row(name: &str, a: &Accuracy, narrowing: bool) -> String {
-    let f = failures(a, narrowing);
+    let f = a.missed_bounds(narrowing);
     format!(
         "{:<40} {:>5} {:>4} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>5.2} {:>5.2} {:>5.3} {:>5.3} {:>5} {:>3} {:>4} {:>5.3}  {}",
         name,
@@ -655,14 +611,7 @@ fn ring_rows(result: &MeshResult, truth: &TubeTruth) -> Vec<RingRow> {
                 area: r.area_mm2,
                 true_area,
                 rel: (r.area_mm2 - true_area) / true_area,
-                angle: r
-                    .plane
-                    .normal
-                    .dot(t.tangent)
-                    .abs()
-                    .min(1.0)
-                    .acos()
-                    .to_degrees(),
+                angle: line_angle_deg(r.plane.normal, t.tangent),
                 wall_max,
                 wall_signed,
                 wall_dir,
@@ -774,7 +723,7 @@ fn timed_out(c: &Case, dir: &Path, secs: f64) -> CaseOut {
         };
         let i = truth.nearest_index(center);
         let t = truth.samples[i];
-        let ang = normal.dot(t.tangent).abs().min(1.0).acos().to_degrees();
+        let ang = line_angle_deg(normal, t.tangent);
         let index = v["index"].as_u64().unwrap_or(0) as usize;
         rows.push((
             index,
@@ -827,7 +776,7 @@ fn details(c: &Case, result: &MeshResult, a: &Accuracy, all_rings: bool) -> Stri
     let truth = &c.truth;
     let mut o = String::new();
     let rows = ring_rows(result, truth);
-    let fails = failures(a, c.narrowing);
+    let fails = a.missed_bounds(c.narrowing);
     let (i0, i1) = truth.inside_s_mm;
     let (q0, q1) = truth.sectionable_s_mm;
     let (r0, r1) = (
@@ -960,13 +909,7 @@ fn details(c: &Case, result: &MeshResult, a: &Accuracy, all_rings: bool) -> Stri
             } else {
                 p - cl[k - 1]
             };
-            let ang = nb
-                .normalize()
-                .dot(t.tangent)
-                .abs()
-                .min(1.0)
-                .acos()
-                .to_degrees();
+            let ang = line_angle_deg(nb.normalize(), t.tangent);
             format!(
                 "s {:.1} off {:.2} ({:+.2},{:+.2},{:+.2}) chord {:.1}°",
                 t.s_mm,
@@ -1132,12 +1075,13 @@ fn run_case(c: &Case, root: &Path, all_rings: bool) -> CaseOut {
                 eprintln!("{}: mesh sanity check: {e}", c.name);
             }
             let a = evaluate(&o.result, &c.truth);
-            let mut d =
-                if failures(&a, c.narrowing).is_empty() && std::env::var("ROBUST_ALL").is_err() {
-                    String::new()
-                } else {
-                    details(c, &o.result, &a, all_rings)
-                };
+            let mut d = if a.missed_bounds(c.narrowing).is_empty()
+                && std::env::var("ROBUST_ALL").is_err()
+            {
+                String::new()
+            } else {
+                details(c, &o.result, &a, all_rings)
+            };
             if std::env::var("ROBUST_FIELD").is_ok() {
                 if d.is_empty() {
                     d = format!("  {}: ok\n", c.name);
@@ -1474,7 +1418,8 @@ fn main() {
         .filter(|d| !d.is_empty())
         .collect();
     println!(
-        "\nbounds: c_mean≤0.25 c_max≤0.7 w_mean≤0.15 w_p99≤0.5 a_med≤0.03 a_max≤0.10 ang50≤4 angmx≤15 csec≥0.95 x=0 inw=0 |twist−1|≤0.1\n{} of {} cases miss a bound or error out ({:.0} s)",
+        "\nbounds: {}\n{} of {} cases miss a bound or error out ({:.0} s)",
+        bounds_text(),
         failing.len(),
         results.len(),
         t0.elapsed().as_secs_f64()

@@ -32,10 +32,10 @@ fn main() {
             })
             .collect(),
         Err(_) => vec![
-            [0.5, 0.5, 0.8],
-            [0.6, 0.6, 1.0],
-            [0.7, 0.7, 1.5],
-            [0.55, 0.65, 1.25],
+            lumenmesh::phantom::FINE_SPACING_MM,
+            lumenmesh::phantom::MID_SPACING_MM,
+            lumenmesh::phantom::COARSE_SPACING_MM,
+            lumenmesh::phantom::MIXED_SPACING_MM,
         ],
     };
     // SWEEP_NOISE_HU=σ: CT noise (default the phantom's, 20 HU); SWEEP_CT_ONLY=1: i16 only.

@@ -37,32 +37,11 @@ fn run(
     evaluate(&out.result, &truth)
 }
 
-/// The bounds of the core issue, on every phantom with r ≥ 2.5 mm.
+/// The bounds of the core issue ([`lumenmesh::phantom::evaluate::BOUNDS`]),
+/// on every phantom with r ≥ 2.5 mm.
 fn assert_bounds(what: &str, a: &Accuracy, narrowing: bool) {
-    let ctx = format!("{what}: {a:#?}");
-    assert!(
-        a.center_mean_mm <= 0.25 && a.center_max_mm <= 0.7,
-        "centerline: {ctx}"
-    );
-    assert!(
-        a.wall_mean_mm <= 0.15 && a.wall_p99_mm <= 0.5,
-        "wall: {ctx}"
-    );
-    assert!(
-        a.area_median_rel <= 0.03 && a.area_max_rel <= 0.10,
-        "area: {ctx}"
-    );
-    assert!(
-        a.angle_median_deg <= 4.0 && a.angle_max_deg <= 15.0,
-        "plane angle: {ctx}"
-    );
-    assert!(a.coverage_sectionable >= 0.95, "coverage: {ctx}");
-    assert_eq!(a.crossings, 0, "crossing rings: {ctx}");
-    assert_eq!(a.inward_quads, 0, "inward normals: {ctx}");
-    assert!((a.twist_ratio - 1.0).abs() <= 0.10, "twisted band: {ctx}");
-    if narrowing {
-        assert!(a.narrowest_offset_mm <= 2.0, "narrowest ring: {ctx}");
-    }
+    let missed = a.missed_bounds(narrowing);
+    assert!(missed.is_empty(), "{what}: misses {missed:?}: {a:#?}");
 }
 
 /// Writes the phantom of `truth` (a custom tube, bright structure, …) on
@@ -81,16 +60,16 @@ fn run_truth(
     )
 }
 
-/// A phantom grid of about 60 × 60 × 90 mm at spacing `sp` (its tube is
-/// given by the caller's `TubeTruth`).
-fn grid_60_60_90(sp: [f64; 3], dtype: Dtype) -> PhantomSpec {
+/// The grid the custom tubes are drawn on: about 60 × 60 × 90 mm at
+/// spacing `sp` (the tube itself is the caller's `TubeTruth`).
+fn custom_tube_grid(sp: [f64; 3], dtype: Dtype) -> PhantomSpec {
     PhantomSpec::sized(Preset::Straight, sp, dtype, [60.0, 60.0, 90.0])
 }
 
-const FINE: [f64; 3] = [0.5, 0.5, 0.8];
-const MID: [f64; 3] = [0.6, 0.6, 1.0];
-const COARSE: [f64; 3] = [0.7, 0.7, 1.5];
-const MIXED: [f64; 3] = [0.55, 0.65, 1.25];
+use lumenmesh::phantom::{
+    COARSE_SPACING_MM as COARSE, FINE_SPACING_MM as FINE, MID_SPACING_MM as MID,
+    MIXED_SPACING_MM as MIXED,
+};
 
 #[test]
 fn straight_tube() {
@@ -361,7 +340,7 @@ fn tubes_lying_in_the_slices() {
         (MID, Dtype::I16, along_x),
         (FINE, Dtype::U8, along_x),
     ] {
-        let spec = grid_60_60_90(sp, dtype);
+        let spec = custom_tube_grid(sp, dtype);
         let e = spec.extent_mm();
         let zc = ((0.5 * e.z / sp[2]).round() + dz) * sp[2];
         let c = glam::DVec3::new(0.5 * e.x + 0.37 * sp[0], 0.5 * e.y - 0.21 * sp[1], zc);
@@ -385,7 +364,7 @@ fn tubes_lying_in_the_slices() {
 fn tubes_entering_at_a_shallow_angle() {
     use lumenmesh::phantom::TubeTruth;
     for dtype in [Dtype::U8, Dtype::I16] {
-        let spec = grid_60_60_90(COARSE, dtype);
+        let spec = custom_tube_grid(COARSE, dtype);
         let e = spec.extent_mm();
         let (cx, cy) = (0.5 * e.x + 0.37 * COARSE[0], 0.5 * e.y - 0.21 * COARSE[1]);
         let a = 62f64.to_radians();

@@ -4,33 +4,16 @@
 //! panic.
 
 mod common;
-use common::nearest_on_polyline;
+use common::{BIN, lumenmesh, nearest_on_polyline, p, stderr};
 
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use serde_json::Value;
 use tempfile::TempDir;
 
-const BIN: &str = env!("CARGO_BIN_EXE_lumenmesh");
 const NODES: usize = 100;
-
-fn lumenmesh(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .env("RUST_BACKTRACE", "0")
-        .output()
-        .expect("run lumenmesh")
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().expect("temp paths are UTF-8")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 /// Writes the small straight phantom (64 × 64 × 40) into `DIR/series` with
 /// the binary itself and returns the series folder.

@@ -3,31 +3,9 @@
 //! DICOM input is a clear error naming the file.
 
 mod common;
-use common::vtk_points;
+use common::{lumenmesh, ok, p, vtk_points};
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn lumenmesh(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_lumenmesh"))
-        .args(args)
-        .env("RUST_BACKTRACE", "0")
-        .output()
-        .expect("run lumenmesh")
-}
-
-fn ok(args: &[&str]) {
-    let o = lumenmesh(args);
-    assert!(
-        o.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
+use std::process::Command;
 
 const ORIGIN: [f64; 3] = [-120.5, -95.25, 310.0];
 

@@ -42,3 +42,10 @@ pub fn any_perpendicular(t: DVec3) -> DVec3 {
     let helper = if t.x.abs() < 0.9 { DVec3::X } else { DVec3::Y };
     (helper - t * helper.dot(t)).normalize()
 }
+
+/// The angle between two lines along the unit directions `a` and `b`,
+/// degrees in [0, 90]: how far a section plane's normal is from the true
+/// tangent, whichever way either points.
+pub fn line_angle_deg(a: DVec3, b: DVec3) -> f64 {
+    a.dot(b).abs().min(1.0).acos().to_degrees()
+}

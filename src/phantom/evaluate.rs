@@ -5,6 +5,7 @@
 use glam::DVec3;
 use serde::Serialize;
 
+use crate::core::geometry::line_angle_deg;
 use crate::phantom::{TubeTruth, ellipse_signed_distance};
 use crate::stream::mesher::MeshResult;
 
@@ -44,6 +45,96 @@ pub struct Accuracy {
     pub twist_ratio: f64,
 }
 
+/// One accuracy target of the method: a figure of [`Accuracy`] and its
+/// limit. A NaN figure misses every bound.
+pub struct Bound {
+    /// Short name, as the sweeps' tables head their columns.
+    pub name: &'static str,
+    pub figure: fn(&Accuracy) -> f64,
+    pub limit: f64,
+    /// The figure must be at least the limit (else at most).
+    pub at_least: bool,
+}
+
+impl Bound {
+    const fn at_most(name: &'static str, figure: fn(&Accuracy) -> f64, limit: f64) -> Self {
+        Bound {
+            name,
+            figure,
+            limit,
+            at_least: false,
+        }
+    }
+
+    /// Whether `a` meets this bound.
+    pub fn met_by(&self, a: &Accuracy) -> bool {
+        let x = (self.figure)(a);
+        if self.at_least {
+            x >= self.limit
+        } else {
+            x <= self.limit
+        }
+    }
+}
+
+/// The bounds every phantom with a radius of 2.5 mm or more must meet
+/// (`tests/accuracy.rs` asserts them, `examples/robustness.rs` tabulates
+/// who misses which).
+pub const BOUNDS: [Bound; 12] = [
+    Bound::at_most("c_mean", |a| a.center_mean_mm, 0.25),
+    Bound::at_most("c_max", |a| a.center_max_mm, 0.7),
+    Bound::at_most("w_mean", |a| a.wall_mean_mm, 0.15),
+    Bound::at_most("w_p99", |a| a.wall_p99_mm, 0.5),
+    Bound::at_most("a_med", |a| a.area_median_rel, 0.03),
+    Bound::at_most("a_max", |a| a.area_max_rel, 0.10),
+    Bound::at_most("ang50", |a| a.angle_median_deg, 4.0),
+    Bound::at_most("angmx", |a| a.angle_max_deg, 15.0),
+    Bound {
+        name: "csec",
+        figure: |a| a.coverage_sectionable,
+        limit: 0.95,
+        at_least: true,
+    },
+    Bound::at_most("cross", |a| a.crossings as f64, 0.0),
+    Bound::at_most("inward", |a| a.inward_quads as f64, 0.0),
+    Bound::at_most("twist", |a| (a.twist_ratio - 1.0).abs(), 0.10),
+];
+
+/// The bound of a phantom that narrows: the minimum-area ring near the true
+/// narrowest point, mm.
+pub const NARROWEST_BOUND: Bound = Bound::at_most("narr", |a| a.narrowest_offset_mm, 2.0);
+
+impl Accuracy {
+    /// The names of the bounds this mesh misses (with [`NARROWEST_BOUND`]
+    /// for a phantom that narrows); empty when it meets them all.
+    pub fn missed_bounds(&self, narrowing: bool) -> Vec<&'static str> {
+        let narrowest = narrowing.then_some(&NARROWEST_BOUND);
+        BOUNDS
+            .iter()
+            .chain(narrowest)
+            .filter(|b| !b.met_by(self))
+            .map(|b| b.name)
+            .collect()
+    }
+}
+
+/// The bounds as one line of text (`c_mean≤0.25 … csec≥0.95 …`).
+pub fn bounds_text() -> String {
+    BOUNDS
+        .iter()
+        .chain([&NARROWEST_BOUND])
+        .map(|b| {
+            format!(
+                "{}{}{}",
+                b.name,
+                if b.at_least { "≥" } else { "≤" },
+                b.limit
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -72,8 +163,7 @@ pub fn evaluate(result: &MeshResult, truth: &TubeTruth) -> Accuracy {
         center_err.push((l.u * l.u + l.v * l.v).sqrt());
         let true_area = truth.area_at(i);
         area_err.push((r.area_mm2 - true_area).abs() / true_area);
-        let c = r.plane.normal.dot(t.tangent).abs().min(1.0);
-        angle.push(c.acos().to_degrees());
+        angle.push(line_angle_deg(r.plane.normal, t.tangent));
     }
     let mut wall = Vec::new();
     let n = result.mesh.nodes_per_ring.max(1);

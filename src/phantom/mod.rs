@@ -139,6 +139,13 @@ pub const BRIGHT_HU: f64 = 900.0;
 /// The threshold written into CT phantoms' `series.toml`.
 pub const CT_THRESHOLD_HU: f64 = 0.5 * (LUMEN_HU + TISSUE_HU);
 
+/// The voxel spacings the phantoms are tested at, mm (`[sx, sy, sz]`):
+/// fine, the paper's, the coarsest clinical one, and anisotropic in-plane.
+pub const FINE_SPACING_MM: [f64; 3] = [0.5, 0.5, 0.8];
+pub const MID_SPACING_MM: [f64; 3] = [0.6, 0.6, 1.0];
+pub const COARSE_SPACING_MM: [f64; 3] = [0.7, 0.7, 1.5];
+pub const MIXED_SPACING_MM: [f64; 3] = [0.55, 0.65, 1.25];
+
 /// Offset of the phantoms' unsigned CT (`u16` raw and NIfTI slices, DICOM
 /// files): stored = HU + 1024, so that HU from −1024 up are kept (the
 /// DICOM files say so with RescaleIntercept −1024, NIfTI with scl_inter).
@@ -791,6 +798,26 @@ pub(crate) fn check_rotation(r: &glam::DMat3, right_handed: bool) -> Result<()> 
         ));
     }
     Ok(())
+}
+
+/// Fixtures of the writers' tests (DICOM, NIfTI): one small phantom and
+/// one origin, so that each reader test reads the same study.
+#[cfg(test)]
+pub(crate) mod fixtures {
+    use super::*;
+
+    /// A non-zero origin with fractional millimetres, mm.
+    pub const ORIGIN_MM: [f64; 3] = [-120.3, 85.25, -402.5];
+
+    /// The straight preset on a small `width` × `height` × 30 grid.
+    pub fn small_spec(width: usize, height: usize, dtype: Dtype) -> PhantomSpec {
+        let mut spec = PhantomSpec::new(Preset::Straight);
+        spec.width = width;
+        spec.height = height;
+        spec.slices = 30;
+        spec.dtype = dtype;
+        spec
+    }
 }
 
 #[cfg(test)]

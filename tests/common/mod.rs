@@ -2,6 +2,35 @@
 #![allow(dead_code)] // each test crate uses a part of it
 
 use std::path::Path;
+use std::process::{Command, Output};
+
+/// The `lumenmesh` binary under test.
+pub const BIN: &str = env!("CARGO_BIN_EXE_lumenmesh");
+
+/// Runs the binary with `args` (no backtraces in its errors) to its end.
+pub fn lumenmesh(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .expect("run lumenmesh")
+}
+
+/// Runs the binary with `args`, which must succeed.
+pub fn ok(args: &[&str]) {
+    let o = lumenmesh(args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+}
+
+/// A path as a command-line argument.
+pub fn p(path: &Path) -> &str {
+    path.to_str().expect("temp paths are UTF-8")
+}
+
+/// What a run printed on stderr.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
 
 /// The POINTS of a legacy VTK file.
 pub fn vtk_points(path: &Path) -> Vec<[f64; 3]> {

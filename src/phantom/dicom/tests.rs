@@ -3,19 +3,15 @@
 
 use super::*;
 use crate::intake::dicom::*;
-use crate::phantom::Preset;
+use crate::phantom::fixtures;
 use dicom_core::smallvec::SmallVec;
 
+/// The writers' small phantom, square for DICOM.
 fn small_spec(dtype: Dtype) -> PhantomSpec {
-    let mut spec = PhantomSpec::new(Preset::Straight);
-    spec.width = 48;
-    spec.height = 48;
-    spec.slices = 30;
-    spec.dtype = dtype;
-    spec
+    fixtures::small_spec(48, 48, dtype)
 }
 
-const ORIGIN: [f64; 3] = [-120.3, 85.25, -402.5];
+const ORIGIN: [f64; 3] = fixtures::ORIGIN_MM;
 
 fn identity_frame() -> WorldFrame {
     WorldFrame {

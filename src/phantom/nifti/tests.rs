@@ -3,18 +3,14 @@
 
 use super::*;
 use crate::intake::nifti::*;
-use crate::phantom::Preset;
+use crate::phantom::fixtures;
 use glam::DQuat;
 
-const ORIGIN: [f64; 3] = [-120.3, 85.25, -402.5];
+const ORIGIN: [f64; 3] = fixtures::ORIGIN_MM;
 
+/// The writers' small phantom, not square (rows and columns told apart).
 fn small_spec(dtype: Dtype) -> PhantomSpec {
-    let mut spec = PhantomSpec::new(Preset::Straight);
-    spec.width = 48;
-    spec.height = 40;
-    spec.slices = 30;
-    spec.dtype = dtype;
-    spec
+    fixtures::small_spec(48, 40, dtype)
 }
 
 fn assert_matches_phantom(v: &NiftiVolume, spec: &PhantomSpec, truth: &TubeTruth) {
