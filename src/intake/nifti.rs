@@ -156,34 +156,11 @@ pub fn read(path: &Path) -> Result<NiftiVolume> {
     // dynamic allocation: the file's bytes, once per read (and the
     // decompressed data of a .nii.gz)
     let raw = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let stream_err = |e: std::io::Error| {
-        bad(
-            path,
-            format!("cannot decompress the gzip stream (truncated or corrupt .nii.gz?): {e}"),
-        )
-    };
     // gzip is recognised by its magic, whatever the name says
     let mut gz = raw
         .starts_with(&[0x1f, 0x8b])
         .then(|| MultiGzDecoder::new(&raw[..]));
-    let mut head = [0u8; HEADER_BYTES];
-    let got = match &mut gz {
-        Some(src) => read_full(src, &mut head).map_err(stream_err)?,
-        None => {
-            let n = raw.len().min(HEADER_BYTES);
-            head[..n].copy_from_slice(&raw[..n]);
-            n
-        }
-    };
-    if got < HEADER_BYTES {
-        return Err(bad(
-            path,
-            format!("truncated: {got} bytes, shorter than the {HEADER_BYTES}-byte NIfTI-1 header"),
-        ));
-    }
-    check_magic(path, &head)?;
-    let h = NiftiHeader::from_reader(&head[..])
-        .map_err(|e| bad(path, format!("invalid NIfTI-1 header: {e}")))?;
+    let h = read_header(path, &raw, gz.as_mut())?;
     let dims = dims_of(path, &h)?;
     let stored = NiftiDtype::from_code(h.datatype).ok_or_else(|| {
         bad(
@@ -213,22 +190,7 @@ pub fn read(path: &Path) -> Result<NiftiVolume> {
     let (Some(count), Some(need)) = (count, need) else {
         return Err(bad(path, format!("dimensions {dims:?} are too large")));
     };
-    let body: Cow<[u8]> = match &mut gz {
-        Some(src) => {
-            // skip the extensions, then decompress no more than the header says
-            let skip = offset - HEADER_BYTES as u64;
-            let skipped =
-                std::io::copy(&mut src.take(skip), &mut std::io::sink()).map_err(stream_err)?;
-            let mut bytes = Vec::new();
-            if skipped == skip {
-                src.take(need as u64)
-                    .read_to_end(&mut bytes)
-                    .map_err(stream_err)?;
-            }
-            Cow::Owned(bytes)
-        }
-        None => Cow::Borrowed(raw.get(offset as usize..).unwrap_or_default()),
-    };
+    let body = data_bytes(path, &raw, gz.as_mut(), offset, need)?;
     let Some(bytes) = body.get(..need) else {
         return Err(bad(
             path,
@@ -241,16 +203,7 @@ pub fn read(path: &Path) -> Result<NiftiVolume> {
             ),
         ));
     };
-    let (slope, inter) = if h.scl_slope != 0.0 && h.scl_slope.is_finite() {
-        let inter = if h.scl_inter.is_finite() {
-            h.scl_inter as f64
-        } else {
-            0.0
-        };
-        (h.scl_slope as f64, inter)
-    } else {
-        (1.0, 0.0)
-    };
+    let (slope, inter) = scaling(&h);
     let mut data = Vec::with_capacity(count);
     decode(
         bytes,
@@ -268,6 +221,83 @@ pub fn read(path: &Path) -> Result<NiftiVolume> {
         data,
         stored,
     })
+}
+
+/// The gzip stream of a `.nii.gz` could not be read.
+fn stream_error(path: &Path, e: std::io::Error) -> Error {
+    bad(
+        path,
+        format!("cannot decompress the gzip stream (truncated or corrupt .nii.gz?): {e}"),
+    )
+}
+
+/// The 348-byte header, from the file's bytes or the front of its gzip
+/// stream (which it then leaves after the header).
+fn read_header(
+    path: &Path,
+    raw: &[u8],
+    gz: Option<&mut MultiGzDecoder<&[u8]>>,
+) -> Result<NiftiHeader> {
+    let mut head = [0u8; HEADER_BYTES];
+    let got = match gz {
+        Some(src) => read_full(src, &mut head).map_err(|e| stream_error(path, e))?,
+        None => {
+            let n = raw.len().min(HEADER_BYTES);
+            head[..n].copy_from_slice(&raw[..n]);
+            n
+        }
+    };
+    if got < HEADER_BYTES {
+        return Err(bad(
+            path,
+            format!("truncated: {got} bytes, shorter than the {HEADER_BYTES}-byte NIfTI-1 header"),
+        ));
+    }
+    check_magic(path, &head)?;
+    NiftiHeader::from_reader(&head[..])
+        .map_err(|e| bad(path, format!("invalid NIfTI-1 header: {e}")))
+}
+
+/// The voxel data from `offset` on: borrowed from the file's bytes, or
+/// decompressed (no more than the `need` bytes the header asks for).
+fn data_bytes<'a>(
+    path: &Path,
+    raw: &'a [u8],
+    gz: Option<&mut MultiGzDecoder<&[u8]>>,
+    offset: u64,
+    need: usize,
+) -> Result<Cow<'a, [u8]>> {
+    Ok(match gz {
+        Some(src) => {
+            // skip the extensions, then decompress no more than the header says
+            let skip = offset - HEADER_BYTES as u64;
+            let skipped = std::io::copy(&mut src.take(skip), &mut std::io::sink())
+                .map_err(|e| stream_error(path, e))?;
+            let mut bytes = Vec::new();
+            if skipped == skip {
+                src.take(need as u64)
+                    .read_to_end(&mut bytes)
+                    .map_err(|e| stream_error(path, e))?;
+            }
+            Cow::Owned(bytes)
+        }
+        None => Cow::Borrowed(raw.get(offset as usize..).unwrap_or_default()),
+    })
+}
+
+/// The header's value scaling (scl_slope, scl_inter); none when the slope
+/// is 0 or not finite, as the standard says.
+fn scaling(h: &NiftiHeader) -> (f64, f64) {
+    if h.scl_slope != 0.0 && h.scl_slope.is_finite() {
+        let inter = if h.scl_inter.is_finite() {
+            h.scl_inter as f64
+        } else {
+            0.0
+        };
+        (h.scl_slope as f64, inter)
+    } else {
+        (1.0, 0.0)
+    }
 }
 
 fn check_magic(path: &Path, head: &[u8; HEADER_BYTES]) -> Result<()> {

@@ -12,7 +12,8 @@ use glam::{DMat3, DVec3};
 use crate::core::error::{Error, Result};
 use crate::core::frame::WorldFrame;
 use crate::intake::decode::Dtype;
-use crate::intake::dicom::{FRAME_NAME, error_chain};
+use crate::intake::dicom::FRAME_NAME;
+use crate::intake::dicom::file::error_chain;
 use crate::phantom::{
     CT_STORAGE_OFFSET_HU, LUMEN_HU, PhantomSpec, TISSUE_HU, TubeTruth, check_rotation, render_slice,
 };
@@ -148,172 +149,169 @@ fn write_series(
         )));
     }
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let key = format!("{spec:?}|{:?}|{:?}", frame.origin_mm, frame.rotation);
-    let study_uid = uid_from(&format!("{key}|study"));
-    let series_uid = uid_from(&format!("{key}|series"));
-    let frame_uid = uid_from(&format!("{key}|frame"));
-    let [sx, sy, sz] = spec.spacing_mm;
-    let (row, col) = (frame.rotation.x_axis, frame.rotation.y_axis);
-    let iop = [row.x, row.y, row.z, col.x, col.y, col.z];
+    let ids = SeriesIds::of(spec, frame);
     let mut vals = Vec::new();
     let mut files = Vec::with_capacity(spec.slices);
     let mut buf = Vec::new();
     for k in 0..spec.slices {
         render_slice(spec, truth, k, &mut vals);
-        let stored: Vec<u16> = vals
-            .iter()
-            .map(|&v| {
-                let hu = match spec.dtype {
-                    Dtype::U8 => {
-                        if v > 127.5 {
-                            LUMEN_HU
-                        } else {
-                            TISSUE_HU
-                        }
-                    }
-                    Dtype::I16 | Dtype::U16 => v,
-                };
-                (hu.round() + CT_STORAGE_OFFSET_HU).clamp(0.0, 65535.0) as u16
-            })
-            .collect();
-        let sop_uid = uid_from(&format!("{key}|sop|{k}"));
-        let ipp = frame.point(DVec3::new(0.0, 0.0, k as f64 * sz));
         let mut obj = InMemDicomObject::new_empty();
-        let s = |t: &str| PrimitiveValue::from(t);
-        put(
-            &mut obj,
-            tags::SPECIFIC_CHARACTER_SET,
-            VR::CS,
-            s("ISO_IR 100"),
-        );
-        put(
-            &mut obj,
-            tags::IMAGE_TYPE,
-            VR::CS,
-            PrimitiveValue::Strs(
-                ["DERIVED", "SECONDARY", "AXIAL"]
-                    .iter()
-                    .map(|x| x.to_string())
-                    .collect(),
-            ),
-        );
-        put(
-            &mut obj,
-            tags::SOP_CLASS_UID,
-            VR::UI,
-            s(uids::CT_IMAGE_STORAGE),
-        );
-        put(&mut obj, tags::SOP_INSTANCE_UID, VR::UI, s(&sop_uid));
-        put(&mut obj, tags::MODALITY, VR::CS, s("CT"));
-        put(&mut obj, tags::MANUFACTURER, VR::LO, s("lumenmesh phantom"));
-        put(
-            &mut obj,
-            tags::SERIES_DESCRIPTION,
-            VR::LO,
-            s(&format!("{:?} phantom", spec.preset)),
-        );
-        put(&mut obj, tags::PATIENT_NAME, VR::PN, s("Phantom^Lumenmesh"));
-        put(&mut obj, tags::PATIENT_ID, VR::LO, s("LUMENMESH-PHANTOM"));
-        put(&mut obj, tags::SLICE_THICKNESS, VR::DS, s(&ds(sz)));
-        put(&mut obj, tags::STUDY_INSTANCE_UID, VR::UI, s(&study_uid));
-        put(&mut obj, tags::SERIES_INSTANCE_UID, VR::UI, s(&series_uid));
-        put(&mut obj, tags::SERIES_NUMBER, VR::IS, s("1"));
-        put(
-            &mut obj,
-            tags::INSTANCE_NUMBER,
-            VR::IS,
-            s(&(k + 1).to_string()),
-        );
-        put(
-            &mut obj,
-            tags::IMAGE_POSITION_PATIENT,
-            VR::DS,
-            ds_multi(&ipp.to_array()),
-        );
-        put(
-            &mut obj,
-            tags::IMAGE_ORIENTATION_PATIENT,
-            VR::DS,
-            ds_multi(&iop),
-        );
-        put(
-            &mut obj,
-            tags::FRAME_OF_REFERENCE_UID,
-            VR::UI,
-            s(&frame_uid),
-        );
-        put(
-            &mut obj,
-            tags::SAMPLES_PER_PIXEL,
-            VR::US,
-            PrimitiveValue::from(1u16),
-        );
-        put(
-            &mut obj,
-            tags::PHOTOMETRIC_INTERPRETATION,
-            VR::CS,
-            s("MONOCHROME2"),
-        );
-        put(
-            &mut obj,
-            tags::ROWS,
-            VR::US,
-            PrimitiveValue::from(spec.height as u16),
-        );
-        put(
-            &mut obj,
-            tags::COLUMNS,
-            VR::US,
-            PrimitiveValue::from(spec.width as u16),
-        );
-        put(&mut obj, tags::PIXEL_SPACING, VR::DS, ds_multi(&[sy, sx]));
-        put(
-            &mut obj,
-            tags::BITS_ALLOCATED,
-            VR::US,
-            PrimitiveValue::from(16u16),
-        );
-        put(
-            &mut obj,
-            tags::BITS_STORED,
-            VR::US,
-            PrimitiveValue::from(16u16),
-        );
-        put(
-            &mut obj,
-            tags::HIGH_BIT,
-            VR::US,
-            PrimitiveValue::from(15u16),
-        );
-        put(
-            &mut obj,
-            tags::PIXEL_REPRESENTATION,
-            VR::US,
-            PrimitiveValue::from(0u16),
-        );
-        put(&mut obj, tags::WINDOW_CENTER, VR::DS, s("165"));
-        put(&mut obj, tags::WINDOW_WIDTH, VR::DS, s("600"));
-        put(
-            &mut obj,
-            tags::RESCALE_INTERCEPT,
-            VR::DS,
-            s(&ds(-CT_STORAGE_OFFSET_HU)),
-        );
-        put(&mut obj, tags::RESCALE_SLOPE, VR::DS, s("1"));
-        put(&mut obj, tags::RESCALE_TYPE, VR::LO, s("HU"));
-        put(
-            &mut obj,
-            tags::PIXEL_DATA,
-            VR::OW,
-            PrimitiveValue::U16(SmallVec::from_vec(stored)),
-        );
+        put_identity(&mut obj, spec, &ids, k);
+        put_geometry(&mut obj, spec, frame, &ids, k);
+        put_pixels(&mut obj, spec, stored_values(spec, &vals));
         edit(k, &mut obj);
-        let name = format!("{:016x}.dcm", hash64(&format!("{series_uid}|file|{k}")));
+        let name = format!("{:016x}.dcm", hash64(&format!("{}|file|{k}", ids.series)));
         let path = dir.join(name);
         write_object(obj, transfer_syntax, &path, &mut buf)?;
         files.push(path);
     }
     Ok(files)
+}
+
+/// The UIDs of a phantom series, derived from the spec and the frame (the
+/// same phantom gets the same UIDs, two different ones different UIDs).
+struct SeriesIds {
+    key: String,
+    study: String,
+    series: String,
+    frame: String,
+}
+
+impl SeriesIds {
+    fn of(spec: &PhantomSpec, frame: &WorldFrame) -> Self {
+        let key = format!("{spec:?}|{:?}|{:?}", frame.origin_mm, frame.rotation);
+        SeriesIds {
+            study: uid_from(&format!("{key}|study")),
+            series: uid_from(&format!("{key}|series")),
+            frame: uid_from(&format!("{key}|frame")),
+            key,
+        }
+    }
+}
+
+/// The stored values of one rendered slice: HU + the storage offset; a
+/// mask's lumen and background as lumen and tissue HU.
+fn stored_values(spec: &PhantomSpec, vals: &[f64]) -> Vec<u16> {
+    vals.iter()
+        .map(|&v| {
+            let hu = match spec.dtype {
+                Dtype::U8 => {
+                    if v > 127.5 {
+                        LUMEN_HU
+                    } else {
+                        TISSUE_HU
+                    }
+                }
+                Dtype::I16 | Dtype::U16 => v,
+            };
+            (hu.round() + CT_STORAGE_OFFSET_HU).clamp(0.0, 65535.0) as u16
+        })
+        .collect()
+}
+
+fn text(t: &str) -> PrimitiveValue {
+    PrimitiveValue::from(t)
+}
+
+/// Patient, study, series and instance: who and what slice `k` is.
+fn put_identity(obj: &mut InMemDicomObject, spec: &PhantomSpec, ids: &SeriesIds, k: usize) {
+    let image_type = ["DERIVED", "SECONDARY", "AXIAL"].map(String::from);
+    let elements = [
+        (tags::SPECIFIC_CHARACTER_SET, VR::CS, text("ISO_IR 100")),
+        (
+            tags::IMAGE_TYPE,
+            VR::CS,
+            PrimitiveValue::Strs(image_type.into_iter().collect()),
+        ),
+        (tags::SOP_CLASS_UID, VR::UI, text(uids::CT_IMAGE_STORAGE)),
+        (
+            tags::SOP_INSTANCE_UID,
+            VR::UI,
+            text(&uid_from(&format!("{}|sop|{k}", ids.key))),
+        ),
+        (tags::MODALITY, VR::CS, text("CT")),
+        (tags::MANUFACTURER, VR::LO, text("lumenmesh phantom")),
+        (
+            tags::SERIES_DESCRIPTION,
+            VR::LO,
+            text(&format!("{:?} phantom", spec.preset)),
+        ),
+        (tags::PATIENT_NAME, VR::PN, text("Phantom^Lumenmesh")),
+        (tags::PATIENT_ID, VR::LO, text("LUMENMESH-PHANTOM")),
+        (tags::STUDY_INSTANCE_UID, VR::UI, text(&ids.study)),
+        (tags::SERIES_INSTANCE_UID, VR::UI, text(&ids.series)),
+        (tags::SERIES_NUMBER, VR::IS, text("1")),
+        (tags::INSTANCE_NUMBER, VR::IS, text(&(k + 1).to_string())),
+    ];
+    for (tag, vr, value) in elements {
+        put(obj, tag, vr, value);
+    }
+}
+
+/// Where slice `k` lies: its position, orientation, spacing and frame of
+/// reference.
+fn put_geometry(
+    obj: &mut InMemDicomObject,
+    spec: &PhantomSpec,
+    frame: &WorldFrame,
+    ids: &SeriesIds,
+    k: usize,
+) {
+    let [sx, sy, sz] = spec.spacing_mm;
+    let (row, col) = (frame.rotation.x_axis, frame.rotation.y_axis);
+    let iop = [row.x, row.y, row.z, col.x, col.y, col.z];
+    let ipp = frame.point(DVec3::new(0.0, 0.0, k as f64 * sz));
+    let elements = [
+        (tags::SLICE_THICKNESS, VR::DS, text(&ds(sz))),
+        (
+            tags::IMAGE_POSITION_PATIENT,
+            VR::DS,
+            ds_multi(&ipp.to_array()),
+        ),
+        (tags::IMAGE_ORIENTATION_PATIENT, VR::DS, ds_multi(&iop)),
+        (tags::FRAME_OF_REFERENCE_UID, VR::UI, text(&ids.frame)),
+        (tags::PIXEL_SPACING, VR::DS, ds_multi(&[sy, sx])),
+    ];
+    for (tag, vr, value) in elements {
+        put(obj, tag, vr, value);
+    }
+}
+
+/// The image pixel module: 16-bit unsigned stored values, HU by the
+/// rescale, and the pixels themselves.
+fn put_pixels(obj: &mut InMemDicomObject, spec: &PhantomSpec, stored: Vec<u16>) {
+    let us = |v: u16| PrimitiveValue::from(v);
+    let elements = [
+        (tags::SAMPLES_PER_PIXEL, VR::US, us(1)),
+        (
+            tags::PHOTOMETRIC_INTERPRETATION,
+            VR::CS,
+            text("MONOCHROME2"),
+        ),
+        (tags::ROWS, VR::US, us(spec.height as u16)),
+        (tags::COLUMNS, VR::US, us(spec.width as u16)),
+        (tags::BITS_ALLOCATED, VR::US, us(16)),
+        (tags::BITS_STORED, VR::US, us(16)),
+        (tags::HIGH_BIT, VR::US, us(15)),
+        (tags::PIXEL_REPRESENTATION, VR::US, us(0)),
+        (tags::WINDOW_CENTER, VR::DS, text("165")),
+        (tags::WINDOW_WIDTH, VR::DS, text("600")),
+        (
+            tags::RESCALE_INTERCEPT,
+            VR::DS,
+            text(&ds(-CT_STORAGE_OFFSET_HU)),
+        ),
+        (tags::RESCALE_SLOPE, VR::DS, text("1")),
+        (tags::RESCALE_TYPE, VR::LO, text("HU")),
+        (
+            tags::PIXEL_DATA,
+            VR::OW,
+            PrimitiveValue::U16(SmallVec::from_vec(stored)),
+        ),
+    ];
+    for (tag, vr, value) in elements {
+        put(obj, tag, vr, value);
+    }
 }
 
 /// Writes one data set as a DICOM Part 10 file (`*.tmp`, then renamed).

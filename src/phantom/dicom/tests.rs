@@ -2,6 +2,7 @@
 //! every kind of bad file, live reading.
 
 use super::*;
+use crate::intake::dicom::file::{EXPLICIT_VR_BIG_ENDIAN, open_object};
 use crate::intake::dicom::*;
 use crate::phantom::fixtures;
 use dicom_core::smallvec::SmallVec;
