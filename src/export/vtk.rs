@@ -9,6 +9,7 @@ use glam::DVec3;
 
 use crate::core::error::Result;
 use crate::core::files::write_atomic;
+use crate::mesh::quad::{quad, quads};
 use crate::mesh::ringlog::{RingEntry, RingLine, log_rings, log_rings_of};
 
 /// Writes `mesh.vtk` (legacy VTK POLYDATA, quads, mm) and `mesh.stl`
@@ -22,7 +23,7 @@ pub fn write_mesh_from_log(
     rings: usize,
     n: usize,
 ) -> Result<()> {
-    let quads = rings.saturating_sub(1) * n;
+    let quad_count = rings.saturating_sub(1) * n;
     let read = || log_rings_of(log, rings, n);
     let parse = |r: Result<RingLine>| -> Result<Vec<[f64; 3]>> { Ok(r?.nodes) };
     write_atomic(vtk, |w| {
@@ -35,19 +36,9 @@ pub fn write_mesh_from_log(
                 writeln!(w, "{:.9} {:.9} {:.9}", v[0], v[1], v[2])?;
             }
         }
-        writeln!(w, "POLYGONS {} {}", quads, quads * 5)?;
-        for r in 1..rings {
-            for i in 0..n {
-                let (a, b) = ((r - 1) * n, r * n);
-                writeln!(
-                    w,
-                    "4 {} {} {} {}",
-                    a + i,
-                    a + (i + 1) % n,
-                    b + (i + 1) % n,
-                    b + i
-                )?;
-            }
+        writeln!(w, "POLYGONS {} {}", quad_count, quad_count * 5)?;
+        for [a, b, c, d] in quads(rings, n) {
+            writeln!(w, "4 {a} {b} {c} {d}")?;
         }
         Ok(())
     })?;
@@ -56,7 +47,7 @@ pub fn write_mesh_from_log(
         let text = b"lumenmesh binary STL, mm";
         header[..text.len()].copy_from_slice(text);
         w.write_all(&header)?;
-        w.write_all(&((2 * quads) as u32).to_le_bytes())?;
+        w.write_all(&((2 * quad_count) as u32).to_le_bytes())?;
         let mut prev: Option<Vec<DVec3>> = None;
         for line in read().map_err(std::io::Error::other)? {
             let cur: Vec<DVec3> = parse(line)
@@ -65,9 +56,12 @@ pub fn write_mesh_from_log(
                 .map(DVec3::from_array)
                 .collect();
             if let Some(p) = &prev {
+                // the two rings in hand as rings 0 and 1 of a two-ring tube,
+                // so that quad(1, i, n) gives the corners of this band's quads
+                let pair = [p.as_slice(), cur.as_slice()];
                 for i in 0..n {
-                    // quad (r-1,i) (r-1,i+1) (r,i+1) (r,i) as two triangles
-                    let q = [p[i], p[(i + 1) % n], cur[(i + 1) % n], cur[i]];
+                    // the quad as two triangles, (q0 q1 q2) and (q0 q2 q3)
+                    let q = quad(1, i, n).map(|k| pair[k / n][k % n]);
                     for t in [[q[0], q[1], q[2]], [q[0], q[2], q[3]]] {
                         let nrm = (t[1] - t[0]).cross(t[2] - t[0]).normalize_or_zero();
                         for v in [nrm, t[0], t[1], t[2]] {

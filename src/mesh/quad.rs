@@ -1,10 +1,41 @@
 //! Step 10: the structured quad mesh. Ring `r`, node `i` is vertex `r*N + i`;
-//! quad `(r,i) (r,i+1) (r+1,i+1) (r+1,i)`, indices mod N within a ring. With
-//! the contour orientation of step 6 the normals point out of the lumen.
+//! the quads are those of [`quad`] (DESIGN §3), and this module is the one
+//! place that says so: the mesh here, `mesh.vtk`, `mesh.stl` and the surface
+//! exports all take their faces from [`quad`] / [`quads`] and their normals
+//! from [`quad_normal`]. With the contour orientation of step 6 the normals
+//! point out of the lumen.
 
 use glam::DVec3;
 
 use crate::method::ring::Ring;
+
+/// The quad joining ring `r - 1` to ring `r` (`r ≥ 1`) at node `i < n`, as
+/// vertex indices (vertex `r·n + i` is ring `r`, node `i`): DESIGN §3's
+/// `(r-1,i) (r-1,i+1) (r,i+1) (r,i)`, node indices mod `n` so that the last
+/// quad of a band closes the seam. Counter-clockwise seen from outside for
+/// counter-clockwise rings.
+pub fn quad(r: usize, i: usize, n: usize) -> [usize; 4] {
+    debug_assert!(r >= 1 && i < n, "quad({r}, {i}, {n})");
+    let (a, b) = ((r - 1) * n, r * n);
+    let j = (i + 1) % n;
+    [a + i, a + j, b + j, b + i]
+}
+
+/// Every quad of a tube of `rings` rings of `n` nodes, ring-major (the band
+/// between rings 0 and 1 first, node 0 first in a band): `(rings − 1) · n`
+/// quads, none for fewer than 2 rings.
+pub fn quads(rings: usize, n: usize) -> impl Iterator<Item = [usize; 4]> {
+    (1..rings).flat_map(move |r| (0..n).map(move |i| quad(r, i, n)))
+}
+
+/// Unnormalised normal of the quad with corners `p` in [`quad`]'s order:
+/// the cross product of its diagonals, `(p2 − p0) × (p3 − p1)` (twice the
+/// vector area for a planar quad; outward for DESIGN §3's order). Callers
+/// that need a unit normal normalise it (`normalize_or_zero`: a degenerate
+/// quad gets zero, not NaN).
+pub fn quad_normal(p: [DVec3; 4]) -> DVec3 {
+    (p[2] - p[0]).cross(p[3] - p[1])
+}
 
 /// A quad surface mesh of a tube.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -35,14 +66,8 @@ impl QuadMesh {
         let r = self.rings();
         self.vertices.extend_from_slice(nodes);
         if r > 0 {
-            let base = |ring: usize, i: usize| (ring * n + i % n) as u32;
             for i in 0..n {
-                self.quads.push([
-                    base(r - 1, i),
-                    base(r - 1, i + 1),
-                    base(r, i + 1),
-                    base(r, i),
-                ]);
+                self.quads.push(quad(r, i, n).map(|k| k as u32));
             }
         }
     }
@@ -54,10 +79,10 @@ impl QuadMesh {
             .unwrap_or(0)
     }
 
-    /// Unnormalised normal of a quad (the cross product of its diagonals).
+    /// Unnormalised normal of one of the mesh's quads: [`quad_normal`] of
+    /// its corners.
     pub fn quad_normal(&self, q: &[u32; 4]) -> DVec3 {
-        let v = |k: usize| self.vertices[q[k] as usize];
-        (v(2) - v(0)).cross(v(3) - v(1))
+        quad_normal(q.map(|k| self.vertices[k as usize]))
     }
 
     /// Checks the topology invariants: every quad joins two consecutive
@@ -84,14 +109,7 @@ impl QuadMesh {
                 self.quads.len()
             ));
         }
-        for (k, q) in self.quads.iter().enumerate() {
-            let (r, i) = (k / n, k % n);
-            let want = [
-                r * n + i,
-                r * n + (i + 1) % n,
-                (r + 1) * n + (i + 1) % n,
-                (r + 1) * n + i,
-            ];
+        for (k, (q, want)) in self.quads.iter().zip(quads(rings, n)).enumerate() {
             if q.iter().zip(want).any(|(a, b)| *a as usize != b) {
                 return Err(format!("quad {k} is {q:?}, expected {want:?}"));
             }
@@ -105,6 +123,19 @@ mod tests {
     use super::*;
     use crate::core::geometry::Plane;
     use std::f64::consts::PI;
+
+    #[test]
+    fn quads_follow_design_topology_and_close_the_seam() {
+        let n = 5;
+        assert_eq!(quad(1, 0, n), [0, 1, 6, 5]);
+        assert_eq!(quad(1, n - 1, n), [4, 0, 5, 9], "the seam closes");
+        assert_eq!(quad(3, 2, n), [12, 13, 18, 17]);
+        let all: Vec<[usize; 4]> = quads(4, n).collect();
+        assert_eq!(all.len(), 3 * n);
+        assert_eq!(all[n], quad(2, 0, n), "ring-major");
+        assert_eq!(quads(1, n).count(), 0);
+        assert_eq!(quads(0, n).count(), 0);
+    }
 
     #[test]
     fn counter_clockwise_rings_give_outward_normals() {
