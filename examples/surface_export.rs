@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use lumenmesh::export::surface;
+use lumenmesh::export::{csv, obj, plot, ply, vtkxml};
 use lumenmesh::{export::Export, mesh::ringlog::RingSet};
 
 fn main() -> std::process::ExitCode {
@@ -53,12 +53,12 @@ fn run() -> lumenmesh::Result<()> {
     for e in formats {
         let path = out.join(e.file_name());
         let write = match e {
-            Export::Vts => surface::write_vts,
-            Export::Vtp => surface::write_vtp,
-            Export::Ply => surface::write_ply,
-            Export::Obj => surface::write_obj,
-            Export::Csv => surface::write_csv,
-            Export::Plot => surface::write_plot,
+            Export::Vts => vtkxml::write_vts,
+            Export::Vtp => vtkxml::write_vtp,
+            Export::Ply => ply::write_ply,
+            Export::Obj => obj::write_obj,
+            Export::Csv => csv::write_csv,
+            Export::Plot => plot::write_plot,
             other => {
                 println!("{}: not a surface or table export, skipped", other.name());
                 continue;

@@ -5,8 +5,15 @@
 //! `obj`), the per-ring table (`csv`) and the area profile (`plot`).
 
 pub mod cfd;
-pub mod surface;
+pub mod csv;
+pub mod obj;
+pub mod plot;
+pub mod ply;
+mod surface_checks;
+#[cfg(test)]
+mod surface_fixture;
 pub mod vtk;
+pub mod vtkxml;
 
 use std::path::Path;
 use std::str::FromStr;
@@ -159,15 +166,15 @@ fn write_one(
     hex: Option<&crate::mesh::hex::HexMesh>,
     path: &Path,
 ) -> Result<()> {
-    use crate::export::{cfd, surface};
+    use crate::export::{cfd, csv, obj, plot, ply, vtkxml};
     let hex = || hex.ok_or_else(|| Error::Study("the hexahedral mesh was not built".into()));
     match e {
-        Export::Vts => surface::write_vts(set, path),
-        Export::Vtp => surface::write_vtp(set, path),
-        Export::Ply => surface::write_ply(set, path),
-        Export::Obj => surface::write_obj(set, path),
-        Export::Csv => surface::write_csv(set, path),
-        Export::Plot => surface::write_plot(set, path),
+        Export::Vts => vtkxml::write_vts(set, path),
+        Export::Vtp => vtkxml::write_vtp(set, path),
+        Export::Ply => ply::write_ply(set, path),
+        Export::Obj => obj::write_obj(set, path),
+        Export::Csv => csv::write_csv(set, path),
+        Export::Plot => plot::write_plot(set, path),
         Export::OpenFoam => cfd::write_openfoam(hex()?, path),
         Export::Plot3d => cfd::write_plot3d(hex()?, path),
         Export::Vtu => cfd::write_vtu(hex()?, path),

@@ -1,0 +1,404 @@
+//! `--export plot`: the area profile along the lumen as an SVG picture,
+//! area and equivalent diameter over arc length, with gaps and the
+//! narrowest ring marked. Picture coordinates are px (`_px`), the data mm
+//! and mm².
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::core::error::{Error, Result};
+use crate::core::files::write_atomic;
+use crate::export::surface_checks::{RingValue, check_rings};
+use crate::mesh::ringlog::{RingEntry, RingSet};
+
+/// Ticks of an axis over `[lo, hi]`: a step of 1, 2 or 5 × 10^k giving
+/// about `target` intervals, the ticks inside the range, and the decimals
+/// their labels need.
+fn ticks(lo: f64, hi: f64, target: usize) -> (Vec<f64>, usize) {
+    let raw = (hi - lo) / target.max(1) as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|f| f * mag)
+        .find(|&s| s >= raw * (1.0 - 1e-9))
+        .unwrap_or(10.0 * mag);
+    let first = (lo / step - 1e-9).ceil() as i64;
+    let last = (hi / step + 1e-9).floor() as i64;
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    ((first..=last).map(|k| k as f64 * step).collect(), decimals)
+}
+
+/// A value range to plot: `[0, a nice top]` for quantities that are ≥ 0,
+/// the top at least a quarter above `max`: a strip free for the labels.
+fn zero_based(max: f64) -> (f64, f64) {
+    let top = if max > 0.0 { max * 1.25 } else { 1.0 };
+    let (t, _) = ticks(0.0, top, 5);
+    let step = t.get(1).copied().unwrap_or(top);
+    (0.0, (top / step).ceil() * step)
+}
+
+/// One panel of the plot: a frame, the y ticks and grid lines, the curve.
+struct Panel<'a> {
+    top_px: f64,
+    height_px: f64,
+    y_range: (f64, f64),
+    y_label: &'a str,
+    color: &'a str,
+}
+
+/// Plot area and x scale shared by the two panels.
+struct Frame {
+    left_px: f64,
+    width_px: f64,
+    x_range: (f64, f64),
+}
+
+impl Frame {
+    fn x(&self, s: f64) -> f64 {
+        let (a, b) = self.x_range;
+        self.left_px + (s - a) / (b - a) * self.width_px
+    }
+}
+
+impl Panel<'_> {
+    fn y(&self, v: f64) -> f64 {
+        let (a, b) = self.y_range;
+        self.top_px + self.height_px - (v - a) / (b - a) * self.height_px
+    }
+
+    /// Frame, grid, ticks, y label and the curve through `points`
+    /// (`(arc length, value, cut by border)`), broken at `breaks`.
+    fn draw(&self, svg: &mut String, f: &Frame, points: &[(f64, f64, bool)], breaks: &[bool]) {
+        let (x0, x1) = (f.left_px, f.left_px + f.width_px);
+        let (y0, y1) = (self.top_px, self.top_px + self.height_px);
+        let (yt, yd) = ticks(self.y_range.0, self.y_range.1, 5);
+        for v in yt {
+            let y = self.y(v);
+            let _ = writeln!(
+                svg,
+                "<line x1=\"{x0:.1}\" y1=\"{y:.1}\" x2=\"{x1:.1}\" y2=\"{y:.1}\" stroke=\"#ddd\"/>\
+                 <line x1=\"{:.1}\" y1=\"{y:.1}\" x2=\"{x0:.1}\" y2=\"{y:.1}\" stroke=\"#000\"/>\
+                 <text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{v:.yd$}</text>",
+                x0 - 5.0,
+                x0 - 8.0,
+                y + 4.0
+            );
+        }
+        let (xt, _) = ticks(f.x_range.0, f.x_range.1, 8);
+        for s in xt {
+            let x = f.x(s);
+            let _ = writeln!(
+                svg,
+                "<line x1=\"{x:.1}\" y1=\"{y0:.1}\" x2=\"{x:.1}\" y2=\"{y1:.1}\" stroke=\"#eee\"/>\
+                 <line x1=\"{x:.1}\" y1=\"{y1:.1}\" x2=\"{x:.1}\" y2=\"{:.1}\" stroke=\"#000\"/>",
+                y1 + 5.0
+            );
+        }
+        let _ = writeln!(
+            svg,
+            "<rect x=\"{x0:.1}\" y=\"{y0:.1}\" width=\"{:.1}\" height=\"{:.1}\" fill=\"none\" stroke=\"#000\"/>",
+            f.width_px, self.height_px
+        );
+        let (cx, cy) = (x0 - 58.0, 0.5 * (y0 + y1));
+        let _ = writeln!(
+            svg,
+            "<text x=\"{cx:.1}\" y=\"{cy:.1}\" text-anchor=\"middle\" transform=\"rotate(-90 {cx:.1} {cy:.1})\">{}</text>",
+            self.y_label
+        );
+        // the curve, one polyline per stretch between gaps
+        let mut d = String::new();
+        for (k, &(s, v, _)) in points.iter().enumerate() {
+            let cmd = if k == 0 || breaks[k] { 'M' } else { 'L' };
+            let _ = write!(d, "{cmd}{:.2},{:.2} ", f.x(s), self.y(v));
+        }
+        let _ = writeln!(
+            svg,
+            "<path d=\"{}\" fill=\"none\" stroke=\"{}\" stroke-width=\"1.6\"/>",
+            d.trim_end(),
+            self.color
+        );
+        for &(s, v, cut) in points {
+            let _ = writeln!(
+                svg,
+                "<circle cx=\"{:.2}\" cy=\"{:.2}\" r=\"{}\" fill=\"{}\" stroke=\"{}\"/>",
+                f.x(s),
+                self.y(v),
+                if cut { 3.0 } else { 1.6 },
+                if cut { "#fff" } else { self.color },
+                if cut { "#888" } else { self.color },
+            );
+        }
+    }
+}
+
+/// Writes the area profile along the lumen as an SVG picture (`.svg`): two
+/// panels over a shared axis of arc length (mm), the cross-section area
+/// (mm²) above and the equivalent diameter (mm) below, one marker per ring
+/// (rings cut by the image border hollow and grey: their area is the part
+/// the image shows), the curve broken across gaps (a step over 2.5 times
+/// the median ring spacing: where the lumen was lost), shaded grey. The narrowest ring — the first of least area,
+/// report.json's `minimum_area` — is marked in both panels and labelled
+/// with its area, diameter, arc length and index.
+pub fn write_plot(set: &RingSet, path: &Path) -> Result<()> {
+    if set.rings.is_empty() {
+        return Err(Error::bad_file(path, "no rings to plot"));
+    }
+    check_rings(set, path)?;
+    let rings: Vec<&RingEntry> = set.rings.iter().map(|l| &l.ring).collect();
+    let min = rings.iter().enumerate().fold(
+        0,
+        |m, (k, r)| if r.area_mm2 < rings[m].area_mm2 { k } else { m },
+    );
+    let mut steps: Vec<f64> = rings
+        .windows(2)
+        .map(|w| (w[1].arc_length_mm - w[0].arc_length_mm).abs())
+        .collect();
+    steps.sort_by(f64::total_cmp);
+    let median = steps.get(steps.len() / 2).copied().unwrap_or(0.0);
+    let breaks: Vec<bool> = std::iter::once(false)
+        .chain(rings.windows(2).map(|w| {
+            median > 0.0 && (w[1].arc_length_mm - w[0].arc_length_mm).abs() > 2.5 * median
+        }))
+        .collect();
+
+    let s_lo = rings
+        .iter()
+        .map(|r| r.arc_length_mm)
+        .fold(f64::MAX, f64::min);
+    let s_hi = rings
+        .iter()
+        .map(|r| r.arc_length_mm)
+        .fold(f64::MIN, f64::max);
+    let x_range = if s_hi - s_lo > 1e-9 {
+        (s_lo, s_hi)
+    } else {
+        (s_lo - 1.0, s_hi + 1.0)
+    };
+    let (width, height) = (960.0, 700.0);
+    let frame = Frame {
+        left_px: 90.0,
+        width_px: 830.0,
+        x_range,
+    };
+    let area = Panel {
+        top_px: 80.0,
+        height_px: 250.0,
+        y_range: zero_based(rings.iter().map(|r| r.area_mm2).fold(0.0, f64::max)),
+        y_label: "area (mm²)",
+        color: "#1f5fa8",
+    };
+    let diameter = Panel {
+        top_px: 370.0,
+        height_px: 250.0,
+        y_range: zero_based(
+            rings
+                .iter()
+                .map(|r| r.equivalent_diameter_mm)
+                .fold(0.0, f64::max),
+        ),
+        y_label: "equivalent diameter (mm)",
+        color: "#2a8a3e",
+    };
+
+    let mut svg = String::new(); // dynamic allocation: one picture per export
+    let _ = writeln!(
+        svg,
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n\
+         <svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width}\" height=\"{height}\" \
+         viewBox=\"0 0 {width} {height}\" font-family=\"sans-serif\" font-size=\"12\">"
+    );
+    let _ = writeln!(
+        svg,
+        "<rect width=\"100%\" height=\"100%\" fill=\"#fff\"/>\n\
+         <text x=\"{}\" y=\"32\" text-anchor=\"middle\" font-size=\"18\" font-weight=\"bold\">\
+         Lumen area profile along the centerline</text>\n\
+         <text x=\"{}\" y=\"54\" text-anchor=\"middle\" fill=\"#555\">{} rings, {} nodes per ring</text>",
+        width / 2.0,
+        width / 2.0,
+        rings.len(),
+        set.nodes_per_ring
+    );
+    // gaps first, behind the curves: a grey band in both panels
+    for (k, _) in breaks.iter().enumerate().filter(|(_, b)| **b) {
+        let (xa, xb) = (
+            frame.x(rings[k - 1].arc_length_mm),
+            frame.x(rings[k].arc_length_mm),
+        );
+        let (xa, xb) = (xa.min(xb), xa.max(xb));
+        for panel in [&area, &diameter] {
+            let _ = writeln!(
+                svg,
+                "<rect x=\"{xa:.2}\" y=\"{:.1}\" width=\"{:.2}\" height=\"{:.1}\" fill=\"#eee\"/>",
+                panel.top_px,
+                xb - xa,
+                panel.height_px
+            );
+        }
+        let _ = writeln!(
+            svg,
+            "<text x=\"{:.2}\" y=\"{:.1}\" text-anchor=\"middle\" fill=\"#777\">gap</text>",
+            0.5 * (xa + xb),
+            area.top_px + area.height_px - 8.0
+        );
+    }
+    let pick = |f: RingValue| -> Vec<(f64, f64, bool)> {
+        rings
+            .iter()
+            .map(|r| (r.arc_length_mm, f(r), r.cut_by_border))
+            .collect()
+    };
+    area.draw(&mut svg, &frame, &pick(|r| r.area_mm2), &breaks);
+    diameter.draw(
+        &mut svg,
+        &frame,
+        &pick(|r| r.equivalent_diameter_mm),
+        &breaks,
+    );
+
+    // x tick labels and title, under the lower panel
+    let y_axis = diameter.top_px + diameter.height_px;
+    let (xt, xd) = ticks(x_range.0, x_range.1, 8);
+    for s in xt {
+        let _ = writeln!(
+            svg,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{s:.xd$}</text>",
+            frame.x(s),
+            y_axis + 20.0
+        );
+    }
+    let _ = writeln!(
+        svg,
+        "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">arc length along the centerline (mm)</text>",
+        frame.left_px + 0.5 * frame.width_px,
+        y_axis + 44.0
+    );
+
+    // the narrowest ring
+    let m = rings[min];
+    let xm = frame.x(m.arc_length_mm);
+    let _ = writeln!(
+        svg,
+        "<line x1=\"{xm:.2}\" y1=\"{:.1}\" x2=\"{xm:.2}\" y2=\"{y_axis:.1}\" stroke=\"#c0392b\" stroke-dasharray=\"5 4\"/>",
+        area.top_px
+    );
+    let anchor_right = xm < frame.left_px + 0.6 * frame.width_px;
+    let (dx, anchor) = if anchor_right {
+        (10.0, "start")
+    } else {
+        (-10.0, "end")
+    };
+    for (panel, v, label) in [
+        (
+            &area,
+            m.area_mm2,
+            format!(
+                "minimum area {:.2} mm² at {:.1} mm (ring {})",
+                m.area_mm2, m.arc_length_mm, m.index
+            ),
+        ),
+        (
+            &diameter,
+            m.equivalent_diameter_mm,
+            format!("equivalent diameter {:.2} mm", m.equivalent_diameter_mm),
+        ),
+    ] {
+        let y = panel.y(v);
+        // in the free strip at the top, beside the dashed line
+        let ty = panel.top_px + 18.0;
+        let _ = writeln!(
+            svg,
+            "<circle cx=\"{xm:.2}\" cy=\"{y:.2}\" r=\"5\" fill=\"none\" stroke=\"#c0392b\" stroke-width=\"2\"/>\n\
+             <text x=\"{:.1}\" y=\"{ty:.1}\" text-anchor=\"{anchor}\" fill=\"#c0392b\" font-weight=\"bold\" \
+             stroke=\"#fff\" stroke-width=\"4\" paint-order=\"stroke\">{label}</text>",
+            xm + dx
+        );
+    }
+    if rings.iter().any(|r| r.cut_by_border) {
+        let _ = writeln!(
+            svg,
+            "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"3\" fill=\"#fff\" stroke=\"#888\"/>\
+             <text x=\"{:.1}\" y=\"{:.1}\" fill=\"#555\">cut by the image border (area of the part shown)</text>",
+            frame.left_px + 8.0,
+            height - 16.0,
+            frame.left_px + 16.0,
+            height - 12.0
+        );
+    }
+    svg.push_str("</svg>\n");
+    write_atomic(path, |w| w.write_all(svg.as_bytes()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::export::surface_fixture::{cylinder, read};
+
+    #[test]
+    fn plot_marks_and_labels_the_narrowest_ring() {
+        let set = cylinder(12, 6);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("area_profile.svg");
+        write_plot(&set, &path).unwrap();
+        let svg = read(&path);
+        assert!(svg.starts_with("<?xml") && svg.trim_end().ends_with("</svg>"));
+        assert_eq!(svg.matches("<svg").count(), 1);
+        assert_eq!(svg.matches("<text").count(), svg.matches("</text>").count());
+        // ring 3 is the narrowest (see `surface_fixture::ring`)
+        let a3 = set.rings[3].ring.area_mm2;
+        assert!(svg.contains(&format!("minimum area {a3:.2} mm² at 3.0 mm (ring 3)")));
+        assert!(svg.contains("area (mm²)") && svg.contains("equivalent diameter (mm)"));
+        assert!(svg.contains("arc length along the centerline (mm)"));
+        assert!(svg.contains("cut by the image border"), "ring 1 is cut");
+        assert!(!svg.contains("NaN") && !svg.contains("inf"));
+        assert!(!svg.contains(">gap</text>"));
+        // a gap of 6 mm after ring 5: the curves break there, shaded
+        let mut gap = cylinder(12, 6);
+        for l in &mut gap.rings[6..] {
+            l.ring.arc_length_mm += 6.0;
+        }
+        write_plot(&gap, &path).unwrap();
+        let svg = read(&path);
+        assert_eq!(svg.matches(">gap</text>").count(), 1);
+        let curves: Vec<&str> = svg
+            .lines()
+            .filter(|l| l.starts_with("<path d=\"M"))
+            .collect();
+        assert_eq!(curves.len(), 2);
+        assert!(
+            curves.iter().all(|c| c.matches('M').count() == 2),
+            "{curves:?}"
+        );
+        // one ring: still a picture
+        let one = cylinder(1, 6);
+        write_plot(&one, &path).unwrap();
+        assert!(read(&path).contains("(ring 0)"));
+    }
+
+    #[test]
+    fn ticks_are_round_and_cover_the_range() {
+        let (t, d) = ticks(0.0, 47.3, 5);
+        assert_eq!(t, [0.0, 10.0, 20.0, 30.0, 40.0]);
+        assert_eq!(d, 0);
+        let (t, d) = ticks(0.0, 0.9, 5);
+        assert_eq!(t.len(), 5);
+        assert_eq!(d, 1);
+        assert_eq!(zero_based(28.4), (0.0, 40.0));
+        assert_eq!(zero_based(5.2), (0.0, 8.0));
+    }
+
+    #[test]
+    fn an_empty_set_is_refused_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("area_profile.svg");
+        let empty = RingSet {
+            nodes_per_ring: 6,
+            rings: Vec::new(),
+        };
+        let e = write_plot(&empty, &path).unwrap_err().to_string();
+        assert!(
+            e.contains("area_profile.svg") && e.contains("no rings"),
+            "{e}"
+        );
+        assert!(!path.exists(), "nothing written");
+    }
+}
