@@ -9,7 +9,7 @@ use crate::mesh::quad::quads;
 use crate::mesh::ringlog::RingSet;
 
 /// Writes the quad surface as Wavefront OBJ (`.obj`): a comment header,
-/// `v x y z` (mm) in DESIGN §3's order, then `f` quads with 1-based
+/// `v x y z` (mm) in CONTRACTS §3's order, then `f` quads with 1-based
 /// indices, counter-clockwise seen from outside.
 pub fn write_obj(set: &RingSet, path: &Path) -> Result<()> {
     check_surface(set, path)?;
@@ -72,7 +72,7 @@ mod tests {
             .flat_map(|l| l[2..].split(' ').map(|x| x.parse::<f64>().unwrap()))
             .collect();
         let want: Vec<f64> = set.rings.iter().flat_map(|l| l.nodes.concat()).collect();
-        assert_eq!(vs, want, "vertices exact, in DESIGN §3's order");
+        assert_eq!(vs, want, "vertices exact, in CONTRACTS §3's order");
     }
 
     #[test]

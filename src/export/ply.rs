@@ -9,7 +9,7 @@ use crate::mesh::quad::quads;
 use crate::mesh::ringlog::RingSet;
 
 /// Writes the quad surface as ASCII PLY (`.ply`): vertices `x y z` (double,
-/// mm) in DESIGN §3's order, faces as lists of 4 vertex indices (0-based),
+/// mm) in CONTRACTS §3's order, faces as lists of 4 vertex indices (0-based),
 /// counter-clockwise seen from outside.
 pub fn write_ply(set: &RingSet, path: &Path) -> Result<()> {
     check_surface(set, path)?;
@@ -109,7 +109,7 @@ mod tests {
         let v = capped_volume(&points, &faces, &set);
         assert!((v - prism).abs() < 1e-9 * prism, "volume {v} vs {prism}");
         let design: Vec<Vec<usize>> = quads(m, n).map(|q| q.to_vec()).collect();
-        assert_eq!(faces, design, "DESIGN §3's quads");
+        assert_eq!(faces, design, "CONTRACTS §3's quads");
     }
 
     #[test]

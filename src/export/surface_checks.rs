@@ -5,7 +5,7 @@
 //! The writers are one module per format: [`vtkxml`](super::vtkxml) (`vts`,
 //! `vtp`), [`ply`](super::ply), [`obj`](super::obj), [`csv`](super::csv)
 //! (one row per ring) and [`plot`](super::plot) (SVG area profile). Every
-//! surface has DESIGN §3's topology, [`crate::mesh::quad::quad`]: ring `r`,
+//! surface has CONTRACTS §3's topology, [`crate::mesh::quad::quad`]: ring `r`,
 //! node `i` is vertex `r·N + i`, so the vertices of each face run
 //! counter-clockwise seen from outside and the normals point out of the
 //! lumen. Points are in the frame of the ring log (report.json's `frame`),

@@ -105,7 +105,7 @@ fn xml_head(w: &mut dyn Write, kind: &str, set: &RingSet, closing: &str) -> io::
 /// runs around the ring and `j` along the tube. Point `(i, j)` is node
 /// `i mod N` of ring `j`: the column `i = N` repeats node 0, so that the
 /// grid's cells close the tube (the seam's points are there twice; merge
-/// coincident points to get DESIGN §3's vertex numbering back). Cell
+/// coincident points to get CONTRACTS §3's vertex numbering back). Cell
 /// `(i, j)` is quad `(j,i) (j,i+1) (j+1,i+1) (j+1,i)`: the normals point
 /// out. Point data: `area_mm2`, `equivalent_diameter_mm`, `arc_length_mm`
 /// of each point's ring.
@@ -136,7 +136,7 @@ pub fn write_vts(set: &RingSet, path: &Path) -> Result<()> {
 }
 
 /// Writes the quad surface as VTK XML PolyData (`.vtp`): the points and
-/// quads of `mesh.vtk` (DESIGN §3), the point data of [`write_vts`], and
+/// quads of `mesh.vtk` (CONTRACTS §3), the point data of [`write_vts`], and
 /// the unit outward normal of each quad as cell data `Normals`.
 pub fn write_vtp(set: &RingSet, path: &Path) -> Result<()> {
     check_surface(set, path)?;

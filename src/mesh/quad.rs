@@ -1,5 +1,5 @@
 //! Step 10: the structured quad mesh. Ring `r`, node `i` is vertex `r*N + i`;
-//! the quads are those of [`quad`] (DESIGN §3), and this module is the one
+//! the quads are those of [`quad`] (CONTRACTS §3), and this module is the one
 //! place that says so: the mesh here, `mesh.vtk`, `mesh.stl` and the surface
 //! exports all take their faces from [`quad`] / [`quads`] and their normals
 //! from [`quad_normal`]. With the contour orientation of step 6 the normals
@@ -10,7 +10,7 @@ use glam::DVec3;
 use crate::method::ring::Ring;
 
 /// The quad joining ring `r - 1` to ring `r` (`r ≥ 1`) at node `i < n`, as
-/// vertex indices (vertex `r·n + i` is ring `r`, node `i`): DESIGN §3's
+/// vertex indices (vertex `r·n + i` is ring `r`, node `i`): CONTRACTS §3's
 /// `(r-1,i) (r-1,i+1) (r,i+1) (r,i)`, node indices mod `n` so that the last
 /// quad of a band closes the seam. Counter-clockwise seen from outside for
 /// counter-clockwise rings.
@@ -30,7 +30,7 @@ pub fn quads(rings: usize, n: usize) -> impl Iterator<Item = [usize; 4]> {
 
 /// Unnormalised normal of the quad with corners `p` in [`quad`]'s order:
 /// the cross product of its diagonals, `(p2 − p0) × (p3 − p1)` (twice the
-/// vector area for a planar quad; outward for DESIGN §3's order). Callers
+/// vector area for a planar quad; outward for CONTRACTS §3's order). Callers
 /// that need a unit normal normalise it (`normalize_or_zero`: a degenerate
 /// quad gets zero, not NaN).
 pub fn quad_normal(p: [DVec3; 4]) -> DVec3 {
