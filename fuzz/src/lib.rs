@@ -16,7 +16,7 @@ use std::path::Path;
 use glam::DVec3;
 use lumenmesh::core::config::{Config, InputConfig};
 use lumenmesh::core::membership::{FULL, HALF};
-use lumenmesh::field::window::Smoother;
+use lumenmesh::field::smoother::Smoother;
 use lumenmesh::intake::decode::{Decoder, Dtype};
 use lumenmesh::intake::series::{SeriesInfo, slice_name};
 use lumenmesh::{Error, Result};

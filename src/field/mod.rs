@@ -1,4 +1,5 @@
 //! The lumen field: volume sampling, the smoother and the slice window.
 
+pub mod smoother;
 pub mod volume;
 pub mod window;

@@ -10,7 +10,7 @@ use ndarray::Array3;
 
 use crate::core::config::Config;
 use crate::core::error::{Error, Result};
-use crate::field::window::{Layer, SliceWindow};
+use crate::field::{smoother::Layer, window::SliceWindow};
 use crate::mesh::quad::QuadMesh;
 use crate::method::ring::Ring;
 use crate::method::sectioner::Discard;
@@ -166,7 +166,7 @@ impl Mesher {
         Ok(())
     }
 
-    /// A mesher whose slices are smoothed elsewhere (a [`crate::field::window::Smoother`]
+    /// A mesher whose slices are smoothed elsewhere (a [`crate::field::smoother::Smoother`]
     /// on another thread) and handed over with [`Mesher::push_layers`].
     pub fn receiving(width: usize, height: usize, spacing_mm: DVec3, cfg: &Config) -> Self {
         let window = SliceWindow::receiving(width, height, spacing_mm, cfg.stream.window_slices);

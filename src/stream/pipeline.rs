@@ -21,7 +21,7 @@ use crate::core::config::Config;
 use crate::core::error::{Error, Result};
 use crate::core::files;
 use crate::export::{Export, ExportEntry, vtk};
-use crate::field::window::{Layer, Smoother};
+use crate::field::smoother::{Layer, Smoother};
 use crate::intake::series::SeriesInfo;
 pub use crate::stream::intake::Mode;
 use crate::stream::intake::{IntakeEnd, RunClock, SliceMsg, run_intake, wait_for_series};
