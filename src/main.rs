@@ -332,44 +332,7 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             format,
             origin_mm,
             args,
-        } => {
-            let spec = spec_from(preset, &args);
-            match format {
-                FormatArg::Raw => {
-                    write_phantom(&spec, &out)?;
-                    eprintln!(
-                        "phantom: wrote {} (series.toml, slices, truth.json)",
-                        out.display()
-                    );
-                }
-                FormatArg::Dicom => {
-                    if spec.dtype == Dtype::U8 {
-                        return Err(lumenmesh::Error::Config(
-                            "--format dicom writes CT: give --dtype i16 or u16".into(),
-                        ));
-                    }
-                    let truth = phantom::TubeTruth::new(&spec);
-                    lumenmesh::phantom::dicom::write_phantom(&spec, &truth, &out, origin_mm)?;
-                    let frame = lumenmesh::phantom::dicom::phantom_frame(origin_mm);
-                    phantom::write_truth(&spec, &truth, &out, &frame)?;
-                    eprintln!(
-                        "phantom: wrote {} ({} .dcm files, truth.json)",
-                        out.display(),
-                        spec.slices
-                    );
-                }
-                FormatArg::Nifti => {
-                    std::fs::create_dir_all(&out).map_err(|e| lumenmesh::Error::io(&out, e))?;
-                    let truth = phantom::TubeTruth::new(&spec);
-                    let file = out.join("phantom.nii.gz");
-                    lumenmesh::phantom::nifti::write_phantom(&spec, &truth, &file, origin_mm)?;
-                    let frame = lumenmesh::phantom::nifti::phantom_frame(origin_mm);
-                    phantom::write_truth(&spec, &truth, &out, &frame)?;
-                    eprintln!("phantom: wrote {} and truth.json", file.display());
-                }
-            }
-            Ok(())
-        }
+        } => phantom_cmd(preset, &out, format, origin_mm, &args),
         Cmd::Simulate {
             preset,
             from,
@@ -378,72 +341,140 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             jitter_ms,
             count,
             args,
-        } => {
-            let source = match (preset, from) {
-                (_, Some(dir)) => lumenmesh::phantom::simulate::Source::Series(
-                    lumenmesh::intake::series::SeriesInfo::open(&dir, &Config::default().input)?,
-                ),
-                (Some(p), None) => {
-                    let mut spec = spec_from(p, &args);
-                    // For a phantom, --count is the length of the study.
-                    if let Some(n) = count {
-                        spec.slices = n;
-                    }
-                    lumenmesh::phantom::simulate::Source::Phantom(spec)
-                }
-                (None, None) => {
-                    return Err(lumenmesh::Error::Config(
-                        "give a phantom preset or --from SERIES_DIR".into(),
-                    ));
-                }
-            };
-            let pace = lumenmesh::phantom::simulate::Pace {
-                slices_per_s: rate,
-                jitter_ms,
-                count,
-                seed: args.seed,
-            };
-            let w = lumenmesh::phantom::simulate::run(&source, &to, pace, &mut |k| {
-                if (k + 1) % 50 == 0 {
-                    eprintln!("simulate: {} slices written", k + 1);
-                }
-            })?;
-            eprintln!(
-                "simulate: {} slices in {:.0} ms ({:.1} slices/s), at most {:.1} ms behind schedule → {}",
-                w.slices,
-                w.elapsed_ms,
-                w.slices as f64 / (w.elapsed_ms / 1e3).max(1e-9),
-                w.max_behind_ms,
-                to.display()
-            );
-            Ok(())
-        }
+        } => simulate_cmd(
+            preset,
+            from.as_deref(),
+            &to,
+            (rate, jitter_ms),
+            count,
+            &args,
+        ),
         Cmd::Demo {
             out,
             preset,
             config,
-        } => {
-            let mut spec = PhantomSpec::new(preset);
-            spec.width = 286;
-            spec.height = 286;
-            spec.slices = 151;
-            let series = out.join("series");
-            let truth = write_phantom(&spec, &series)?;
-            let run = RunArgs {
-                out: out.join("mesh"),
-                config,
-                resume: false,
-                export: None,
-                threshold: None,
-                series_uid: None,
-            };
-            let o = mesh(&series, &run, Mode::Batch, true)?;
-            let acc = lumenmesh::phantom::evaluate::evaluate(&o.result, &truth);
-            let text = serde_json::to_string_pretty(&acc).unwrap_or_default();
-            println!("accuracy against the phantom's analytic truth:\n{text}");
-            Ok(())
+        } => demo_cmd(&out, preset, config),
+    }
+}
+
+/// `lumenmesh phantom`: a phantom in one of the three formats, and its truth.
+fn phantom_cmd(
+    preset: Preset,
+    out: &Path,
+    format: FormatArg,
+    origin_mm: [f64; 3],
+    args: &PhantomArgs,
+) -> lumenmesh::Result<()> {
+    let spec = spec_from(preset, args);
+    match format {
+        FormatArg::Raw => {
+            write_phantom(&spec, out)?;
+            eprintln!(
+                "phantom: wrote {} (series.toml, slices, truth.json)",
+                out.display()
+            );
+        }
+        FormatArg::Dicom => {
+            if spec.dtype == Dtype::U8 {
+                return Err(lumenmesh::Error::Config(
+                    "--format dicom writes CT: give --dtype i16 or u16".into(),
+                ));
+            }
+            let truth = phantom::TubeTruth::new(&spec);
+            lumenmesh::phantom::dicom::write_phantom(&spec, &truth, out, origin_mm)?;
+            let frame = lumenmesh::phantom::dicom::phantom_frame(origin_mm);
+            phantom::write_truth(&spec, &truth, out, &frame)?;
+            eprintln!(
+                "phantom: wrote {} ({} .dcm files, truth.json)",
+                out.display(),
+                spec.slices
+            );
+        }
+        FormatArg::Nifti => {
+            std::fs::create_dir_all(out).map_err(|e| lumenmesh::Error::io(out, e))?;
+            let truth = phantom::TubeTruth::new(&spec);
+            let file = out.join("phantom.nii.gz");
+            lumenmesh::phantom::nifti::write_phantom(&spec, &truth, &file, origin_mm)?;
+            let frame = lumenmesh::phantom::nifti::phantom_frame(origin_mm);
+            phantom::write_truth(&spec, &truth, out, &frame)?;
+            eprintln!("phantom: wrote {} and truth.json", file.display());
         }
     }
+    Ok(())
+}
+
+/// `lumenmesh simulate`: a scanner writing a series at a pace; `pace` is
+/// (slices per second, jitter in ms).
+fn simulate_cmd(
+    preset: Option<Preset>,
+    from: Option<&Path>,
+    to: &Path,
+    (rate, jitter_ms): (f64, f64),
+    count: Option<usize>,
+    args: &PhantomArgs,
+) -> lumenmesh::Result<()> {
+    let source = match (preset, from) {
+        (_, Some(dir)) => lumenmesh::phantom::simulate::Source::Series(
+            lumenmesh::intake::series::SeriesInfo::open(dir, &Config::default().input)?,
+        ),
+        (Some(p), None) => {
+            let mut spec = spec_from(p, args);
+            // For a phantom, --count is the length of the study.
+            if let Some(n) = count {
+                spec.slices = n;
+            }
+            lumenmesh::phantom::simulate::Source::Phantom(spec)
+        }
+        (None, None) => {
+            return Err(lumenmesh::Error::Config(
+                "give a phantom preset or --from SERIES_DIR".into(),
+            ));
+        }
+    };
+    let pace = lumenmesh::phantom::simulate::Pace {
+        slices_per_s: rate,
+        jitter_ms,
+        count,
+        seed: args.seed,
+    };
+    let w = lumenmesh::phantom::simulate::run(&source, to, pace, &mut |k| {
+        if (k + 1) % 50 == 0 {
+            eprintln!("simulate: {} slices written", k + 1);
+        }
+    })?;
+    eprintln!(
+        "simulate: {} slices in {:.0} ms ({:.1} slices/s), at most {:.1} ms behind schedule → {}",
+        w.slices,
+        w.elapsed_ms,
+        w.slices as f64 / (w.elapsed_ms / 1e3).max(1e-9),
+        w.max_behind_ms,
+        to.display()
+    );
+    Ok(())
+}
+
+/// `lumenmesh demo`: the urethra phantom at the paper's size, meshed and
+/// checked against its truth.
+fn demo_cmd(out: &Path, preset: Preset, config: Option<PathBuf>) -> lumenmesh::Result<()> {
+    let mut spec = PhantomSpec::new(preset);
+    spec.width = 286;
+    spec.height = 286;
+    spec.slices = 151;
+    let series = out.join("series");
+    let truth = write_phantom(&spec, &series)?;
+    let run = RunArgs {
+        out: out.join("mesh"),
+        config,
+        resume: false,
+        export: None,
+        threshold: None,
+        series_uid: None,
+    };
+    let o = mesh(&series, &run, Mode::Batch, true)?;
+    let acc = lumenmesh::phantom::evaluate::evaluate(&o.result, &truth);
+    let text = serde_json::to_string_pretty(&acc).unwrap_or_default();
+    println!("accuracy against the phantom's analytic truth:\n{text}");
+    Ok(())
 }
 
 /// `LUMENMESH_LOG=debug` (or info, trace …) prints the pipeline's tracing
