@@ -211,92 +211,100 @@ fn smoothstep(x: f64) -> f64 {
     x * x * (3.0 - 2.0 * x)
 }
 
-impl TubeTruth {
-    /// Builds the analytic tube of a spec.
-    pub fn new(spec: &PhantomSpec) -> Self {
-        let e = spec.extent_mm();
-        let r = spec.radius_mm;
-        // Centre of the slice plane, off the voxel grid on purpose.
-        let cx = 0.5 * e.x + 0.37 * spec.spacing_mm[0];
-        let cy = 0.5 * e.y - 0.21 * spec.spacing_mm[1];
-        let ds = 0.05;
-        let margin = 4.0 * r + 5.0;
-        let mut pts: Vec<DVec3> = Vec::new();
-        let mut radii: Vec<(f64, f64)> = Vec::new();
-        // Each preset is a path: a start point, a start direction, and a
-        // curvature profile (turn rate per mm about a fixed axis).
-        let (start, dir, turn_axis, turn): (DVec3, DVec3, DVec3, Box<dyn Fn(f64) -> f64>) =
-            match spec.preset {
-                Preset::Straight | Preset::Stenosis => (
-                    DVec3::new(cx, cy, -margin),
-                    DVec3::Z,
-                    DVec3::Y,
-                    Box::new(|_| 0.0),
-                ),
-                Preset::Oblique | Preset::Elliptic => {
-                    let a = 35f64.to_radians();
-                    let d = DVec3::new(a.sin() * 0.8, a.sin() * 0.6, a.cos());
-                    let mid = DVec3::new(cx, cy, 0.5 * e.z);
-                    (
-                        mid - d * (0.5 * e.z / d.z + margin),
-                        d,
-                        DVec3::Y,
-                        Box::new(|_| 0.0),
-                    )
-                }
-                Preset::Curved => {
-                    // lead-in along z for 25 % of the depth, then a 75° arc.
-                    let lead = 0.25 * e.z;
-                    let bend_r = (0.55 * e.z).min(0.6 * e.x).max(4.0 * r);
-                    let arc = 75f64.to_radians() * bend_r;
-                    let x0 = cx - 0.35 * e.x;
-                    (
-                        DVec3::new(x0, cy, -margin),
-                        DVec3::Z,
-                        DVec3::Y,
-                        bend(margin + lead, arc, bend_r),
-                    )
-                }
-                Preset::Urethra => {
-                    let lead = 0.55 * e.z;
-                    let bend_r = (0.35 * e.z).max(4.0 * r);
-                    let arc = 70f64.to_radians() * bend_r;
-                    (
-                        DVec3::new(cx - 0.25 * e.x, cy, -margin),
-                        DVec3::Z,
-                        DVec3::NEG_Y,
-                        bend(margin + lead, arc, bend_r),
-                    )
-                }
-            };
-        let mut p = start;
-        let mut d = dir;
-        let mut s = 0.0;
-        let limit = 4.0 * (e.x + e.y + e.z) + 2.0 * margin;
-        let inside = |q: DVec3| {
-            q.x >= -margin
-                && q.y >= -margin
-                && q.z >= -margin
-                && q.x <= e.x + margin
-                && q.y <= e.y + margin
-                && q.z <= e.z + margin
-        };
-        while s < limit && inside(p) {
-            pts.push(p);
-            let k = turn(s);
-            // rotate d about turn_axis by k*ds (the axis is ⟂ to the path plane)
-            let ax = turn_axis.cross(d).normalize_or_zero();
-            let _ = ax;
-            let rot = glam::DQuat::from_axis_angle(turn_axis, k * ds);
-            d = (rot * d).normalize();
-            p += d * ds;
-            s += ds;
+/// Step along a phantom's path, mm.
+const PATH_STEP_MM: f64 = 0.05;
+
+/// A preset's path: a start point, a start direction, and a curvature
+/// profile (turn rate per mm of arc length about a fixed axis).
+struct PathPlan {
+    start: DVec3,
+    dir: DVec3,
+    turn_axis: DVec3,
+    turn: Box<dyn Fn(f64) -> f64>,
+}
+
+/// The path of `spec`'s preset, starting `margin` mm outside the volume;
+/// `(cx, cy)` is the centre of the slice plane, mm.
+fn path_plan(spec: &PhantomSpec, cx: f64, cy: f64, margin: f64) -> PathPlan {
+    let e = spec.extent_mm();
+    let r = spec.radius_mm;
+    let straight = |start: DVec3, dir: DVec3| PathPlan {
+        start,
+        dir,
+        turn_axis: DVec3::Y,
+        turn: Box::new(|_| 0.0),
+    };
+    match spec.preset {
+        Preset::Straight | Preset::Stenosis => straight(DVec3::new(cx, cy, -margin), DVec3::Z),
+        Preset::Oblique | Preset::Elliptic => {
+            let a = 35f64.to_radians();
+            let d = DVec3::new(a.sin() * 0.8, a.sin() * 0.6, a.cos());
+            let mid = DVec3::new(cx, cy, 0.5 * e.z);
+            straight(mid - d * (0.5 * e.z / d.z + margin), d)
         }
-        // Section semi-axes along the path.
-        let total = (pts.len().max(1) - 1) as f64 * ds;
-        for (i, _) in pts.iter().enumerate() {
-            let s = i as f64 * ds;
-            let (a, b) = match spec.preset {
+        Preset::Curved => {
+            // lead-in along z for 25 % of the depth, then a 75° arc.
+            let lead = 0.25 * e.z;
+            let bend_r = (0.55 * e.z).min(0.6 * e.x).max(4.0 * r);
+            let arc = 75f64.to_radians() * bend_r;
+            let x0 = cx - 0.35 * e.x;
+            PathPlan {
+                start: DVec3::new(x0, cy, -margin),
+                dir: DVec3::Z,
+                turn_axis: DVec3::Y,
+                turn: bend(margin + lead, arc, bend_r),
+            }
+        }
+        Preset::Urethra => {
+            let lead = 0.55 * e.z;
+            let bend_r = (0.35 * e.z).max(4.0 * r);
+            let arc = 70f64.to_radians() * bend_r;
+            PathPlan {
+                start: DVec3::new(cx - 0.25 * e.x, cy, -margin),
+                dir: DVec3::Z,
+                turn_axis: DVec3::NEG_Y,
+                turn: bend(margin + lead, arc, bend_r),
+            }
+        }
+    }
+}
+
+/// The path's points, [`PATH_STEP_MM`] apart, while they stay within
+/// `margin` mm of the volume of extent `e`.
+fn trace_path(plan: &PathPlan, e: DVec3, margin: f64) -> Vec<DVec3> {
+    let mut pts = Vec::new();
+    let mut p = plan.start;
+    let mut d = plan.dir;
+    let mut s = 0.0;
+    let limit = 4.0 * (e.x + e.y + e.z) + 2.0 * margin;
+    let inside = |q: DVec3| {
+        q.x >= -margin
+            && q.y >= -margin
+            && q.z >= -margin
+            && q.x <= e.x + margin
+            && q.y <= e.y + margin
+            && q.z <= e.z + margin
+    };
+    while s < limit && inside(p) {
+        pts.push(p);
+        let k = (plan.turn)(s);
+        // rotate d about the turn axis (⟂ to the path's plane) by k·ds
+        let rot = glam::DQuat::from_axis_angle(plan.turn_axis, k * PATH_STEP_MM);
+        d = (rot * d).normalize();
+        p += d * PATH_STEP_MM;
+        s += PATH_STEP_MM;
+    }
+    pts
+}
+
+/// The section's semi-axes at each of `count` path points: the preset's
+/// narrowing or ellipse.
+fn preset_radii(spec: &PhantomSpec, count: usize, margin: f64) -> Vec<(f64, f64)> {
+    let (e, r) = (spec.extent_mm(), spec.radius_mm);
+    (0..count)
+        .map(|i| {
+            let s = i as f64 * PATH_STEP_MM;
+            match spec.preset {
                 Preset::Stenosis => {
                     // narrowing to 40 % over 16 mm around the middle of the volume part
                     let mid = margin + 0.5 * e.z + 3.0;
@@ -313,25 +321,44 @@ impl TubeTruth {
                 }
                 Preset::Elliptic => (r / spec.ellipse_ratio.sqrt(), r * spec.ellipse_ratio.sqrt()),
                 _ => (r, r),
-            };
-            radii.push((a, b));
-        }
-        let _ = total;
-        if spec.collapse_mm > 0.0 {
-            // midway: at the path point nearest the volume's centre
-            let centre = 0.5 * e;
-            let mid = (0..pts.len())
-                .min_by(|&a, &b| {
-                    (pts[a] - centre)
-                        .length()
-                        .total_cmp(&(pts[b] - centre).length())
-                })
-                .map_or(0.0, |i| i as f64 * ds);
-            for (i, ab) in radii.iter_mut().enumerate() {
-                let x = ((i as f64 * ds - mid).abs() - 0.5 * spec.collapse_mm) / COLLAPSE_TAPER_MM;
-                let f = smoothstep(x);
-                *ab = (ab.0 * f, ab.1 * f);
             }
+        })
+        .collect()
+}
+
+/// Collapses the lumen (radius 0) over `collapse_mm` midway along the path
+/// (at the point nearest the volume's centre), tapering over
+/// [`COLLAPSE_TAPER_MM`] either side.
+fn collapse(spec: &PhantomSpec, pts: &[DVec3], radii: &mut [(f64, f64)]) {
+    let centre = 0.5 * spec.extent_mm();
+    let mid = (0..pts.len())
+        .min_by(|&a, &b| {
+            (pts[a] - centre)
+                .length()
+                .total_cmp(&(pts[b] - centre).length())
+        })
+        .map_or(0.0, |i| i as f64 * PATH_STEP_MM);
+    for (i, ab) in radii.iter_mut().enumerate() {
+        let x =
+            ((i as f64 * PATH_STEP_MM - mid).abs() - 0.5 * spec.collapse_mm) / COLLAPSE_TAPER_MM;
+        let f = smoothstep(x);
+        *ab = (ab.0 * f, ab.1 * f);
+    }
+}
+
+impl TubeTruth {
+    /// Builds the analytic tube of a spec.
+    pub fn new(spec: &PhantomSpec) -> Self {
+        let e = spec.extent_mm();
+        let r = spec.radius_mm;
+        // Centre of the slice plane, off the voxel grid on purpose.
+        let cx = 0.5 * e.x + 0.37 * spec.spacing_mm[0];
+        let cy = 0.5 * e.y - 0.21 * spec.spacing_mm[1];
+        let margin = 4.0 * r + 5.0;
+        let pts = trace_path(&path_plan(spec, cx, cy, margin), e, margin);
+        let mut radii = preset_radii(spec, pts.len(), margin);
+        if spec.collapse_mm > 0.0 {
+            collapse(spec, &pts, &mut radii);
         }
         Self::from_path(spec, &pts, &radii)
     }

@@ -7,7 +7,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use crate::core::error::{Error, Result};
-use crate::intake::series::{SeriesInfo, slice_name};
+use crate::intake::series::{SeriesInfo, Source as SeriesSource, slice_name};
 use crate::phantom::{self, PhantomSpec, TubeTruth};
 
 /// Where the slices come from.
@@ -45,12 +45,48 @@ fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<()> {
 
 /// Runs the acquisition into `to` (created if needed). `progress(k)` after
 /// each slice written.
+///
+/// # Errors
+/// A rate or jitter out of range; a source slice that cannot be read; a
+/// file that cannot be written.
 pub fn run(
     source: &Source,
     to: &Path,
     pace: Pace,
     progress: &mut dyn FnMut(usize),
 ) -> Result<Written> {
+    check_pace(pace)?;
+    std::fs::create_dir_all(to).map_err(|e| Error::io(to, e))?;
+    let available = match source {
+        Source::Phantom(spec) => spec.slices,
+        Source::Series(info) => info.slices.unwrap_or_else(|| info.count_present()),
+    };
+    let n = pace.count.unwrap_or(available).min(available);
+    // A DICOM source is copied file by file, under the files' own names
+    // (slice order: along the normal); a raw one gets its description
+    // first, as a scanner announces the study.
+    let dicom =
+        matches!(source, Source::Series(info) if matches!(info.source, SeriesSource::Dicom(_)));
+    if !dicom {
+        write_atomic(to, "series.toml", series_toml(source, n)?.as_bytes())?;
+    }
+    let name_of = |k: usize| -> String {
+        match source {
+            Source::Series(info) if dicom => info
+                .slice_path(k)
+                .file_name()
+                .map_or_else(|| slice_name(k), |n| n.to_string_lossy().into_owned()),
+            _ => slice_name(k),
+        }
+    };
+    let (tx, rx) = crossbeam_channel::bounded::<Result<Vec<u8>>>(32);
+    std::thread::scope(|scope| -> Result<Written> {
+        scope.spawn(move || produce_slices(source, n, tx));
+        write_paced(to, n, pace, rx, &name_of, progress)
+    })
+}
+
+fn check_pace(pace: Pace) -> Result<()> {
     if !(pace.slices_per_s.is_finite() && pace.slices_per_s > 0.0) {
         return Err(Error::Config(format!(
             "rate must be > 0 slices/s (got {})",
@@ -63,32 +99,18 @@ pub fn run(
             pace.jitter_ms
         )));
     }
-    std::fs::create_dir_all(to).map_err(|e| Error::io(to, e))?;
-    let available = match source {
-        Source::Phantom(spec) => spec.slices,
-        Source::Series(info) => info.slices.unwrap_or_else(|| info.count_present()),
-    };
-    let n = pace.count.unwrap_or(available).min(available);
-    // A DICOM source is copied file by file, under the files' own names
-    // (slice order: along the normal); a raw one gets its description first.
-    let dicom = matches!(source, Source::Series(info) if matches!(info.source, crate::intake::series::Source::Dicom(_)));
-    let name_of = |k: usize| -> String {
-        match source {
-            Source::Series(info) if dicom => info
-                .slice_path(k)
-                .file_name()
-                .map_or_else(|| slice_name(k), |n| n.to_string_lossy().into_owned()),
-            _ => slice_name(k),
-        }
-    };
-    // The series description first, as a scanner announces the study.
-    let toml = match source {
+    Ok(())
+}
+
+/// The series description of a raw acquisition of `n` slices: the
+/// phantom's, or the source series' with its slice count set to `n`.
+fn series_toml(source: &Source, n: usize) -> Result<String> {
+    Ok(match source {
         Source::Phantom(spec) => {
             let mut s = spec.clone();
             s.slices = n;
             phantom::series_toml(&s)
         }
-        Source::Series(_) if dicom => String::new(),
         Source::Series(info) => {
             let src = info.dir.join("series.toml");
             let text = std::fs::read_to_string(&src).map_err(|e| Error::io(&src, e))?;
@@ -100,70 +122,83 @@ pub fn run(
             lines.push(format!("slices = {n}"));
             lines.join("\n") + "\n"
         }
+    })
+}
+
+/// The producer thread: renders (or reads) the first `n` slices' bytes
+/// ahead of the writer, until the writer stops listening.
+fn produce_slices(source: &Source, n: usize, tx: crossbeam_channel::Sender<Result<Vec<u8>>>) {
+    let truth = match source {
+        Source::Phantom(spec) => Some(TubeTruth::new(spec)),
+        Source::Series(_) => None,
     };
-    if !dicom {
-        write_atomic(to, "series.toml", toml.as_bytes())?;
+    let (mut vals, mut bytes) = (Vec::new(), Vec::new());
+    for k in 0..n {
+        let item = match source {
+            Source::Phantom(spec) => {
+                if let Some(t) = &truth {
+                    phantom::render_slice(spec, t, k, &mut vals);
+                }
+                phantom::encode(spec, &vals, &mut bytes);
+                Ok(bytes.clone())
+            }
+            Source::Series(info) => {
+                let p = info.slice_path(k);
+                std::fs::read(&p).map_err(|e| Error::io(&p, e))
+            }
+        };
+        if tx.send(item).is_err() {
+            return;
+        }
     }
-    let (tx, rx) = crossbeam_channel::bounded::<Result<Vec<u8>>>(32);
-    let period = 1.0 / pace.slices_per_s;
-    let mut rng = pace.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let mut jitter = move || {
-        // xorshift64*: uniform in [-1, 1)
+}
+
+/// A uniform random number in [-1, 1) (xorshift64*), seeded.
+fn jitter_source(seed: u64) -> impl FnMut() -> f64 {
+    let mut rng = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    move || {
         rng ^= rng >> 12;
         rng ^= rng << 25;
         rng ^= rng >> 27;
         let u = (rng.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64;
         2.0 * u - 1.0
-    };
-    std::thread::scope(|scope| -> Result<Written> {
-        scope.spawn(move || {
-            let truth = match source {
-                Source::Phantom(spec) => Some(TubeTruth::new(spec)),
-                Source::Series(_) => None,
-            };
-            let (mut vals, mut bytes) = (Vec::new(), Vec::new());
-            for k in 0..n {
-                let item = match source {
-                    Source::Phantom(spec) => {
-                        if let Some(t) = &truth {
-                            phantom::render_slice(spec, t, k, &mut vals);
-                        }
-                        phantom::encode(spec, &vals, &mut bytes);
-                        Ok(bytes.clone())
-                    }
-                    Source::Series(info) => {
-                        let p = info.slice_path(k);
-                        std::fs::read(&p).map_err(|e| Error::io(&p, e))
-                    }
-                };
-                if tx.send(item).is_err() {
-                    return;
-                }
-            }
-        });
-        let t0 = Instant::now();
-        let mut max_behind = 0f64;
-        let mut last_due = 0f64;
-        for k in 0..n {
-            let bytes = rx
-                .recv()
-                .map_err(|_| Error::Study("slice source stopped early".into()))??;
-            let due = (k as f64 * period + jitter() * pace.jitter_ms * 1e-3).max(last_due);
-            last_due = due;
-            let now = t0.elapsed().as_secs_f64();
-            if due > now {
-                std::thread::sleep(Duration::from_secs_f64(due - now));
-            } else {
-                max_behind = max_behind.max((now - due) * 1e3);
-            }
-            write_atomic(to, &name_of(k), &bytes)?;
-            progress(k);
+    }
+}
+
+/// The writer: each slice at its due time (period plus jitter, never
+/// before the previous one), then `END`.
+fn write_paced(
+    to: &Path,
+    n: usize,
+    pace: Pace,
+    rx: crossbeam_channel::Receiver<Result<Vec<u8>>>,
+    name_of: &dyn Fn(usize) -> String,
+    progress: &mut dyn FnMut(usize),
+) -> Result<Written> {
+    let period = 1.0 / pace.slices_per_s;
+    let mut jitter = jitter_source(pace.seed);
+    let t0 = Instant::now();
+    let mut max_behind = 0f64;
+    let mut last_due = 0f64;
+    for k in 0..n {
+        let bytes = rx
+            .recv()
+            .map_err(|_| Error::Study("slice source stopped early".into()))??;
+        let due = (k as f64 * period + jitter() * pace.jitter_ms * 1e-3).max(last_due);
+        last_due = due;
+        let now = t0.elapsed().as_secs_f64();
+        if due > now {
+            std::thread::sleep(Duration::from_secs_f64(due - now));
+        } else {
+            max_behind = max_behind.max((now - due) * 1e3);
         }
-        write_atomic(to, "END", b"")?;
-        Ok(Written {
-            slices: n,
-            elapsed_ms: t0.elapsed().as_secs_f64() * 1e3,
-            max_behind_ms: max_behind,
-        })
+        write_atomic(to, &name_of(k), &bytes)?;
+        progress(k);
+    }
+    write_atomic(to, "END", b"")?;
+    Ok(Written {
+        slices: n,
+        elapsed_ms: t0.elapsed().as_secs_f64() * 1e3,
+        max_behind_ms: max_behind,
     })
 }
