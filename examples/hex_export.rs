@@ -14,7 +14,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use lumenmesh::core::config::HexConfig;
-use lumenmesh::export::cfd::{write_openfoam, write_plot3d, write_vtu};
+use lumenmesh::export::openfoam::write_openfoam;
+use lumenmesh::export::plot3d::write_plot3d;
+use lumenmesh::export::vtu::write_vtu;
 use lumenmesh::mesh::hex::build;
 use lumenmesh::mesh::ringlog::RingSet;
 

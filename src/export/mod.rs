@@ -4,9 +4,11 @@
 //! (`openfoam`, `plot3d`, `vtu`), the quad surface (`vts`, `vtp`, `ply`,
 //! `obj`), the per-ring table (`csv`) and the area profile (`plot`).
 
-pub mod cfd;
+pub mod openfoam;
+pub mod plot3d;
 pub mod surface;
 pub mod vtk;
+pub mod vtu;
 
 use std::path::Path;
 use std::str::FromStr;
@@ -159,7 +161,7 @@ fn write_one(
     hex: Option<&crate::mesh::hex::HexMesh>,
     path: &Path,
 ) -> Result<()> {
-    use crate::export::{cfd, surface};
+    use crate::export::{openfoam, plot3d, surface, vtu};
     let hex = || hex.ok_or_else(|| Error::Study("the hexahedral mesh was not built".into()));
     match e {
         Export::Vts => surface::write_vts(set, path),
@@ -168,8 +170,8 @@ fn write_one(
         Export::Obj => surface::write_obj(set, path),
         Export::Csv => surface::write_csv(set, path),
         Export::Plot => surface::write_plot(set, path),
-        Export::OpenFoam => cfd::write_openfoam(hex()?, path),
-        Export::Plot3d => cfd::write_plot3d(hex()?, path),
-        Export::Vtu => cfd::write_vtu(hex()?, path),
+        Export::OpenFoam => openfoam::write_openfoam(hex()?, path),
+        Export::Plot3d => plot3d::write_plot3d(hex()?, path),
+        Export::Vtu => vtu::write_vtu(hex()?, path),
     }
 }

@@ -11,6 +11,13 @@ use crate::core::config::HexConfig;
 use crate::core::error::Error;
 use crate::mesh::ringlog::{RingEntry, RingLine, RingSet};
 
+/// The numbers of an ASCII export's text, in order (for the export tests).
+pub(crate) fn numbers(text: &str) -> Vec<f64> {
+    text.split_whitespace()
+        .map(|t| t.parse::<f64>().unwrap())
+        .collect()
+}
+
 /// A ring set from centres, tangents and semi-axes: ellipse `(a, b)`
 /// in the plane ⟂ `t` with axes `u`, `t × u`, nodes counter-clockwise
 /// about `t`, node 0 on `u`.

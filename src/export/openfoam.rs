@@ -1,28 +1,22 @@
-//! The CFD exports of the hexahedral O-grid mesh ([`crate::mesh::hex`]):
-//!
-//! - `openfoam`: a case folder whose `constant/polyMesh` holds the mesh in
-//!   **metres** (OpenFOAM ASCII: internal faces in upper-triangular order,
-//!   then the patches `inlet`, `outlet`, `wall`), with the `system` files
-//!   `checkMesh -case DIR` needs;
-//! - `plot3d`: a whole multi-block ASCII Plot3D grid, one block per O-grid
-//!   block, mm, as `plot3dToFoam -noBlank` reads it;
-//! - `vtu`: VTK XML UnstructuredGrid (ASCII), hexahedra (type 12), mm, with
-//!   the wall distance and wall layer per point and the block per cell.
-//!
-//! Every file is written atomically (`*.tmp`, then rename).
+//! The OpenFOAM export of the hexahedral O-grid mesh ([`crate::mesh::hex`]):
+//! a case folder whose `constant/polyMesh` holds the mesh in **metres**
+//! (OpenFOAM ASCII: internal faces in upper-triangular order, then the
+//! patches `inlet`, `outlet`, `wall`), with the `system` files
+//! `checkMesh -case DIR` needs. Every file is written atomically (`*.tmp`,
+//! then rename).
 
 use std::io::{self, Write};
 use std::path::Path;
 
-use glam::DVec3;
-
 use crate::core::error::{Error, Result};
 use crate::core::files::write_atomic;
-use crate::mesh::hex::{HexMesh, PatchKind};
+use crate::mesh::hex::{HexMesh, InternalFace, PatchKind};
 
 /// Metres per millimetre: OpenFOAM's meshes are in SI units.
 const M_PER_MM: f64 = 1e-3;
 
+/// The banner and `FoamFile` dictionary that open every OpenFOAM file
+/// (`note`: OpenFOAM's optional free text, here the mesh's counts).
 fn foam_header(
     w: &mut dyn Write,
     class: &str,
@@ -59,6 +53,7 @@ fn foam_header(
     )
 }
 
+/// The closing rule of every OpenFOAM file.
 fn foam_footer(w: &mut dyn Write) -> io::Result<()> {
     writeln!(
         w,
@@ -66,6 +61,7 @@ fn foam_footer(w: &mut dyn Write) -> io::Result<()> {
     )
 }
 
+/// A `labelList` file of the polyMesh (`owner`, `neighbour`).
 fn write_labels(
     path: &Path,
     object: &str,
@@ -83,6 +79,7 @@ fn write_labels(
     })
 }
 
+/// Creates `dir` and its parents; errors name the folder.
 fn create_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
 }
@@ -112,6 +109,15 @@ pub fn write_openfoam(hex: &HexMesh, dir: &Path) -> Result<()> {
         n_faces,
         internal.len()
     );
+    write_points(hex, &mesh_dir)?;
+    write_faces(hex, &internal, n_faces, &mesh_dir)?;
+    write_owner_neighbour(hex, &internal, &note, &mesh_dir)?;
+    write_boundary(hex, internal.len(), &mesh_dir)?;
+    write_system(&system)
+}
+
+/// `polyMesh/points`: every mesh point, metres.
+fn write_points(hex: &HexMesh, mesh_dir: &Path) -> Result<()> {
     write_atomic(&mesh_dir.join("points"), |w| {
         foam_header(w, "vectorField", "constant/polyMesh", "points", None)?;
         writeln!(w, "{}\n(", hex.points.len())?;
@@ -121,7 +127,17 @@ pub fn write_openfoam(hex: &HexMesh, dir: &Path) -> Result<()> {
         }
         writeln!(w, ")")?;
         foam_footer(w)
-    })?;
+    })
+}
+
+/// `polyMesh/faces`: the `n_faces` faces, the internal ones first, then the
+/// patches' in the order of [`HexMesh::patches`].
+fn write_faces(
+    hex: &HexMesh,
+    internal: &[InternalFace],
+    n_faces: usize,
+    mesh_dir: &Path,
+) -> Result<()> {
     write_atomic(&mesh_dir.join("faces"), |w| {
         foam_header(w, "faceList", "constant/polyMesh", "faces", None)?;
         writeln!(w, "{n_faces}\n(")?;
@@ -131,7 +147,18 @@ pub fn write_openfoam(hex: &HexMesh, dir: &Path) -> Result<()> {
         }
         writeln!(w, ")")?;
         foam_footer(w)
-    })?;
+    })
+}
+
+/// `polyMesh/owner` (every face's owner cell, in the order of the faces)
+/// and `polyMesh/neighbour` (the internal faces' neighbour cell), both with
+/// the mesh's counts as their header `note`.
+fn write_owner_neighbour(
+    hex: &HexMesh,
+    internal: &[InternalFace],
+    note: &str,
+    mesh_dir: &Path,
+) -> Result<()> {
     let owners: Vec<u32> = internal
         .iter()
         .map(|f| f.owner)
@@ -141,18 +168,23 @@ pub fn write_openfoam(hex: &HexMesh, dir: &Path) -> Result<()> {
                 .flat_map(|p| p.cells.iter().copied()),
         )
         .collect();
-    write_labels(&mesh_dir.join("owner"), "owner", &note, owners.into_iter())?;
+    write_labels(&mesh_dir.join("owner"), "owner", note, owners.into_iter())?;
     write_labels(
         &mesh_dir.join("neighbour"),
         "neighbour",
-        &note,
+        note,
         internal.iter().map(|f| f.neighbour),
-    )?;
+    )
+}
+
+/// `polyMesh/boundary`: each patch's type, face count and first face (the
+/// boundary faces start after the `n_internal` internal ones).
+fn write_boundary(hex: &HexMesh, n_internal: usize, mesh_dir: &Path) -> Result<()> {
     write_atomic(&mesh_dir.join("boundary"), |w| {
         foam_header(w, "polyBoundaryMesh", "constant/polyMesh", "boundary", None)?;
         let patches = hex.patches();
         writeln!(w, "{}\n(", patches.len())?;
-        let mut start = internal.len();
+        let mut start = n_internal;
         for p in patches {
             writeln!(w, "    {}\n    {{", p.name)?;
             match p.kind {
@@ -169,7 +201,12 @@ pub fn write_openfoam(hex: &HexMesh, dir: &Path) -> Result<()> {
         }
         writeln!(w, ")")?;
         foam_footer(w)
-    })?;
+    })
+}
+
+/// The `system` dictionaries a case needs for `checkMesh` (and a steady
+/// `simpleFoam` run): `controlDict`, `fvSchemes`, `fvSolution`.
+fn write_system(system: &Path) -> Result<()> {
     let dict = |object: &str, body: &str| -> Result<()> {
         write_atomic(&system.join(object), |w| {
             foam_header(w, "dictionary", "system", object, None)?;
@@ -262,159 +299,14 @@ relaxationFactors
 }
 ";
 
-/// Writes the mesh as a whole multi-block ASCII Plot3D grid (mm): the
-/// number of blocks, each block's point counts `ni nj nk` (ξ along the
-/// tube, η around, ζ across), then per block all x, all y, all z with ξ
-/// fastest, at full precision (17 significant digits). No blanking, so
-/// `plot3dToFoam -noBlank` reads it (with `-scale 0.001` for metres).
-/// Points shared by two blocks are written from the same value, so that
-/// converters merging coincident points merge them exactly.
-pub fn write_plot3d(hex: &HexMesh, path: &Path) -> Result<()> {
-    let _span = tracing::info_span!("write_plot3d").entered();
-    write_atomic(path, |w| {
-        writeln!(w, "{}", hex.blocks.len())?;
-        for b in &hex.blocks {
-            writeln!(w, "{} {} {}", b.dims[0], b.dims[1], b.dims[2])?;
-        }
-        for b in &hex.blocks {
-            for axis in 0..3 {
-                for (k, &v) in b.points.iter().enumerate() {
-                    let x = hex.points[v as usize][axis];
-                    let sep = if k % 4 == 3 || k + 1 == b.points.len() {
-                        "\n"
-                    } else {
-                        " "
-                    };
-                    write!(w, "{x:.16e}{sep}")?;
-                }
-            }
-        }
-        Ok(())
-    })
-}
-
-/// Distance from every point to its own ring's wall polygon, mm.
-pub fn wall_distance_mm(hex: &HexMesh) -> Vec<f64> {
-    let (n, p2) = (hex.nodes_per_ring, hex.points_per_section);
-    let mut out = Vec::with_capacity(hex.points.len());
-    for r in 0..hex.rings {
-        let ring = &hex.points[r * p2..r * p2 + n];
-        for j in 0..p2 {
-            if j < n {
-                out.push(0.0);
-                continue;
-            }
-            let x = hex.points[r * p2 + j];
-            let d = (0..n)
-                .map(|i| segment_distance(x, ring[i], ring[(i + 1) % n]))
-                .fold(f64::INFINITY, f64::min);
-            out.push(d);
-        }
-    }
-    out
-}
-
-fn segment_distance(x: DVec3, a: DVec3, b: DVec3) -> f64 {
-    let ab = b - a;
-    let u = ((x - a).dot(ab) / ab.length_squared().max(1e-300)).clamp(0.0, 1.0);
-    (x - (a + ab * u)).length()
-}
-
-/// Writes the mesh as a VTK XML UnstructuredGrid (ASCII, mm): hexahedra
-/// (cell type 12), point data `wall_distance_mm` and `wall_layer` (cells
-/// between the point and the wall), cell data `block` (0 = core, 1–4 the
-/// outer blocks) and `band` (the ring pair the cell joins).
-pub fn write_vtu(hex: &HexMesh, path: &Path) -> Result<()> {
-    let _span = tracing::info_span!("write_vtu").entered();
-    let dist = wall_distance_mm(hex);
-    write_atomic(path, |w| {
-        writeln!(w, "<?xml version=\"1.0\"?>")?;
-        writeln!(
-            w,
-            "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">"
-        )?;
-        writeln!(w, "<UnstructuredGrid>")?;
-        writeln!(
-            w,
-            "<Piece NumberOfPoints=\"{}\" NumberOfCells=\"{}\">",
-            hex.points.len(),
-            hex.cells.len()
-        )?;
-        writeln!(w, "<PointData Scalars=\"wall_distance_mm\">")?;
-        array(w, "Float64", "wall_distance_mm", 1, dist.iter())?;
-        array(w, "Int32", "wall_layer", 1, hex.wall_layer.iter())?;
-        writeln!(w, "</PointData>")?;
-        writeln!(w, "<CellData Scalars=\"block\">")?;
-        array(w, "Int32", "block", 1, hex.cell_block.iter())?;
-        let c2 = hex.cells_per_section;
-        let bands: Vec<usize> = (0..hex.cells.len()).map(|c| c / c2).collect();
-        array(w, "Int32", "band", 1, bands.iter())?;
-        writeln!(w, "</CellData>")?;
-        writeln!(w, "<Points>")?;
-        array(
-            w,
-            "Float64",
-            "Points",
-            3,
-            hex.points.iter().flat_map(|p| p.to_array()),
-        )?;
-        writeln!(w, "</Points>")?;
-        writeln!(w, "<Cells>")?;
-        array(w, "Int64", "connectivity", 1, hex.cells.iter().flatten())?;
-        array(
-            w,
-            "Int64",
-            "offsets",
-            1,
-            (1..=hex.cells.len()).map(|c| 8 * c),
-        )?;
-        array(
-            w,
-            "UInt8",
-            "types",
-            1,
-            std::iter::repeat_n(12u8, hex.cells.len()),
-        )?;
-        writeln!(w, "</Cells>")?;
-        writeln!(w, "</Piece>")?;
-        writeln!(w, "</UnstructuredGrid>")?;
-        writeln!(w, "</VTKFile>")
-    })
-}
-
-fn array<T: std::fmt::Display>(
-    w: &mut dyn Write,
-    ty: &str,
-    name: &str,
-    components: usize,
-    values: impl IntoIterator<Item = T>,
-) -> io::Result<()> {
-    writeln!(
-        w,
-        "<DataArray type=\"{ty}\" Name=\"{name}\" NumberOfComponents=\"{components}\" format=\"ascii\">"
-    )?;
-    // Three points, or eight scalars, a line.
-    let per_line = if components == 3 { 9 } else { 8 };
-    for (k, v) in values.into_iter().enumerate() {
-        if k > 0 {
-            w.write_all(if k % per_line == 0 { b"\n" } else { b" " })?;
-        }
-        write!(w, "{v}")?;
-    }
-    writeln!(w, "\n</DataArray>")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::core::config::HexConfig;
-    use crate::mesh::hex::{build, tests::cylinder};
-
-    fn numbers(text: &str) -> Vec<f64> {
-        text.split_whitespace()
-            .map(|t| t.parse::<f64>().unwrap())
-            .collect()
-    }
+    use crate::mesh::hex::{
+        build,
+        tests::{cylinder, numbers},
+    };
 
     /// The body of an OpenFOAM list file: the count and the entries.
     fn foam_list(path: &Path) -> (usize, Vec<String>) {
@@ -475,61 +367,5 @@ mod tests {
         for f in ["controlDict", "fvSchemes", "fvSolution"] {
             assert!(dir.path().join("system").join(f).is_file());
         }
-    }
-
-    #[test]
-    fn plot3d_blocks_hold_every_cell_and_exact_points() {
-        let hex = build(&cylinder(16, 4, 2.0, 3.0), &HexConfig::default()).unwrap();
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("mesh.p3d");
-        write_plot3d(&hex, &path).unwrap();
-        let v = numbers(&std::fs::read_to_string(&path).unwrap());
-        let nb = v[0] as usize;
-        assert_eq!(nb, 5);
-        let dims: Vec<[usize; 3]> = (0..nb)
-            .map(|b| [0, 1, 2].map(|k| v[1 + 3 * b + k] as usize))
-            .collect();
-        let cells: usize = dims
-            .iter()
-            .map(|d| (d[0] - 1) * (d[1] - 1) * (d[2] - 1))
-            .sum();
-        assert_eq!(cells, hex.cells.len());
-        let mut at = 1 + 3 * nb;
-        for (b, d) in hex.blocks.iter().zip(&dims) {
-            let np = d[0] * d[1] * d[2];
-            for axis in 0..3 {
-                for (k, &p) in b.points.iter().enumerate() {
-                    assert_eq!(v[at + axis * np + k], hex.points[p as usize][axis]);
-                }
-            }
-            at += 3 * np;
-        }
-        assert_eq!(at, v.len());
-    }
-
-    #[test]
-    fn vtu_has_hexahedra_and_arrays() {
-        let hex = build(&cylinder(16, 3, 2.0, 2.0), &HexConfig::default()).unwrap();
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("mesh.vtu");
-        write_vtu(&hex, &path).unwrap();
-        let text = std::fs::read_to_string(&path).unwrap();
-        assert!(text.contains(&format!(
-            "NumberOfPoints=\"{}\" NumberOfCells=\"{}\"",
-            hex.points.len(),
-            hex.cells.len()
-        )));
-        for name in ["wall_distance_mm", "wall_layer", "block", "connectivity"] {
-            assert!(text.contains(&format!("Name=\"{name}\"")), "{name}");
-        }
-        let types = text.split("Name=\"types\"").nth(1).unwrap();
-        let types = &types[types.find('>').unwrap() + 1..types.find("</DataArray>").unwrap()];
-        assert_eq!(numbers(types).len(), hex.cells.len());
-        assert!(numbers(types).iter().all(|&t| t == 12.0));
-        // The wall distance grows inward from 0 on the wall.
-        let d = wall_distance_mm(&hex);
-        assert!(d[..16].iter().all(|&x| x == 0.0));
-        let core = hex.points_per_section - 1;
-        assert!(d[core] > 0.5);
     }
 }
