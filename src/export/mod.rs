@@ -4,16 +4,18 @@
 //! (`openfoam`, `plot3d`, `vtu`), the quad surface (`vts`, `vtp`, `ply`,
 //! `obj`), the per-ring table (`csv`) and the area profile (`plot`).
 
-pub mod cfd;
 pub mod csv;
 pub mod obj;
+pub mod openfoam;
 pub mod plot;
+pub mod plot3d;
 pub mod ply;
 mod surface_checks;
 #[cfg(test)]
 mod surface_fixture;
 pub mod vtk;
 pub mod vtkxml;
+pub mod vtu;
 
 use std::path::Path;
 use std::str::FromStr;
@@ -166,7 +168,7 @@ fn write_one(
     hex: Option<&crate::mesh::hex::HexMesh>,
     path: &Path,
 ) -> Result<()> {
-    use crate::export::{cfd, csv, obj, plot, ply, vtkxml};
+    use crate::export::{csv, obj, openfoam, plot, plot3d, ply, vtkxml, vtu};
     let hex = || hex.ok_or_else(|| Error::Study("the hexahedral mesh was not built".into()));
     match e {
         Export::Vts => vtkxml::write_vts(set, path),
@@ -175,8 +177,8 @@ fn write_one(
         Export::Obj => obj::write_obj(set, path),
         Export::Csv => csv::write_csv(set, path),
         Export::Plot => plot::write_plot(set, path),
-        Export::OpenFoam => cfd::write_openfoam(hex()?, path),
-        Export::Plot3d => cfd::write_plot3d(hex()?, path),
-        Export::Vtu => cfd::write_vtu(hex()?, path),
+        Export::OpenFoam => openfoam::write_openfoam(hex()?, path),
+        Export::Plot3d => plot3d::write_plot3d(hex()?, path),
+        Export::Vtu => vtu::write_vtu(hex()?, path),
     }
 }
