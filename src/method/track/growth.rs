@@ -1,5 +1,6 @@
-//! The snake's growth: placing the next node, settling it, centring it,
-//! the gaps, and the rings made of the placed nodes.
+//! The snake's growth, node by node: predicting the next node, settling it
+//! by the GVF snake, centring it on its section, finding the lumen again
+//! across a gap, and making the rings of the placed nodes.
 
 use glam::DVec3;
 
@@ -9,12 +10,38 @@ use crate::field::volume::{LumenField, NotReady};
 use crate::field::window::SliceWindow;
 use crate::method::gvf;
 use crate::method::ring::{self, Ring};
-use crate::method::sectioner::{Discard, SectionFault};
+use crate::method::sectioner::{Discard, PlaneContour, SectionFault};
 use crate::method::snake::{self, SnakeParams};
 use crate::method::track::{Gap, LastNode, Output, State, Tracker};
 
 /// Sections in a row discarded after which the tracking has lost the lumen.
 const LOST_AFTER_DISCARDS: usize = 12;
+/// Nodes in the fit that predicts the direction ahead of the last node.
+const TANGENT_FIT_NODES: usize = 6;
+/// Placement directions kept (of the last nodes): far more than the rings
+/// ever lag behind the placed nodes.
+const KEPT_TANGENTS: usize = 256;
+/// Nodes whose section radius sets the size expected after a gap.
+const RECENT_RADII: usize = 16;
+
+/// A node placed: its position (mm), the direction it was placed along,
+/// and whether no section could centre it (the volume's edge cut the first).
+struct Placed {
+    node: DVec3,
+    tangent: DVec3,
+    uncentred: bool,
+}
+
+/// A node moved onto the centroid of its section, pass after pass.
+struct Centred {
+    /// The node after the last pass that centred it, mm.
+    node: DVec3,
+    /// Half the section's largest width there, mm.
+    radius_mm: f64,
+    /// The pass whose section gave no centroid, and why; `None`: every
+    /// pass centred the node.
+    fault: Option<(u32, SectionFault)>,
+}
 
 impl Tracker {
     fn snake_params(&self, win: &SliceWindow) -> SnakeParams {
@@ -30,35 +57,24 @@ impl Tracker {
     /// Places the next node if the data allows. Returns whether it did (or
     /// ended the tracking).
     pub(super) fn place_next(&mut self, win: &SliceWindow) -> bool {
-        let n = self.nodes.len();
+        let count = self.nodes.len();
         // No tube in this volume is longer than a few times its diagonal
         // box: past that the tracking is going round in circles.
-        let d = win.dims();
-        let sp = win.spacing_mm();
-        let longest_mm = 4.0 * (d[0] as f64 * sp.x + d[1] as f64 * sp.y + d[2] as f64 * sp.z);
-        if n as f64 * self.cfg.snake.spacing_mm > longest_mm {
+        let dims = win.dims();
+        let spacing = win.spacing_mm();
+        let longest_mm = 4.0
+            * (dims[0] as f64 * spacing.x
+                + dims[1] as f64 * spacing.y
+                + dims[2] as f64 * spacing.z);
+        if count as f64 * self.cfg.snake.spacing_mm > longest_mm {
             self.end(format!(
-                "node limit reached ({n} nodes, {longest_mm:.0} mm)"
+                "node limit reached ({count} nodes, {longest_mm:.0} mm)"
             ));
             return true;
         }
         match self.try_place(win) {
-            Ok(Some(Placed { q, t, uncentred })) => {
-                self.placed_arc_mm += (q - self.nodes[n - 1]).length();
-                if uncentred {
-                    self.uncentred.push(n);
-                }
-                self.nodes.push(q);
-                self.push_tangent(t);
-                self.stats.nodes = self.nodes.len();
-                self.sum_radius_mm += self.radius_mm;
-                if !self.confirmed {
-                    self.node_radii.push(self.radius_mm);
-                }
-                if self.recent_radii.len() == RECENT_RADII {
-                    self.recent_radii.pop_front();
-                }
-                self.recent_radii.push_back(self.radius_mm);
+            Ok(Some(placed)) => {
+                self.add_node(placed);
                 true
             }
             Ok(None) => true,
@@ -66,122 +82,197 @@ impl Tracker {
         }
     }
 
-    /// `Ok(Some)`: the new node; `Ok(None)`: the tube ended here.
+    /// Appends a placed node, with its tangent and the section radius at it.
+    fn add_node(&mut self, placed: Placed) {
+        let index = self.nodes.len();
+        self.placed_arc_mm += (placed.node - self.nodes[index - 1]).length();
+        if placed.uncentred {
+            self.uncentred.push(index);
+        }
+        self.nodes.push(placed.node);
+        self.push_tangent(placed.tangent);
+        self.stats.nodes = self.nodes.len();
+        self.sum_radius_mm += self.radius_mm;
+        if !self.confirmed {
+            self.node_radii.push(self.radius_mm);
+        }
+        if self.recent_radii.len() == RECENT_RADII {
+            self.recent_radii.pop_front();
+        }
+        self.recent_radii.push_back(self.radius_mm);
+    }
+
+    /// The next node: predicted one step along the last tangent, settled by
+    /// the GVF snake, centred on its section. `Ok(Some)`: the new node;
+    /// `Ok(None)`: the tube ended here.
     fn try_place(&mut self, win: &SliceWindow) -> Result<Option<Placed>, NotReady> {
-        let n = self.nodes.len();
-        let l = self.cfg.snake.spacing_mm;
-        let last = self.nodes[n - 1];
-        let t_last = self.placed_tangent(n - 1);
-        let mut q = last + t_last * l;
-        if !Self::in_volume(win, q)? {
-            self.ended_at_edge = true;
-            self.end("the lumen leaves the scanned volume".into());
+        let count = self.nodes.len();
+        let step_mm = self.cfg.snake.spacing_mm;
+        let last = self.nodes[count - 1];
+        let last_tangent = self.placed_tangent(count - 1);
+        let predicted = last + last_tangent * step_mm;
+        if !Self::in_volume(win, predicted)? {
+            self.leave_volume();
             return Ok(None);
         }
-        // The GVF snake (eq. 5), on a box around the predicted node.
-        let sp = win.spacing_mm();
+        let field = self.gvf_around(win, predicted)?;
+        let settled = self.settle(win, predicted, last_tangent, &field)?;
+        // Sub-voxel centering on the section centroid, in the plane normal
+        // to the predicted direction.
+        let tangent = last_tangent;
+        let min_cut_area_mm2 = self.min_cut_area_mm2();
+        let centred =
+            self.centre_on_sections(win, settled, tangent, self.radius_mm, min_cut_area_mm2);
+        let uncentred = match centred.fault {
+            None => false,
+            Some((_, SectionFault::NotReady)) => return Err(NotReady),
+            Some((_, SectionFault::NoLumen)) => return self.across_gap(win),
+            Some((_, SectionFault::TooWide)) => {
+                self.end("the lumen widens past section.half_extent_mm".into());
+                return Ok(None);
+            }
+            // A section cut by the volume's edge: keep the snake's node.
+            Some((pass, SectionFault::Truncated | SectionFault::Contour(_))) => pass == 0,
+        };
+        let node = centred.node;
+        if (node - last).dot(last_tangent) < 0.25 * step_mm {
+            self.end("the lumen turns back on itself".into());
+            return Ok(None);
+        }
+        if !Self::in_volume(win, node)? {
+            self.leave_volume();
+            return Ok(None);
+        }
+        // Only now, with the node final, does the tracker's state change.
+        self.radius_mm = centred.radius_mm;
+        self.gvf = Some(field);
+        Ok(Some(Placed {
+            node,
+            tangent: self.fit_tangent(node).unwrap_or(tangent),
+            uncentred,
+        }))
+    }
+
+    /// The GVF field (eq. 4) over a box around the predicted node `centre`,
+    /// warm-started from the last box.
+    fn gvf_around(&mut self, win: &SliceWindow, centre: DVec3) -> Result<gvf::GvfField, NotReady> {
+        let spacing = win.spacing_mm();
         // The box holds the walls and the edge map's support around them:
         // the field diffuses inward from there to the axis.
-        let half = 1.2 * self.radius_mm
+        let half_box_mm = 1.2 * self.radius_mm
             + 2.0 * self.cfg.field.sigma_mm
-            + sp.max_element()
+            + spacing.max_element()
             + self.cfg.field.margin_mm;
-        let d = win.dims();
+        let dims = win.dims();
         let mut lo = [0usize; 3];
         let mut hi = [0usize; 3];
-        for a in 0..3 {
-            let top = d[a].saturating_sub(1) as f64;
-            lo[a] = ((q[a] - half) / sp[a]).floor().clamp(0.0, top) as usize;
-            hi[a] = ((q[a] + half) / sp[a]).ceil().clamp(0.0, top) as usize;
+        for axis in 0..3 {
+            let top = dims[axis].saturating_sub(1) as f64;
+            lo[axis] = ((centre[axis] - half_box_mm) / spacing[axis])
+                .floor()
+                .clamp(0.0, top) as usize;
+            hi[axis] = ((centre[axis] + half_box_mm) / spacing[axis])
+                .ceil()
+                .clamp(0.0, top) as usize;
         }
         if win.total().is_none() && hi[2] + 1 >= win.finalized() {
             return Err(NotReady);
         }
         let field_box = win.extract_box(lo, hi)?;
-        let its = if self.gvf.is_some() {
+        let iterations = if self.gvf.is_some() {
             self.cfg.gvf.warm_iterations
         } else {
             self.cfg.gvf.iterations
         };
-        let g = gvf::compute_from(
+        let field = gvf::compute_from(
             &field_box,
             &self.cfg.gvf,
-            its,
+            iterations,
             self.gvf.as_ref(),
             Some(self.cfg.field.sigma_mm),
         );
         self.stats.gvf_boxes += 1;
         self.stats.gvf_voxels += field_box.data.len() as u64;
+        Ok(field)
+    }
+
+    /// The GVF snake (eq. 5): `node` settled in the plane normal to
+    /// `tangent` on `field`.
+    fn settle(
+        &mut self,
+        win: &SliceWindow,
+        node: DVec3,
+        tangent: DVec3,
+        field: &gvf::GvfField,
+    ) -> Result<DVec3, NotReady> {
         let iso = self.cfg.contour.iso_level;
         let params = self.snake_params(win);
         let mut inside = |p: DVec3| win.value(p).map(|v| v >= iso);
-        let (settled, its) = snake::settle(q, t_last, &g, &params, &mut inside)?;
-        self.stats.snake_iterations += its as u64;
-        q = settled;
-        // Sub-voxel centering on the section centroid, in the plane normal
-        // to the predicted direction.
-        let t = t_last;
-        let mut radius = self.radius_mm;
-        let min_cut_area = self.min_cut_area_mm2();
-        let mut uncentred = false;
+        let (settled, iterations) = snake::settle(node, tangent, field, &params, &mut inside)?;
+        self.stats.snake_iterations += iterations as u64;
+        Ok(settled)
+    }
+
+    /// Moves `node` onto the centroid of its section normal to `tangent`,
+    /// `snake.refine_passes` times (at least once), stopping at the first
+    /// section without one; `radius_mm` stands until a pass centres it.
+    fn centre_on_sections(
+        &mut self,
+        win: &SliceWindow,
+        node: DVec3,
+        tangent: DVec3,
+        radius_mm: f64,
+        min_cut_area_mm2: f64,
+    ) -> Centred {
+        let mut centred = Centred {
+            node,
+            radius_mm,
+            fault: None,
+        };
         for pass in 0..self.cfg.snake.refine_passes.max(1) {
-            let plane = Plane::normal_to(q, t);
-            match self.sect.centroid(win, &plane, min_cut_area) {
-                Ok((c, width)) => {
-                    q = plane.to_world(c[0], c[1]);
-                    radius = 0.5 * width;
+            let plane = Plane::normal_to(centred.node, tangent);
+            match self.sect.centroid(win, &plane, min_cut_area_mm2) {
+                Ok((centroid, width_mm)) => {
+                    centred.node = plane.to_world(centroid[0], centroid[1]);
+                    centred.radius_mm = 0.5 * width_mm;
                 }
-                Err(SectionFault::NotReady) => return Err(NotReady),
-                Err(SectionFault::NoLumen) => return self.across_gap(win),
-                Err(SectionFault::TooWide) => {
-                    self.end("the lumen widens past section.half_extent_mm".into());
-                    return Ok(None);
-                }
-                // A section cut by the volume's edge: keep the snake's node.
-                Err(SectionFault::Truncated) | Err(SectionFault::Contour(_)) => {
-                    uncentred = pass == 0;
+                Err(fault) => {
+                    centred.fault = Some((pass, fault));
                     break;
                 }
             }
         }
-        if (q - last).dot(t_last) < 0.25 * l {
-            self.end("the lumen turns back on itself".into());
-            return Ok(None);
-        }
-        if !Self::in_volume(win, q)? {
-            self.ended_at_edge = true;
-            self.end("the lumen leaves the scanned volume".into());
-            return Ok(None);
-        }
-        // Only now, with the node final, does the tracker's state change.
-        self.radius_mm = radius;
-        self.gvf = Some(g);
-        let from = n
-            .saturating_sub(TANGENT_FIT_NODES - 1)
-            .max(self.segment_start(n - 1));
-        let mut recent: Vec<DVec3> = self.nodes[from..].to_vec();
-        recent.push(q);
-        Ok(Some(Placed {
-            q,
-            t: end_tangent(&recent).unwrap_or(t),
-            uncentred,
-        }))
+        centred
     }
 
-    pub(super) fn push_tangent(&mut self, t: DVec3) {
+    /// The tangent at `node`, to be the next node, from the fit through it
+    /// and the last nodes of its stretch (none across a gap).
+    fn fit_tangent(&self, node: DVec3) -> Option<DVec3> {
+        let count = self.nodes.len();
+        let from = count
+            .saturating_sub(TANGENT_FIT_NODES - 1)
+            .max(self.segment_start(count - 1));
+        let mut recent: Vec<DVec3> = self.nodes[from..].to_vec();
+        recent.push(node);
+        end_tangent(&recent)
+    }
+
+    pub(super) fn push_tangent(&mut self, tangent: DVec3) {
         if self.placed_tangents.len() == KEPT_TANGENTS {
             self.placed_tangents.pop_front();
             self.tangent_base += 1;
         }
-        self.placed_tangents.push_back(t);
+        self.placed_tangents.push_back(tangent);
     }
 
-    /// The direction node `i` was placed along (one of the last nodes; an
-    /// older one's is no longer kept, and the chord to it stands in).
-    fn placed_tangent(&self, i: usize) -> DVec3 {
-        match i.checked_sub(self.tangent_base) {
-            Some(k) => self.placed_tangents[k],
-            None => (self.nodes[i] - self.nodes[i.saturating_sub(1)]).normalize_or(DVec3::Z),
+    /// The direction node `index` was placed along (one of the last nodes;
+    /// an older one's is no longer kept, and the chord to it stands in).
+    fn placed_tangent(&self, index: usize) -> DVec3 {
+        match index.checked_sub(self.tangent_base) {
+            Some(kept) => self.placed_tangents[kept],
+            None => {
+                (self.nodes[index] - self.nodes[index.saturating_sub(1)]).normalize_or(DVec3::Z)
+            }
         }
     }
 
@@ -199,22 +290,22 @@ impl Tracker {
         0.5 * std::f64::consts::PI * self.ref_radius_mm().powi(2)
     }
 
-    /// The first node of the stretch (between gaps) that node `i` is on.
-    fn segment_start(&self, i: usize) -> usize {
+    /// The first node of the stretch (between gaps) that node `index` is on.
+    fn segment_start(&self, index: usize) -> usize {
         self.segment_starts
             .iter()
             .rev()
-            .find(|&&s| s <= i)
+            .find(|&&start| start <= index)
             .copied()
             .unwrap_or(0)
     }
 
-    /// The last node of the stretch that node `i` is on (so far).
-    fn segment_end(&self, i: usize) -> usize {
+    /// The last node of the stretch that node `index` is on (so far).
+    fn segment_end(&self, index: usize) -> usize {
         self.segment_starts
             .iter()
-            .find(|&&s| s > i)
-            .map_or(self.nodes.len() - 1, |&s| s - 1)
+            .find(|&&start| start > index)
+            .map_or(self.nodes.len() - 1, |&start| start - 1)
     }
 
     /// No lumen at the next node: looks for it again ahead along the last
@@ -223,76 +314,57 @@ impl Tracker {
     /// further, a gap: reported, bridged, and the tracking goes on from
     /// there. Changes no state unless it finds the lumen.
     fn across_gap(&mut self, win: &SliceWindow) -> Result<Option<Placed>, NotReady> {
-        let n = self.nodes.len();
-        let last = self.nodes[n - 1];
-        let t = self.placed_tangent(n - 1);
-        let l = self.cfg.snake.spacing_mm;
-        let r_ref = self.ref_radius_mm();
-        let full = std::f64::consts::PI * r_ref * r_ref;
-        let (min_area, max_area) = (
-            self.cfg.input.min_start_area_mm2.min(0.25 * full),
-            4.0 * full,
-        );
-        let steps = (self.cfg.snake.max_gap_mm / l).floor() as usize;
+        let count = self.nodes.len();
+        let last = self.nodes[count - 1];
+        let tangent = self.placed_tangent(count - 1);
+        let step_mm = self.cfg.snake.spacing_mm;
+        let ref_radius_mm = self.ref_radius_mm();
+        let full_area_mm2 = std::f64::consts::PI * ref_radius_mm * ref_radius_mm;
+        // The areas (mm²) a section of the lumen found again may have.
+        let areas_mm2 =
+            self.cfg.input.min_start_area_mm2.min(0.25 * full_area_mm2)..=4.0 * full_area_mm2;
+        let steps = (self.cfg.snake.max_gap_mm / step_mm).floor() as usize;
         // `edge`: the search met the volume's end; `at_edge`: right after
         // the last node, where the lumen may go on beyond the volume (met
         // further on, the lumen closed inside it).
         let (mut edge, mut at_edge) = (false, false);
-        for k in 1..=steps {
-            let c = last + t * (k as f64 * l);
-            if !Self::in_volume(win, c)? {
-                (edge, at_edge) = (true, k == 1);
+        for step in 1..=steps {
+            let probe = last + tangent * (step as f64 * step_mm);
+            if !Self::in_volume(win, probe)? {
+                (edge, at_edge) = (true, step == 1);
                 break;
             }
-            let plane = Plane::normal_to(c, t);
-            let found = match self.sect.find_near(win, &plane, r_ref + 2.0) {
-                Ok((cen, area)) if (min_area..=max_area).contains(&area) => {
-                    plane.to_world(cen[0], cen[1])
-                }
-                Err(SectionFault::NotReady) => return Err(NotReady),
-                _ => continue,
+            let Some(found) = self.lumen_near(win, probe, tangent, ref_radius_mm, &areas_mm2)?
+            else {
+                continue;
             };
             // Centre it on its section, as any node.
-            let mut q = found;
-            let mut radius = r_ref;
-            let mut uncentred = false;
-            for pass in 0..self.cfg.snake.refine_passes.max(1) {
-                let plane = Plane::normal_to(q, t);
-                match self.sect.centroid(win, &plane, self.min_cut_area_mm2()) {
-                    Ok((c, width)) => {
-                        q = plane.to_world(c[0], c[1]);
-                        radius = 0.5 * width;
-                    }
-                    Err(SectionFault::NotReady) => return Err(NotReady),
-                    Err(_) => {
-                        uncentred = pass == 0;
-                        break;
-                    }
-                }
-            }
-            if !Self::in_volume(win, q)? {
-                (edge, at_edge) = (true, k == 1);
+            let min_cut_area_mm2 = self.min_cut_area_mm2();
+            let centred =
+                self.centre_on_sections(win, found, tangent, ref_radius_mm, min_cut_area_mm2);
+            let uncentred = match centred.fault {
+                None => false,
+                Some((_, SectionFault::NotReady)) => return Err(NotReady),
+                Some((pass, _)) => pass == 0,
+            };
+            if !Self::in_volume(win, centred.node)? {
+                (edge, at_edge) = (true, step == 1);
                 break;
             }
             // The section there, centred, must still be the lumen's size
             // (not a sliver of it cut by the volume's edge).
-            match self.sect.find_near(win, &Plane::normal_to(q, t), 0.0) {
-                Ok((_, area)) if (min_area..=max_area).contains(&area) => {}
-                Err(SectionFault::NotReady) => return Err(NotReady),
-                _ => continue,
+            if !self.lumen_sized(win, centred.node, tangent, &areas_mm2)? {
+                continue;
             }
-            self.radius_mm = radius;
-            if k > 1 {
-                self.gvf = None; // the box moved away: a cold start
-                self.segment_starts.push(n);
-                self.new_gaps.push(Gap {
-                    from: last,
-                    to: q,
-                    from_arc_mm: self.placed_arc_mm,
-                    to_arc_mm: self.placed_arc_mm + (q - last).length(),
-                });
+            self.radius_mm = centred.radius_mm;
+            if step > 1 {
+                self.open_gap(last, centred.node);
             }
-            return Ok(Some(Placed { q, t, uncentred }));
+            return Ok(Some(Placed {
+                node: centred.node,
+                tangent,
+                uncentred,
+            }));
         }
         self.ended_at_edge = at_edge;
         self.end(if edge || steps == 0 {
@@ -306,6 +378,65 @@ impl Tracker {
         Ok(None)
     }
 
+    /// The centroid (mm) of a lumen region of a size in `areas_mm2` near
+    /// `probe` (within the recent radius and 2 mm) on the section normal
+    /// to `tangent` there, if there is one.
+    fn lumen_near(
+        &mut self,
+        win: &SliceWindow,
+        probe: DVec3,
+        tangent: DVec3,
+        ref_radius_mm: f64,
+        areas_mm2: &std::ops::RangeInclusive<f64>,
+    ) -> Result<Option<DVec3>, NotReady> {
+        let plane = Plane::normal_to(probe, tangent);
+        match self.sect.find_near(win, &plane, ref_radius_mm + 2.0) {
+            Ok((centroid, area_mm2)) if areas_mm2.contains(&area_mm2) => {
+                Ok(Some(plane.to_world(centroid[0], centroid[1])))
+            }
+            Err(SectionFault::NotReady) => Err(NotReady),
+            _ => Ok(None),
+        }
+    }
+
+    /// Whether the lumen region at `node`, on the section normal to
+    /// `tangent`, has a size in `areas_mm2`.
+    fn lumen_sized(
+        &mut self,
+        win: &SliceWindow,
+        node: DVec3,
+        tangent: DVec3,
+        areas_mm2: &std::ops::RangeInclusive<f64>,
+    ) -> Result<bool, NotReady> {
+        match self
+            .sect
+            .find_near(win, &Plane::normal_to(node, tangent), 0.0)
+        {
+            Ok((_, area_mm2)) if areas_mm2.contains(&area_mm2) => Ok(true),
+            Err(SectionFault::NotReady) => Err(NotReady),
+            _ => Ok(false),
+        }
+    }
+
+    /// Records a gap from the last node to `to`, the node found beyond it
+    /// (to be placed next): a new stretch starts there.
+    fn open_gap(&mut self, last: DVec3, to: DVec3) {
+        self.gvf = None; // the box moved away: a cold start
+        self.segment_starts.push(self.nodes.len());
+        self.new_gaps.push(Gap {
+            from: last,
+            to,
+            from_arc_mm: self.placed_arc_mm,
+            to_arc_mm: self.placed_arc_mm + (to - last).length(),
+        });
+    }
+
+    /// Outputs the gaps found and not yet output.
+    pub(super) fn flush_gaps(&mut self, out: &mut Vec<Output>) {
+        self.gaps_out += self.new_gaps.len();
+        out.extend(self.new_gaps.drain(..).map(Output::Gap));
+    }
+
     /// Counts a discarded section; too many in a row means the lumen is lost
     /// (no ring can follow), and the tracking ends there.
     fn note_discard(&mut self) {
@@ -317,100 +448,105 @@ impl Tracker {
         }
     }
 
-    /// Makes the rings of every node whose neighbours `hw` ahead exist.
+    /// Makes the rings of every node whose neighbours
+    /// `snake.tangent_half_width` ahead exist (of every node, once the
+    /// tracking has ended). Returns whether it made any.
     pub(super) fn emit_rings(
         &mut self,
         win: &SliceWindow,
         now_ms: &dyn Fn() -> f64,
         out: &mut Vec<Output>,
     ) -> bool {
-        let hw = self.cfg.snake.tangent_half_width;
+        let half_width = self.cfg.snake.tangent_half_width;
         let ended = self.state == State::Ended;
         let mut any = false;
-        while self.next_ring < self.nodes.len() && (ended || self.next_ring + hw < self.nodes.len())
+        while self.next_ring < self.nodes.len()
+            && (ended || self.next_ring + half_width < self.nodes.len())
         {
-            let i = self.next_ring;
-            let a = i.saturating_sub(hw).max(self.segment_start(i));
-            let mut b = (i + hw).min(self.segment_end(i));
-            // Nodes ahead that the sections could not centre (where the
-            // lumen leaves the volume) steer no earlier ring's tangent. (Where
-            // it enters, the first whole node keeps them: a window on its
-            // far side alone tilts its ring more than they do.)
-            self.uncentred.retain(|&u| u + hw >= i);
-            if let Some(&u) = self.uncentred.iter().find(|&&u| u > i && u <= b) {
-                b = u - 1;
+            if self.emit_ring(win, now_ms, out).is_err() {
+                return any;
             }
-            let t = if b > a {
-                snake::tangents(&self.nodes[a..=b], hw)[i - a]
-            } else {
-                self.placed_tangent(i)
-            };
-            let p = self.nodes[i];
-            let e1 = match self.frame {
-                None => any_perpendicular(t),
-                Some((r, ti, pi)) => snake::reflect_frame(pi, ti, r, p, t),
-            };
-            let plane = Plane {
-                origin: p,
-                normal: t,
-                e1,
-                e2: t.cross(e1),
-            };
-            let c = match self.sect.contour(win, &plane) {
-                Err(SectionFault::NotReady) => return any,
-                other => other,
-            };
-            // Where the sections start or stop being whole (the volume's
-            // edge cuts them), one more ring at the last whole position
-            // between the two nodes, found by bisection: the mesh reaches as
-            // close to the edge as the data allows.
-            let step = if i > 0 {
-                (p - self.nodes[i - 1]).length()
-            } else {
-                0.0
-            };
-            let edge = match (&c, self.last) {
-                (Ok(_), Some(last)) if self.prev.is_none() && last.truncated => Some((last, true)),
-                (Err(SectionFault::Truncated), Some(last)) if last.accepted => Some((last, false)),
-                _ => None,
-            };
-            if let Some((last, entering)) = edge {
-                match self.edge_ring(win, last, (p, t), entering) {
-                    Err(NotReady) => return any,
-                    Ok(Some((past_last_mm, pl))) => {
-                        let arc = self.arc_mm + past_last_mm;
-                        self.accept(win, pl, arc, now_ms, out);
-                    }
-                    Ok(None) => {}
-                }
-            }
-            if i > 0 {
-                self.arc_mm += step;
-            }
-            self.frame = Some((e1, t, p));
-            self.next_ring += 1;
             any = true;
-            let truncated = matches!(c, Err(SectionFault::Truncated));
-            let accepted = match c {
-                Ok(c) => self.accept_contour(win, plane, c, self.arc_mm, now_ms, out),
-                Err(f) => {
-                    out.push(Output::Discard(Discard {
-                        center: p,
-                        reason: f.reason(),
-                    }));
-                    self.note_discard();
-                    false
-                }
-            };
-            self.last = Some(LastNode {
-                p,
-                t,
-                e1,
-                truncated,
-                accepted,
-            });
         }
         any
+    }
+
+    /// Makes the ring of node `next_ring` (or its discard), and before it
+    /// the extra ring at the volume's edge where one goes. `Err`: a slice
+    /// it needs is not final; nothing changed.
+    fn emit_ring(
+        &mut self,
+        win: &SliceWindow,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+    ) -> Result<(), NotReady> {
+        let index = self.next_ring;
+        let tangent = self.ring_tangent(index);
+        let node = self.nodes[index];
+        let e1 = match self.frame {
+            None => any_perpendicular(tangent),
+            Some((prev_e1, prev_tangent, prev_node)) => {
+                snake::reflect_frame(prev_node, prev_tangent, prev_e1, node, tangent)
+            }
+        };
+        let plane = Plane {
+            origin: node,
+            normal: tangent,
+            e1,
+            e2: tangent.cross(e1),
+        };
+        let contour = match self.sect.contour(win, &plane) {
+            Err(SectionFault::NotReady) => return Err(NotReady),
+            other => other,
+        };
+        let step_mm = if index > 0 {
+            (node - self.nodes[index - 1]).length()
+        } else {
+            0.0
+        };
+        self.ring_at_last_whole_section(win, &contour, (node, tangent), now_ms, out)?;
+        if index > 0 {
+            self.arc_mm += step_mm;
+        }
+        self.frame = Some((e1, tangent, node));
+        self.next_ring += 1;
+        let truncated = matches!(contour, Err(SectionFault::Truncated));
+        let accepted = match contour {
+            Ok(contour) => self.accept_contour(win, plane, contour, self.arc_mm, now_ms, out),
+            Err(fault) => {
+                out.push(Output::Discard(Discard {
+                    center: node,
+                    reason: fault.reason(),
+                }));
+                self.note_discard();
+                false
+            }
+        };
+        self.last = Some(LastNode {
+            position: node,
+            tangent,
+            e1,
+            truncated,
+            accepted,
+        });
+        Ok(())
+    }
+
+    /// The centred tangent of ring `index`: over the nodes within
+    /// `snake.tangent_half_width` of it on its stretch, but for those the
+    /// volume's edge cut ahead of it; the placement direction where that
+    /// leaves no other node.
+    fn ring_tangent(&mut self, index: usize) -> DVec3 {
+        let half_width = self.cfg.snake.tangent_half_width;
+        let first = index
+            .saturating_sub(half_width)
+            .max(self.segment_start(index));
+        let last = self.before_uncentred(index, (index + half_width).min(self.segment_end(index)));
+        if last > first {
+            snake::tangents(&self.nodes[first..=last], half_width)[index - first]
+        } else {
+            self.placed_tangent(index)
+        }
     }
 
     /// Orients, checks (eq. 8), aligns and emits the ring of a contour.
@@ -419,118 +555,108 @@ impl Tracker {
         &mut self,
         win: &SliceWindow,
         plane: Plane,
-        c: crate::method::sectioner::PlaneContour,
+        contour: PlaneContour,
         arc_mm: f64,
         now_ms: &dyn Fn() -> f64,
         out: &mut Vec<Output>,
     ) -> bool {
-        let mut world: Vec<DVec3> = c.nodes.iter().map(|q| plane.to_world(q[0], q[1])).collect();
-        let center = plane.to_world(c.centroid[0], c.centroid[1]);
+        let mut world: Vec<DVec3> = contour
+            .nodes
+            .iter()
+            .map(|q| plane.to_world(q[0], q[1]))
+            .collect();
+        let center = plane.to_world(contour.centroid[0], contour.centroid[1]);
         if let Some(prev) = &self.prev {
-            if let Some(x) = ring::check_crossing(&prev.plane, &prev.nodes, &plane, &world) {
+            if let Some(crossing) = ring::check_crossing(&prev.plane, &prev.nodes, &plane, &world) {
                 out.push(Output::Discard(Discard {
                     center,
-                    reason: x.reason().into(),
+                    reason: crossing.reason().into(),
                 }));
                 self.note_discard();
                 return false;
             }
             ring::align(&prev.nodes, &mut world);
         }
-        let (dmin, dmax) = caliper_of(&c.nodes);
-        let r = Ring {
+        let (min_diameter_mm, max_diameter_mm) = caliper_of(&contour.nodes);
+        let made = Ring {
             index: self.rings,
             plane,
             nodes: world,
             center,
-            area_mm2: c.area_mm2,
-            perimeter_mm: c.perimeter_mm,
-            min_diameter_mm: dmin,
-            max_diameter_mm: dmax,
+            area_mm2: contour.area_mm2,
+            perimeter_mm: contour.perimeter_mm,
+            min_diameter_mm,
+            max_diameter_mm,
             arc_length_mm: arc_mm,
             finalized_by_slice: win.arrived().saturating_sub(1),
             emitted_ms: now_ms(),
-            cut_by_border: c.cut_by_border,
+            cut_by_border: contour.cut_by_border,
         };
         self.rings += 1;
         self.discards_in_row = 0;
-        self.prev = Some(r.clone());
-        out.push(Output::Ring(r));
+        self.prev = Some(made.clone());
+        out.push(Output::Ring(made));
         true
     }
 }
-
-/// A node placed: its position, the direction it was placed along, and
-/// whether no section could centre it (the volume's edge cut the first).
-struct Placed {
-    q: DVec3,
-    t: DVec3,
-    uncentred: bool,
-}
-
-/// Nodes in the fit that predicts the direction ahead of the last node.
-const TANGENT_FIT_NODES: usize = 6;
-/// Placement directions kept (of the last nodes): far more than the rings
-/// ever lag behind the placed nodes.
-const KEPT_TANGENTS: usize = 256;
-/// Nodes whose section radius sets the size expected after a gap.
-const RECENT_RADII: usize = 16;
 
 /// The tangent at the last of `pts` from a least-squares quadratic through
 /// them (node index as parameter): second-order, so it follows a bend, and
 /// a fit, so one node's noise does not swing it. `None` for fewer than 2.
 pub fn end_tangent(pts: &[DVec3]) -> Option<DVec3> {
-    let m = pts.len();
-    if m < 2 {
+    let count = pts.len();
+    if count < 2 {
         return None;
     }
-    if m == 2 {
+    if count == 2 {
         return (pts[1] - pts[0]).try_normalize();
     }
-    // Parameter u = i - (m-1) ≤ 0; fit p(u) = a + b u + c u²; tangent ∝ b.
-    let us: Vec<f64> = (0..m).map(|i| i as f64 - (m - 1) as f64).collect();
+    // Parameter u = i - (count-1) ≤ 0; fit p(u) = a + b u + c u²; tangent ∝ b.
+    let params: Vec<f64> = (0..count).map(|i| i as f64 - (count - 1) as f64).collect();
+    // The normal equations' sums, named as in the algebra: s_k = Σ u^k,
+    // y_k = Σ u^k p (per axis).
     let (mut s0, mut s1, mut s2, mut s3, mut s4) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for u in &us {
+    for u in &params {
         s0 += 1.0;
         s1 += u;
         s2 += u * u;
         s3 += u * u * u;
         s4 += u * u * u * u;
     }
-    let mut t = DVec3::ZERO;
-    for a in 0..3 {
+    let mut tangent = DVec3::ZERO;
+    for axis in 0..3 {
         let (mut y0, mut y1, mut y2) = (0.0, 0.0, 0.0);
-        for (u, p) in us.iter().zip(pts) {
-            y0 += p[a];
-            y1 += u * p[a];
-            y2 += u * u * p[a];
+        for (u, point) in params.iter().zip(pts) {
+            y0 += point[axis];
+            y1 += u * point[axis];
+            y2 += u * u * point[axis];
         }
         // Cramer's rule on [[s0 s1 s2][s1 s2 s3][s2 s3 s4]] (a b c) = (y0 y1 y2), for b.
         let det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2);
-        let db = s0 * (y1 * s4 - s3 * y2) - y0 * (s1 * s4 - s3 * s2) + s2 * (s1 * y2 - y1 * s2);
+        let det_b = s0 * (y1 * s4 - s3 * y2) - y0 * (s1 * s4 - s3 * s2) + s2 * (s1 * y2 - y1 * s2);
         if det.abs() < 1e-12 {
-            return (pts[m - 1] - pts[m - 2]).try_normalize();
+            return (pts[count - 1] - pts[count - 2]).try_normalize();
         }
-        t[a] = db / det;
+        tangent[axis] = det_b / det;
     }
-    t.try_normalize()
+    tangent.try_normalize()
 }
 
 /// Min and max caliper width of a closed polygon (mm), over 90 directions.
 pub fn caliper_of(nodes: &[[f64; 2]]) -> (f64, f64) {
-    let mut lo = f64::INFINITY;
-    let mut hi = 0f64;
-    for k in 0..90 {
-        let a = std::f64::consts::PI * k as f64 / 90.0;
-        let (c, s) = (a.cos(), a.sin());
-        let (mut mn, mut mx) = (f64::INFINITY, f64::NEG_INFINITY);
-        for p in nodes {
-            let d = p[0] * c + p[1] * s;
-            mn = mn.min(d);
-            mx = mx.max(d);
+    let mut min_width_mm = f64::INFINITY;
+    let mut max_width_mm = 0f64;
+    for direction in 0..90 {
+        let angle = std::f64::consts::PI * direction as f64 / 90.0;
+        let (cos, sin) = (angle.cos(), angle.sin());
+        let (mut lowest, mut highest) = (f64::INFINITY, f64::NEG_INFINITY);
+        for node in nodes {
+            let along = node[0] * cos + node[1] * sin;
+            lowest = lowest.min(along);
+            highest = highest.max(along);
         }
-        lo = lo.min(mx - mn);
-        hi = hi.max(mx - mn);
+        min_width_mm = min_width_mm.min(highest - lowest);
+        max_width_mm = max_width_mm.max(highest - lowest);
     }
-    (lo, hi)
+    (min_width_mm, max_width_mm)
 }

@@ -23,7 +23,6 @@ use crate::field::window::SliceWindow;
 use crate::method::gvf;
 use crate::method::ring::Ring;
 use crate::method::sectioner::{Discard, Sectioner};
-use crate::method::track::start::MIN_TUBE_ASPECT;
 
 mod edges;
 mod growth;
@@ -85,7 +84,7 @@ pub struct Tracker {
     sect: Sectioner,
     /// Placed centerline nodes and their tangent estimate at placement.
     nodes: Vec<DVec3>,
-    /// (The tangents of the last [`KEPT_TANGENTS`] nodes only, from node
+    /// (The tangents of the last few hundred nodes only, from node
     /// `tangent_base` on: memory does not grow with the study.)
     placed_tangents: std::collections::VecDeque<DVec3>,
     tangent_base: usize,
@@ -119,7 +118,7 @@ pub struct Tracker {
     /// The tracking stopped at the volume's edge, not where the structure
     /// closes.
     ended_at_edge: bool,
-    /// The structure tracked is known to be a tube (see [`MIN_TUBE_ASPECT`]):
+    /// The structure tracked is known to be a tube (see [`Tracker::judge_tube`]):
     /// until then no ring or gap is output.
     confirmed: bool,
     /// The sum of the section radii placed so far on this structure, mm
@@ -206,41 +205,17 @@ impl Tracker {
                 State::Searching { next_slice } => self.search(win, next_slice),
                 State::Tracking => {
                     let placed = self.place_next(win);
-                    if !self.confirmed && self.state == State::Tracking {
-                        let need_mm = MIN_TUBE_ASPECT * 2.0 * self.mean_radius_mm();
-                        self.confirmed = (self.nodes.len() >= 3 && self.reach_mm() >= need_mm)
-                            // Judged no longer than the window keeps the
-                            // slices its first rings need.
-                            || self.window_runs_out(win);
-                        if !self.confirmed
-                            && self.placed_arc_mm > 3.0 * need_mm.max(self.reach_mm())
-                        {
-                            // Thrice the length a tube would have needed and
-                            // still no farther: going round inside a blob.
-                            self.end(format!(
-                                "the nodes wander within {:.1} mm of the first",
-                                self.reach_mm()
-                            ));
-                        }
-                    }
+                    self.judge_tube(win);
                     if !self.confirmed {
                         placed
                     } else {
-                        self.gaps_out += self.new_gaps.len();
-                        out.extend(self.new_gaps.drain(..).map(Output::Gap));
+                        self.flush_gaps(out);
                         let emitted = self.emit_rings(win, now_ms, out);
                         placed || emitted
                     }
                 }
                 State::Ended if !self.confirmed => {
-                    if self.ended_at_edge {
-                        // Cut off by the volume: as much tube as there is.
-                        self.confirmed = true;
-                        self.gaps_out += self.new_gaps.len();
-                        out.extend(self.new_gaps.drain(..).map(Output::Gap));
-                    } else {
-                        self.reject(out);
-                    }
+                    self.judge_at_end(out);
                     true
                 }
                 State::Ended => {
@@ -271,9 +246,12 @@ impl Tracker {
 /// The last node whose section was tried, for the edge rings.
 #[derive(Debug, Clone, Copy)]
 struct LastNode {
-    p: DVec3,
-    t: DVec3,
+    /// Its position (mm), its ring's tangent and frame axis.
+    position: DVec3,
+    tangent: DVec3,
     e1: DVec3,
+    /// Whether the volume's edge cut its section, and whether its ring
+    /// went out.
     truncated: bool,
     accepted: bool,
 }
