@@ -27,7 +27,7 @@ impl Tracker {
         // judged as any other structure: nothing of it is in the log yet
         // (section discards may be in the report).
         if self.confirmed
-            && self.rings == 0
+            && self.rings_out == 0
             && self.gaps_out == 0
             && !self.ended_at_edge
             && self.reach_mm() < self.tube_length_mm()
@@ -74,13 +74,13 @@ impl Tracker {
     /// Forgets the uncentred nodes too far behind to matter any more.
     pub(super) fn before_uncentred(&mut self, index: usize, window_end: usize) -> usize {
         let half_width = self.cfg.snake.tangent_half_width;
-        self.uncentred.retain(|&u| u + half_width >= index);
+        self.uncentred.retain(|&cut| cut + half_width >= index);
         match self
             .uncentred
             .iter()
-            .find(|&&u| u > index && u <= window_end)
+            .find(|&&cut| cut > index && cut <= window_end)
         {
-            Some(&u) => u - 1,
+            Some(&cut) => cut - 1,
             None => window_end,
         }
     }
@@ -98,13 +98,13 @@ impl Tracker {
         now_ms: &dyn Fn() -> f64,
         out: &mut Vec<Output>,
     ) -> Result<(), NotReady> {
-        let (last, entering) = match (contour, self.last) {
-            (Ok(_), Some(last)) if self.prev.is_none() && last.truncated => (last, true),
+        let (last, entering) = match (contour, self.last_tried) {
+            (Ok(_), Some(last)) if self.prev_ring.is_none() && last.truncated => (last, true),
             (Err(SectionFault::Truncated), Some(last)) if last.accepted => (last, false),
             _ => return Ok(()),
         };
         if let Some((past_last_mm, plane)) = self.edge_ring(win, last, (node, tangent), entering)? {
-            let arc_mm = self.arc_mm + past_last_mm;
+            let arc_mm = self.ring_arc_mm + past_last_mm;
             self.accept(win, plane, arc_mm, now_ms, out);
         }
         Ok(())
@@ -151,7 +151,7 @@ impl Tracker {
         let (mut whole, mut cut) = if entering { (1.0, 0.0) } else { (0.0, 1.0) };
         for _ in 0..EDGE_BISECTIONS {
             let mid = 0.5 * (whole + cut);
-            match self.sect.contour(win, &plane_at(mid)) {
+            match self.sectioner.contour(win, &plane_at(mid)) {
                 Ok(_) => whole = mid,
                 Err(SectionFault::NotReady) => return Err(NotReady),
                 Err(_) => cut = mid,
@@ -182,7 +182,7 @@ impl Tracker {
         now_ms: &dyn Fn() -> f64,
         out: &mut Vec<Output>,
     ) {
-        if let Ok(contour) = self.sect.contour(win, &plane) {
+        if let Ok(contour) = self.sectioner.contour(win, &plane) {
             self.accept_contour(win, plane, contour, arc_mm, now_ms, out);
         }
     }

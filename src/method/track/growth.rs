@@ -145,7 +145,7 @@ impl Tracker {
         }
         // Only now, with the node final, does the tracker's state change.
         self.radius_mm = centred.radius_mm;
-        self.gvf = Some(field);
+        self.last_gvf = Some(field);
         Ok(Some(Placed {
             node,
             tangent: self.fit_tangent(node).unwrap_or(tangent),
@@ -179,7 +179,7 @@ impl Tracker {
             return Err(NotReady);
         }
         let field_box = win.extract_box(lo, hi)?;
-        let iterations = if self.gvf.is_some() {
+        let iterations = if self.last_gvf.is_some() {
             self.cfg.gvf.warm_iterations
         } else {
             self.cfg.gvf.iterations
@@ -188,7 +188,7 @@ impl Tracker {
             &field_box,
             &self.cfg.gvf,
             iterations,
-            self.gvf.as_ref(),
+            self.last_gvf.as_ref(),
             Some(self.cfg.field.sigma_mm),
         );
         self.stats.gvf_boxes += 1;
@@ -207,7 +207,7 @@ impl Tracker {
     ) -> Result<DVec3, NotReady> {
         let iso = self.cfg.contour.iso_level;
         let params = self.snake_params(win);
-        let mut inside = |p: DVec3| win.value(p).map(|v| v >= iso);
+        let mut inside = |point: DVec3| win.value(point).map(|value| value >= iso);
         let (settled, iterations) = snake::settle(node, tangent, field, &params, &mut inside)?;
         self.stats.snake_iterations += iterations as u64;
         Ok(settled)
@@ -231,7 +231,7 @@ impl Tracker {
         };
         for pass in 0..self.cfg.snake.refine_passes.max(1) {
             let plane = Plane::normal_to(centred.node, tangent);
-            match self.sect.centroid(win, &plane, min_cut_area_mm2) {
+            match self.sectioner.centroid(win, &plane, min_cut_area_mm2) {
                 Ok((centroid, width_mm)) => {
                     centred.node = plane.to_world(centroid[0], centroid[1]);
                     centred.radius_mm = 0.5 * width_mm;
@@ -390,7 +390,7 @@ impl Tracker {
         areas_mm2: &std::ops::RangeInclusive<f64>,
     ) -> Result<Option<DVec3>, NotReady> {
         let plane = Plane::normal_to(probe, tangent);
-        match self.sect.find_near(win, &plane, ref_radius_mm + 2.0) {
+        match self.sectioner.find_near(win, &plane, ref_radius_mm + 2.0) {
             Ok((centroid, area_mm2)) if areas_mm2.contains(&area_mm2) => {
                 Ok(Some(plane.to_world(centroid[0], centroid[1])))
             }
@@ -409,7 +409,7 @@ impl Tracker {
         areas_mm2: &std::ops::RangeInclusive<f64>,
     ) -> Result<bool, NotReady> {
         match self
-            .sect
+            .sectioner
             .find_near(win, &Plane::normal_to(node, tangent), 0.0)
         {
             Ok((_, area_mm2)) if areas_mm2.contains(&area_mm2) => Ok(true),
@@ -421,7 +421,7 @@ impl Tracker {
     /// Records a gap from the last node to `to`, the node found beyond it
     /// (to be placed next): a new stretch starts there.
     fn open_gap(&mut self, last: DVec3, to: DVec3) {
-        self.gvf = None; // the box moved away: a cold start
+        self.last_gvf = None; // the box moved away: a cold start
         self.segment_starts.push(self.nodes.len());
         self.new_gaps.push(Gap {
             from: last,
@@ -483,7 +483,7 @@ impl Tracker {
         let index = self.next_ring;
         let tangent = self.ring_tangent(index);
         let node = self.nodes[index];
-        let e1 = match self.frame {
+        let e1 = match self.ring_frame {
             None => any_perpendicular(tangent),
             Some((prev_e1, prev_tangent, prev_node)) => {
                 snake::reflect_frame(prev_node, prev_tangent, prev_e1, node, tangent)
@@ -495,7 +495,7 @@ impl Tracker {
             e1,
             e2: tangent.cross(e1),
         };
-        let contour = match self.sect.contour(win, &plane) {
+        let contour = match self.sectioner.contour(win, &plane) {
             Err(SectionFault::NotReady) => return Err(NotReady),
             other => other,
         };
@@ -506,13 +506,13 @@ impl Tracker {
         };
         self.ring_at_last_whole_section(win, &contour, (node, tangent), now_ms, out)?;
         if index > 0 {
-            self.arc_mm += step_mm;
+            self.ring_arc_mm += step_mm;
         }
-        self.frame = Some((e1, tangent, node));
+        self.ring_frame = Some((e1, tangent, node));
         self.next_ring += 1;
         let truncated = matches!(contour, Err(SectionFault::Truncated));
         let accepted = match contour {
-            Ok(contour) => self.accept_contour(win, plane, contour, self.arc_mm, now_ms, out),
+            Ok(contour) => self.accept_contour(win, plane, contour, self.ring_arc_mm, now_ms, out),
             Err(fault) => {
                 out.push(Output::Discard(Discard {
                     center: node,
@@ -522,7 +522,7 @@ impl Tracker {
                 false
             }
         };
-        self.last = Some(LastNode {
+        self.last_tried = Some(LastNode {
             position: node,
             tangent,
             e1,
@@ -563,10 +563,10 @@ impl Tracker {
         let mut world: Vec<DVec3> = contour
             .nodes
             .iter()
-            .map(|q| plane.to_world(q[0], q[1]))
+            .map(|xy| plane.to_world(xy[0], xy[1]))
             .collect();
         let center = plane.to_world(contour.centroid[0], contour.centroid[1]);
-        if let Some(prev) = &self.prev {
+        if let Some(prev) = &self.prev_ring {
             if let Some(crossing) = ring::check_crossing(&prev.plane, &prev.nodes, &plane, &world) {
                 out.push(Output::Discard(Discard {
                     center,
@@ -579,7 +579,7 @@ impl Tracker {
         }
         let (min_diameter_mm, max_diameter_mm) = caliper_of(&contour.nodes);
         let made = Ring {
-            index: self.rings,
+            index: self.rings_out,
             plane,
             nodes: world,
             center,
@@ -592,24 +592,24 @@ impl Tracker {
             emitted_ms: now_ms(),
             cut_by_border: contour.cut_by_border,
         };
-        self.rings += 1;
+        self.rings_out += 1;
         self.discards_in_row = 0;
-        self.prev = Some(made.clone());
+        self.prev_ring = Some(made.clone());
         out.push(Output::Ring(made));
         true
     }
 }
 
-/// The tangent at the last of `pts` from a least-squares quadratic through
+/// The tangent at the last of `points` from a least-squares quadratic through
 /// them (node index as parameter): second-order, so it follows a bend, and
 /// a fit, so one node's noise does not swing it. `None` for fewer than 2.
-pub fn end_tangent(pts: &[DVec3]) -> Option<DVec3> {
-    let count = pts.len();
+pub fn end_tangent(points: &[DVec3]) -> Option<DVec3> {
+    let count = points.len();
     if count < 2 {
         return None;
     }
     if count == 2 {
-        return (pts[1] - pts[0]).try_normalize();
+        return (points[1] - points[0]).try_normalize();
     }
     // Parameter u = i - (count-1) ≤ 0; fit p(u) = a + b u + c u²; tangent ∝ b.
     let params: Vec<f64> = (0..count).map(|i| i as f64 - (count - 1) as f64).collect();
@@ -626,7 +626,7 @@ pub fn end_tangent(pts: &[DVec3]) -> Option<DVec3> {
     let mut tangent = DVec3::ZERO;
     for axis in 0..3 {
         let (mut y0, mut y1, mut y2) = (0.0, 0.0, 0.0);
-        for (u, point) in params.iter().zip(pts) {
+        for (u, point) in params.iter().zip(points) {
             y0 += point[axis];
             y1 += u * point[axis];
             y2 += u * u * point[axis];
@@ -635,7 +635,7 @@ pub fn end_tangent(pts: &[DVec3]) -> Option<DVec3> {
         let det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2);
         let det_b = s0 * (y1 * s4 - s3 * y2) - y0 * (s1 * s4 - s3 * s2) + s2 * (s1 * y2 - y1 * s2);
         if det.abs() < 1e-12 {
-            return (pts[count - 1] - pts[count - 2]).try_normalize();
+            return (points[count - 1] - points[count - 2]).try_normalize();
         }
         tangent[axis] = det_b / det;
     }

@@ -12,9 +12,14 @@
 //! along the tangent; settle by the GVF snake (eq. 5) in the normal plane,
 //! on a GVF field computed over a small box around the node; move to the
 //! centroid of the node's cross-section (a few passes). Per ring (once the
-//! nodes `hw` ahead exist): centred tangent, rotation-minimising frame,
-//! section, alpha-shape contour, orientation, intersection prevention,
-//! alignment to the previous ring.
+//! nodes `snake.tangent_half_width` ahead exist): centred tangent,
+//! rotation-minimising frame, section, alpha-shape contour, orientation,
+//! intersection prevention, alignment to the previous ring.
+//!
+//! The files: `start` finds where the lumen starts and judges whether it
+//! is the tube or a blob, `growth` places the nodes (and finds the lumen
+//! again across gaps) and makes the rings, `edges` handles the volume's
+//! edges and the end of the tracking.
 
 use glam::DVec3;
 
@@ -52,6 +57,7 @@ pub struct Gap {
     pub to_arc_mm: f64,
 }
 
+/// Where the tracker is in its run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum State {
     /// Looking for the lumen's first appearance, from this slice on.
@@ -61,6 +67,7 @@ enum State {
     Tracking,
     /// The tube has ended (or left the volume); rings still to flush.
     Ended,
+    /// Every ring is out, or the acquisition ended with no lumen found.
     Done,
 }
 
@@ -81,7 +88,7 @@ pub struct TrackStats {
 pub struct Tracker {
     cfg: Config,
     state: State,
-    sect: Sectioner,
+    sectioner: Sectioner,
     /// Placed centerline nodes and their tangent estimate at placement.
     nodes: Vec<DVec3>,
     /// (The tangents of the last few hundred nodes only, from node
@@ -101,19 +108,24 @@ pub struct Tracker {
     /// Next node whose ring is to be made.
     next_ring: usize,
     /// Frame at the last ring node (e1, tangent, position).
-    frame: Option<(DVec3, DVec3, DVec3)>,
-    prev: Option<Ring>,
-    arc_mm: f64,
+    ring_frame: Option<(DVec3, DVec3, DVec3)>,
+    /// The last ring output: the next is checked against it and aligned
+    /// to it.
+    prev_ring: Option<Ring>,
+    /// Arc length of the centerline at the last ring node, mm.
+    ring_arc_mm: f64,
     /// Largest section radius seen lately (mm): sizes the GVF box.
     radius_mm: f64,
-    rings: usize,
+    /// Rings output so far.
+    rings_out: usize,
     /// Sections discarded since the last accepted ring.
     discards_in_row: usize,
     /// The last node whose section was tried.
-    last: Option<LastNode>,
+    last_tried: Option<LastNode>,
     /// The last GVF box: the warm start of the next.
-    gvf: Option<gvf::GvfField>,
+    last_gvf: Option<gvf::GvfField>,
     pub stats: TrackStats,
+    /// Why the tracking stopped, once it has.
     why_ended: Option<String>,
     /// The tracking stopped at the volume's edge, not where the structure
     /// closes.
@@ -137,6 +149,7 @@ pub struct Tracker {
     /// Compact structures tracked and dropped: their later slices' regions
     /// are not started on again.
     rejected: Vec<Rejected>,
+    /// Voxel spacing of the study, mm.
     spacing_mm: DVec3,
 }
 
@@ -149,11 +162,13 @@ struct Rejected {
 }
 
 impl Tracker {
+    /// A tracker for a study of voxel spacing `spacing_mm` (mm), searching
+    /// from its first slice.
     pub fn new(cfg: &Config, spacing_mm: DVec3) -> Self {
         Tracker {
             cfg: cfg.clone(),
             state: State::Searching { next_slice: 0 },
-            sect: Sectioner::new(cfg, spacing_mm),
+            sectioner: Sectioner::new(cfg, spacing_mm),
             nodes: Vec::new(),
             placed_tangents: std::collections::VecDeque::new(),
             tangent_base: 0,
@@ -162,14 +177,14 @@ impl Tracker {
             segment_starts: vec![0],
             new_gaps: Vec::new(),
             next_ring: 0,
-            frame: None,
-            prev: None,
-            arc_mm: 0.0,
+            ring_frame: None,
+            prev_ring: None,
+            ring_arc_mm: 0.0,
             radius_mm: 3.0,
-            rings: 0,
+            rings_out: 0,
             discards_in_row: 0,
-            last: None,
-            gvf: None,
+            last_tried: None,
+            last_gvf: None,
             stats: TrackStats::default(),
             why_ended: None,
             ended_at_edge: false,

@@ -125,7 +125,7 @@ impl Tracker {
                 e1,
                 e2: blob.major.cross(e1),
             };
-            match self.sect.centroid(win, &plane, f64::INFINITY) {
+            match self.sectioner.centroid(win, &plane, f64::INFINITY) {
                 Ok((centroid, _)) => {
                     start = Some(plane.to_world(centroid[0], centroid[1]));
                     break;
@@ -152,8 +152,8 @@ impl Tracker {
         let min_area_mm2 = self.cfg.input.min_start_area_mm2;
         let slice_mm = win.spacing_mm().z;
         let ahead = slice + ((START_BASELINE_MM / slice_mm).ceil() as usize).max(1);
-        let last = win.total().map(|n| n.saturating_sub(1));
-        let ahead = last.map_or(ahead, |l| ahead.min(l));
+        let last_slice = win.total().map(|slices| slices.saturating_sub(1));
+        let ahead = last_slice.map_or(ahead, |last| ahead.min(last));
         if ahead >= win.finalized() {
             return Err(NotReady); // wait for those slices
         }
@@ -190,7 +190,7 @@ impl Tracker {
             (section_radius_mm * (1.0 - dir.z * dir.z).sqrt() + self.cfg.field.sigma_mm) / dir.z;
         let lifted = blob.centroid_mm + dir * lift_mm;
         let plane = Plane::normal_to(lifted, dir);
-        match self.sect.centroid(win, &plane, f64::INFINITY) {
+        match self.sectioner.centroid(win, &plane, f64::INFINITY) {
             Ok((centroid, _)) => Ok((plane.to_world(centroid[0], centroid[1]), dir)),
             Err(SectionFault::NotReady) => Err(NotReady),
             Err(_) => match Self::in_volume(win, lifted)? {
