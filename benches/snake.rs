@@ -2,7 +2,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use lumenmesh::field::volume::{LumenField, NotReady};
 use lumenmesh::method::gvf;
-use lumenmesh::method::snake::{self, SnakeParams};
+use lumenmesh::method::snake::{self, Settling};
 
 mod common;
 
@@ -15,12 +15,11 @@ fn bench(c: &mut Criterion) {
         (res.centerline[21] - res.centerline[19]).normalize(),
     );
     let g = gvf::compute(&common::box_around(&w, p, 6.0), &cfg.gvf);
-    let params = SnakeParams {
+    let params = Settling {
         l_des_mm: cfg.snake.spacing_mm,
         iterations: cfg.snake.iterations,
         tolerance_mm: cfg.snake.tolerance_mm,
         max_step_mm: cfg.snake.step_fraction * study.spacing_mm.min_element(),
-        tangent_half_width: cfg.snake.tangent_half_width,
     };
     let start = p + lumenmesh::core::geometry::any_perpendicular(t);
     c.bench_function("settle_one_node", |b| {

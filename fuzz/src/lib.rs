@@ -59,7 +59,7 @@ pub fn series_toml(label: &Path, data: &[u8]) -> Result<()> {
 /// valid configs). The slice bytes are decoded as they are (wrong sizes
 /// must be refused), then — when the series is small — once more cycled to
 /// exactly one slice, and the membership is checked against the threshold
-/// rule of DESIGN §3.
+/// rule of CONTRACTS §1.
 pub fn slice_intake(label: &Path, data: &[u8]) -> Result<()> {
     let mode = data.first().copied().unwrap_or(0);
     let n = data.get(1).copied().unwrap_or(0) as usize;
@@ -215,7 +215,7 @@ fn check_membership(info: &SeriesInfo, bytes: &[u8], out: &[u8]) {
     check_rule(info.dtype, info.threshold, bytes, out);
 }
 
-/// DESIGN §3: lumen where value ≥ threshold; without one, any non-zero
+/// CONTRACTS §1: lumen where value ≥ threshold; without one, any non-zero
 /// value (a mask), wholly.
 fn check_rule(dtype: Dtype, threshold: Option<f64>, bytes: &[u8], out: &[u8]) {
     for (i, &m) in out.iter().enumerate() {

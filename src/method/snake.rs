@@ -78,15 +78,19 @@ pub fn length(points: &[DVec3]) -> f64 {
     points.windows(2).map(|w| (w[1] - w[0]).length()).sum()
 }
 
-/// Snake parameters in physical units.
+/// How one node settles ([`settle`]), in physical units: derived from the
+/// `[snake]` config and the slice spacing of the run (not itself a config
+/// section).
 #[derive(Debug, Clone, Copy)]
-pub struct SnakeParams {
+pub struct Settling {
+    /// The desired node spacing l_des, mm.
     pub l_des_mm: f64,
+    /// Iteration cap of one node's settling.
     pub iterations: u32,
+    /// Settled once a move is shorter than this, mm.
     pub tolerance_mm: f64,
     /// Largest move of a node in one iteration, mm.
     pub max_step_mm: f64,
-    pub tangent_half_width: usize,
 }
 
 /// One node of the growing snake: moves it along `−V_ext` (eq. 5) within the
@@ -99,7 +103,7 @@ pub fn settle<E>(
     mut node: DVec3,
     t: DVec3,
     gvf: &GvfField,
-    p: &SnakeParams,
+    p: &Settling,
     inside: &mut dyn FnMut(DVec3) -> Result<bool, E>,
 ) -> Result<(DVec3, u32), E> {
     let gain = if gvf.max_magnitude > 0.0 {

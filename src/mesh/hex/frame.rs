@@ -78,7 +78,7 @@ pub(super) fn walls_in_plane(set: &RingSet, frames: &[RingFrame]) -> Result<Vec<
         let area2: f64 = (0..n).map(|i| w[i].perp_dot(w[(i + 1) % n])).sum();
         if area2 <= 0.0 {
             return Err(Error::Study(format!(
-                "hex mesh: ring {r} runs clockwise about its tangent (DESIGN §1.6); \
+                "hex mesh: ring {r} runs clockwise about its tangent (docs/CONTRACTS.md §3 wants counter-clockwise); \
                  its cells would be inverted"
             )));
         }

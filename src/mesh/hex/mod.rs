@@ -1,5 +1,5 @@
 //! The hexahedral O-grid volume mesh of the lumen, for CFD: the rings of
-//! the quad surface (DESIGN §1.10) filled section by section with the same
+//! the quad surface (CONTRACTS §3) filled section by section with the same
 //! structured 2-D "butterfly" grid — a core block, a quadrilateral whose
 //! sides carry N/4 ring nodes each, and four blocks joining its edge to the
 //! wall with radial layers clustered towards the wall — and the sections

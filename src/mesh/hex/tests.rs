@@ -227,7 +227,7 @@ fn resample(poly: &[DVec3], n: usize) -> Vec<[f64; 3]> {
 fn sections_with_sharp_corners_stay_valid() {
     // A circle turning into a rounded square (superellipse, exponent up
     // to 8), then cut more and more by a chord (as the image border
-    // cuts a section, DESIGN §4): nodes by arc length, as the rings
+    // cuts a section, ARCHITECTURE.md "Image border"): nodes by arc length, as the rings
     // are. No cell may fold, and the faces stay usable.
     let n = 100;
     let rings: Vec<RingLine> = (0..31)

@@ -11,7 +11,7 @@ use crate::field::window::SliceWindow;
 use crate::method::gvf;
 use crate::method::ring::{self, Ring};
 use crate::method::sectioner::{Discard, PlaneContour, SectionFault};
-use crate::method::snake::{self, SnakeParams};
+use crate::method::snake::{self, Settling};
 use crate::method::track::{Gap, LastNode, Output, State, Tracker};
 
 /// Sections in a row discarded after which the tracking has lost the lumen.
@@ -44,13 +44,12 @@ struct Centred {
 }
 
 impl Tracker {
-    fn snake_params(&self, win: &SliceWindow) -> SnakeParams {
-        SnakeParams {
+    fn settling(&self, win: &SliceWindow) -> Settling {
+        Settling {
             l_des_mm: self.cfg.snake.spacing_mm,
             iterations: self.cfg.snake.iterations,
             tolerance_mm: self.cfg.snake.tolerance_mm,
             max_step_mm: self.cfg.snake.step_fraction * win.spacing_mm().min_element(),
-            tangent_half_width: self.cfg.snake.tangent_half_width,
         }
     }
 
@@ -206,7 +205,7 @@ impl Tracker {
         field: &gvf::GvfField,
     ) -> Result<DVec3, NotReady> {
         let iso = self.cfg.contour.iso_level;
-        let params = self.snake_params(win);
+        let params = self.settling(win);
         let mut inside = |point: DVec3| win.value(point).map(|value| value >= iso);
         let (settled, iterations) = snake::settle(node, tangent, field, &params, &mut inside)?;
         self.stats.snake_iterations += iterations as u64;
