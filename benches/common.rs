@@ -5,10 +5,10 @@
 
 use glam::DVec3;
 use lumenmesh::Config;
-use lumenmesh::field::volume::Field3;
-use lumenmesh::field::window::SliceWindow;
+use lumenmesh::Field3;
+use lumenmesh::SliceWindow;
+use lumenmesh::Study;
 use lumenmesh::phantom::{self, PhantomSpec, Preset};
-use lumenmesh::stream::mesher::Study;
 
 pub fn paper_size_urethra() -> (Study, Config) {
     let mut spec = PhantomSpec::new(Preset::Urethra);

@@ -2,16 +2,16 @@
 //! (region growing, alpha shape, resampling, bias correction) and the cheap
 //! centroid used to centre nodes.
 use criterion::{Criterion, criterion_group, criterion_main};
-use lumenmesh::core::geometry::Plane;
-use lumenmesh::method::sectioner::Sectioner;
-use lumenmesh::method::snake;
+use lumenmesh::Plane;
+use lumenmesh::Sectioner;
+use lumenmesh::snake;
 
 mod common;
 
 fn bench(c: &mut Criterion) {
     let (study, cfg) = common::paper_size_urethra();
     let w = common::window_of(&study, &cfg, 400);
-    let res = lumenmesh::stream::mesher::mesh_study(&study, &cfg).expect("mesh");
+    let res = lumenmesh::mesh_study(&study, &cfg).expect("mesh");
     let nodes = res.centerline;
     let t = snake::tangents(&nodes, 2);
     let frames = snake::rotation_minimising_frame(&nodes, &t);

@@ -1,7 +1,7 @@
 //! The slice window (smoothing as slices arrive) and the GVF on a box
 //! around the lumen, cold and warm-started, on the paper-size urethra.
 use criterion::{Criterion, criterion_group, criterion_main};
-use lumenmesh::method::gvf;
+use lumenmesh::gvf;
 
 mod common;
 
@@ -13,7 +13,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| common::window_of(&study, &cfg, cfg.stream.window_slices).finalized())
     });
     let w = common::window_of(&study, &cfg, 400);
-    let res = lumenmesh::stream::mesher::mesh_study(&study, &cfg).expect("mesh");
+    let res = lumenmesh::mesh_study(&study, &cfg).expect("mesh");
     let box_at = |q: glam::DVec3| common::box_around(&w, q, 6.0);
     let q = res.centerline[20];
     let b0 = box_at(q);

@@ -1,7 +1,6 @@
 //! The whole method on the paper-size urethra phantom (in memory: no file
 //! I/O), the figure to compare with the paper's "under 2 minutes".
 use criterion::{Criterion, criterion_group, criterion_main};
-use lumenmesh::stream::mesher;
 
 mod common;
 
@@ -10,7 +9,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("mesh");
     g.sample_size(10);
     g.bench_function("urethra_286x286x151", |b| {
-        b.iter(|| mesher::mesh_study(&study, &cfg).expect("mesh"))
+        b.iter(|| lumenmesh::mesh_study(&study, &cfg).expect("mesh"))
     });
     g.finish();
 }

@@ -1,8 +1,8 @@
 //! Ring alignment (brute force over all N shifts) and intersection checks.
 use criterion::{Criterion, criterion_group, criterion_main};
 use glam::DVec3;
-use lumenmesh::core::geometry::Plane;
-use lumenmesh::method::ring;
+use lumenmesh::Plane;
+use lumenmesh::ring;
 
 fn circle(n: usize, z: f64, phase: f64) -> Vec<DVec3> {
     (0..n)

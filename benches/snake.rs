@@ -1,15 +1,15 @@
 //! One node of the growing GVF snake settling from 1 mm off the axis.
 use criterion::{Criterion, criterion_group, criterion_main};
-use lumenmesh::field::volume::{LumenField, NotReady};
-use lumenmesh::method::gvf;
-use lumenmesh::method::snake::{self, Settling};
+use lumenmesh::gvf;
+use lumenmesh::snake::{self, Settling};
+use lumenmesh::{LumenField, NotReady};
 
 mod common;
 
 fn bench(c: &mut Criterion) {
     let (study, cfg) = common::paper_size_urethra();
     let w = common::window_of(&study, &cfg, 400);
-    let res = lumenmesh::stream::mesher::mesh_study(&study, &cfg).expect("mesh");
+    let res = lumenmesh::mesh_study(&study, &cfg).expect("mesh");
     let (p, t) = (
         res.centerline[20],
         (res.centerline[21] - res.centerline[19]).normalize(),
@@ -21,7 +21,7 @@ fn bench(c: &mut Criterion) {
         tolerance_mm: cfg.snake.tolerance_mm,
         max_step_mm: cfg.snake.step_fraction * study.spacing_mm.min_element(),
     };
-    let start = p + lumenmesh::core::geometry::any_perpendicular(t);
+    let start = p + lumenmesh::any_perpendicular(t);
     c.bench_function("settle_one_node", |b| {
         b.iter(|| {
             let mut inside =

@@ -2,9 +2,9 @@
 //! `cargo run --release --example bias`.
 use glam::DVec3;
 use lumenmesh::Config;
-use lumenmesh::core::geometry::Plane;
-use lumenmesh::field::volume::{Field3, gaussian_blur};
-use lumenmesh::method::sectioner::Sectioner;
+use lumenmesh::Plane;
+use lumenmesh::Sectioner;
+use lumenmesh::{Field3, gaussian_blur};
 use ndarray::Array3;
 
 fn main() {

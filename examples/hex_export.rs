@@ -13,12 +13,8 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use lumenmesh::core::config::HexConfig;
-use lumenmesh::export::openfoam::write_openfoam;
-use lumenmesh::export::plot3d::write_plot3d;
-use lumenmesh::export::vtu::write_vtu;
-use lumenmesh::mesh::hex::build;
-use lumenmesh::mesh::ringlog::RingSet;
+use lumenmesh::hex::build;
+use lumenmesh::{Export, HexConfig, RingSet, write_export};
 
 fn run(args: &[String]) -> lumenmesh::Result<serde_json::Value> {
     let Some(out) = args.first() else {
@@ -52,9 +48,10 @@ fn run(args: &[String]) -> lumenmesh::Result<serde_json::Value> {
         f()?;
         Ok(t.elapsed().as_secs_f64() * 1e3)
     };
-    let openfoam_ms = timed(&|| write_openfoam(&hex, &out.join("openfoam")))?;
-    let plot3d_ms = timed(&|| write_plot3d(&hex, &out.join("mesh.p3d")))?;
-    let vtu_ms = timed(&|| write_vtu(&hex, &out.join("mesh.vtu")))?;
+    let write = |e: Export| write_export(e, &set, Some(&hex), &out.join(e.file_name()));
+    let openfoam_ms = timed(&|| write(Export::OpenFoam))?;
+    let plot3d_ms = timed(&|| write(Export::Plot3d))?;
+    let vtu_ms = timed(&|| write(Export::Vtu))?;
     let q = hex.quality();
     let where_is = |c: u32| {
         let c = c as usize;

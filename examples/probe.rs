@@ -2,10 +2,10 @@
 //! `cargo run --release --example probe PRESET SX SY SZ [u8|i16]`.
 
 use lumenmesh::Config;
-use lumenmesh::core::geometry::line_angle_deg;
-use lumenmesh::intake::decode::Dtype;
+use lumenmesh::Dtype;
+use lumenmesh::line_angle_deg;
 use lumenmesh::phantom::{PhantomSpec, Preset, write_series};
-use lumenmesh::stream::pipeline::run_batch;
+use lumenmesh::pipeline::run_batch;
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();

@@ -31,17 +31,17 @@ use std::time::Instant;
 
 use glam::{DQuat, DVec3};
 use lumenmesh::Config;
-use lumenmesh::core::geometry::line_angle_deg;
-use lumenmesh::field::volume::LumenField;
-use lumenmesh::field::window::SliceWindow;
-use lumenmesh::intake::decode::Dtype;
-use lumenmesh::method::track::{Output, Tracker};
+use lumenmesh::Dtype;
+use lumenmesh::LumenField;
+use lumenmesh::MeshResult;
+use lumenmesh::SliceWindow;
+use lumenmesh::line_angle_deg;
 use lumenmesh::phantom::evaluate::{Accuracy, evaluate};
 use lumenmesh::phantom::{
     PhantomSpec, Preset, TubeTruth, ellipse_signed_distance, write_series_of,
 };
-use lumenmesh::stream::mesher::MeshResult;
-use lumenmesh::stream::pipeline::run_batch;
+use lumenmesh::pipeline::run_batch;
+use lumenmesh::{Output, Tracker};
 
 /// Path sample distance, mm.
 const DS: f64 = 0.05;
@@ -856,13 +856,8 @@ fn details(c: &Case, result: &MeshResult, a: &Accuracy, all_rings: bool) -> Stri
     if fails.contains(&"cross") {
         let mut bad = Vec::new();
         for w in result.rings.windows(2) {
-            if lumenmesh::method::ring::check_crossing(
-                &w[0].plane,
-                &w[0].nodes,
-                &w[1].plane,
-                &w[1].nodes,
-            )
-            .is_some()
+            if lumenmesh::ring::check_crossing(&w[0].plane, &w[0].nodes, &w[1].plane, &w[1].nodes)
+                .is_some()
             {
                 bad.push(format!("{}→{}", w[0].index, w[1].index));
             }
@@ -941,7 +936,7 @@ fn details(c: &Case, result: &MeshResult, a: &Accuracy, all_rings: bool) -> Stri
 fn field_profile(c: &Case, series: &Path, result: &MeshResult) -> String {
     let cfg = config();
     let mut o = String::new();
-    let info = match lumenmesh::intake::series::SeriesInfo::open(series, &cfg.input) {
+    let info = match lumenmesh::SeriesInfo::open(series, &cfg.input) {
         Ok(i) => i,
         Err(e) => return format!("    field: {e}\n"),
     };
@@ -1165,7 +1160,7 @@ fn trace_line(c: &Case, k: usize, tracker: &Tracker, out: &[Output], seen: usize
 fn replay(c: &Case, series: &Path) -> (String, Option<(String, bool)>) {
     let trace = std::env::var("ROBUST_TRACE").is_ok();
     let cfg = config();
-    let info = match lumenmesh::intake::series::SeriesInfo::open(series, &cfg.input) {
+    let info = match lumenmesh::SeriesInfo::open(series, &cfg.input) {
         Ok(i) => i,
         Err(e) => return (format!("    replay: {e}\n"), None),
     };

@@ -7,8 +7,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use lumenmesh::export::{csv, obj, plot, ply, vtkxml};
-use lumenmesh::{export::Export, mesh::ringlog::RingSet};
+use lumenmesh::{RingSet, write_export};
 
 fn main() -> std::process::ExitCode {
     match run() {
@@ -31,7 +30,7 @@ fn run() -> lumenmesh::Result<()> {
     let list = args
         .get(2)
         .map_or("vts,vtp,ply,obj,csv,plot", |s| s.as_str());
-    let formats = lumenmesh::export::parse_list(list)?;
+    let formats = lumenmesh::parse_list(list)?;
 
     let log = out.join("rings.jsonl");
     let text = std::fs::read_to_string(&log).map_err(|e| lumenmesh::Error::io(&log, e))?;
@@ -52,20 +51,12 @@ fn run() -> lumenmesh::Result<()> {
     );
     for e in formats {
         let path = out.join(e.file_name());
-        let write = match e {
-            Export::Vts => vtkxml::write_vts,
-            Export::Vtp => vtkxml::write_vtp,
-            Export::Ply => ply::write_ply,
-            Export::Obj => obj::write_obj,
-            Export::Csv => csv::write_csv,
-            Export::Plot => plot::write_plot,
-            other => {
-                println!("{}: not a surface or table export, skipped", other.name());
-                continue;
-            }
-        };
+        if e.needs_hex() {
+            println!("{}: not a surface or table export, skipped", e.name());
+            continue;
+        }
         let t = Instant::now();
-        write(&set, &path)?;
+        write_export(e, &set, None, &path)?;
         let ms = t.elapsed().as_secs_f64() * 1e3;
         let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
         println!(

@@ -4,10 +4,10 @@
 //! (`SWEEP_NOISE_HU`, `SWEEP_CT_ONLY`, `SWEEP_SPACINGS`: see `main`).
 
 use lumenmesh::Config;
-use lumenmesh::intake::decode::Dtype;
+use lumenmesh::Dtype;
 use lumenmesh::phantom::evaluate::evaluate;
 use lumenmesh::phantom::{PhantomSpec, Preset, write_series};
-use lumenmesh::stream::pipeline::run_batch;
+use lumenmesh::pipeline::run_batch;
 
 fn main() {
     // LUMENMESH_CONFIG=file.toml sweeps with that config instead of the defaults.

@@ -1,16 +1,49 @@
 //! lumenmesh: structured quad meshes of tubular lumens (the urethra first)
-//! from CT slices, by the GVF-snake method. See `ARCHITECTURE.md` for the
-//! layers (lowest first) and the rule that keeps them apart.
+//! from CT slices, by the GVF-snake method.
+//!
+//! The source is in layers, lowest first (`ARCHITECTURE.md` has the table
+//! and `tests/layers.rs` the rule): `core` ← `intake`, `field` ← `method` ←
+//! `mesh` ← `export`, `flow` ← `stream` ← `phantom`. The layers are private;
+//! what the command line, the tests, the benches and the examples use is
+//! re-exported here. `phantom` (the analytic test data, its writers, the
+//! simulated scanner and the evaluation against truth) is public whole.
 
-pub mod core;
-pub mod export;
-pub mod field;
-pub mod flow;
-pub mod intake;
-pub mod mesh;
-pub mod method;
+mod core;
+mod export;
+mod field;
+mod flow;
+mod intake;
+mod mesh;
+mod method;
 pub mod phantom;
-pub mod stream;
+mod stream;
 
-pub use crate::core::config::Config;
+// Configuration, errors, frames and geometry.
+pub use crate::core::config::{Config, HexConfig, InputConfig};
 pub use crate::core::error::{Error, Result};
+pub use crate::core::frame::WorldFrame;
+pub use crate::core::geometry::{Plane, any_perpendicular, line_angle_deg};
+pub use crate::core::membership::{FULL, HALF};
+
+// Intake and the lumen field.
+pub use crate::field::smoother::Smoother;
+pub use crate::field::volume::{Field3, LumenField, NotReady, gaussian_blur};
+pub use crate::field::window::SliceWindow;
+pub use crate::intake::decode::{Decoder, Dtype};
+pub use crate::intake::series::{SeriesInfo, slice_name};
+
+// The method's steps, each a module (benches and property tests call their
+// functions), and the tracker that runs them.
+pub use crate::method::sectioner::Sectioner;
+pub use crate::method::track::{Output, Tracker};
+pub use crate::method::{contour, gvf, ring, snake};
+
+// Meshes and their exports.
+pub use crate::export::{Export, parse_list, write_export};
+pub use crate::mesh::hex;
+pub use crate::mesh::ringlog::{RingSet, decode_line};
+
+// The mesher and the pipeline.
+pub use crate::stream::mesher::{MeshResult, Study, mesh_study};
+pub use crate::stream::pipeline::{self, Mode, RunOptions, RunOutcome, run_batch};
+pub use crate::stream::ringlog::OUTPUT_FILES;

@@ -4,10 +4,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
-use lumenmesh::core::config::Config;
-use lumenmesh::intake::decode::Dtype;
+use lumenmesh::Config;
+use lumenmesh::Dtype;
 use lumenmesh::phantom::{self, PhantomSpec, Preset};
-use lumenmesh::stream::pipeline::{self, Mode};
+use lumenmesh::pipeline::{self, Mode};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
@@ -272,7 +272,7 @@ fn mesh(
         cfg.input.series_uid = Some(uid.clone());
     }
     let exports = match &run.export {
-        Some(list) => lumenmesh::export::parse_list(list)?,
+        Some(list) => lumenmesh::parse_list(list)?,
         None => Vec::new(),
     };
     let out = run.out.as_path();
@@ -415,7 +415,7 @@ fn simulate_cmd(
 ) -> lumenmesh::Result<()> {
     let source = match (preset, from) {
         (_, Some(dir)) => lumenmesh::phantom::simulate::Source::Series(
-            lumenmesh::intake::series::SeriesInfo::open(dir, &Config::default().input)?,
+            lumenmesh::SeriesInfo::open(dir, &Config::default().input)?,
         ),
         (Some(p), None) => {
             let mut spec = spec_from(p, args);

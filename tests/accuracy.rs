@@ -3,10 +3,10 @@
 //! output of the program).
 
 use lumenmesh::Config;
-use lumenmesh::intake::decode::Dtype;
+use lumenmesh::Dtype;
 use lumenmesh::phantom::evaluate::{Accuracy, evaluate};
 use lumenmesh::phantom::{PhantomSpec, Preset, write_series};
-use lumenmesh::stream::pipeline::run_batch;
+use lumenmesh::pipeline::run_batch;
 
 /// Meshes a phantom of about 58 × 58 × `depth_mm` at the given spacing.
 fn run(
@@ -30,7 +30,7 @@ fn run(
         &Config::default(),
     )
     .unwrap_or_else(|e| panic!("{preset:?} {spacing:?} {dtype:?}: {e}"));
-    for f in lumenmesh::stream::ringlog::OUTPUT_FILES {
+    for f in lumenmesh::OUTPUT_FILES {
         assert!(dir.path().join("out").join(f).is_file(), "{f} missing");
     }
     out.result.mesh.sanity_check().expect("mesh topology");
@@ -49,7 +49,7 @@ fn assert_bounds(what: &str, a: &Accuracy, narrowing: bool) {
 fn run_truth(
     spec: &PhantomSpec,
     truth: &lumenmesh::phantom::TubeTruth,
-) -> lumenmesh::Result<lumenmesh::stream::pipeline::RunOutcome> {
+) -> lumenmesh::Result<lumenmesh::pipeline::RunOutcome> {
     let dir = tempfile::tempdir().expect("temp dir");
     lumenmesh::phantom::write_series_of(spec, truth, &dir.path().join("series"), &mut |_| {})
         .expect("phantom");
@@ -439,7 +439,7 @@ fn collapsed_lumen_is_bridged_and_reported() {
         let (before, after) = (g.last_ring_before.unwrap(), g.first_ring_after.unwrap());
         assert_eq!(after, before + 1, "{what}: the mesh bridges the gap");
         // Rings on both sides, and on to the end of the volume.
-        let s_of = |r: &lumenmesh::method::ring::Ring| truth.local(r.center).s_mm;
+        let s_of = |r: &lumenmesh::ring::Ring| truth.local(r.center).s_mm;
         let rings = &out.result.rings;
         assert!(s_of(&rings[before]) <= c0 && s_of(&rings[after]) >= c1);
         let (s_in0, s_in1) = truth.inside_s_mm;
@@ -665,9 +665,9 @@ fn discarded_sections_are_reported_and_no_rings_cross_at_a_kink() {
 /// non-orthogonality (a tilted extra ring 0.3 mm from the next gave 85°).
 #[test]
 fn tubes_entering_at_an_angle_give_an_orthogonal_hex_mesh() {
-    use lumenmesh::core::config::HexConfig;
-    use lumenmesh::mesh::hex::build;
-    use lumenmesh::mesh::ringlog::RingSet;
+    use lumenmesh::HexConfig;
+    use lumenmesh::RingSet;
+    use lumenmesh::hex::build;
     for preset in [Preset::Oblique, Preset::Elliptic] {
         for dtype in [Dtype::U8, Dtype::I16] {
             let mut spec = PhantomSpec::new(preset);

@@ -119,7 +119,7 @@ fn straight_phantom_meshes_with_every_output() {
     let out = dir.path().join("out");
     let o = lumenmesh(&["mesh", p(&series), "--out", p(&out)]);
     assert!(o.status.success(), "mesh failed:\n{}", stderr(&o));
-    for f in lumenmesh::stream::ringlog::OUTPUT_FILES {
+    for f in lumenmesh::OUTPUT_FILES {
         assert!(out.join(f).is_file(), "{f} missing");
     }
 

@@ -206,7 +206,7 @@ fn sigint_during_acquisition_writes_every_output() {
         "watch after SIGINT: {}",
         String::from_utf8_lossy(&res.stderr)
     );
-    for f in lumenmesh::stream::ringlog::OUTPUT_FILES {
+    for f in lumenmesh::OUTPUT_FILES {
         assert!(out.join(f).is_file(), "{f} missing after SIGINT");
     }
     let r = report(&out.join("report.json"));
@@ -221,7 +221,7 @@ fn log_indices(path: &Path) -> Vec<usize> {
     assert!(text.is_empty() || text.ends_with('\n'), "log ends torn");
     text.lines()
         .map(|l| {
-            lumenmesh::mesh::ringlog::decode_line(l)
+            lumenmesh::decode_line(l)
                 .unwrap_or_else(|e| panic!("bad log line: {e}"))
                 .ring
                 .index

@@ -11,9 +11,9 @@
 use std::f64::consts::TAU;
 
 use glam::{DQuat, DVec3};
-use lumenmesh::core::geometry::Plane;
-use lumenmesh::method::contour::{resample_closed, signed_area};
-use lumenmesh::method::ring::{Crossing, align, best_shift, check_crossing};
+use lumenmesh::Plane;
+use lumenmesh::contour::{resample_closed, signed_area};
+use lumenmesh::ring::{Crossing, align, best_shift, check_crossing};
 use proptest::prelude::*;
 
 /// `cases` cases unless `PROPTEST_CASES` asks for another number.

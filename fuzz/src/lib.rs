@@ -14,12 +14,12 @@
 use std::path::Path;
 
 use glam::DVec3;
-use lumenmesh::core::config::{Config, InputConfig};
-use lumenmesh::core::membership::{FULL, HALF};
-use lumenmesh::field::smoother::Smoother;
-use lumenmesh::intake::decode::{Decoder, Dtype};
-use lumenmesh::intake::series::{SeriesInfo, slice_name};
+use lumenmesh::Smoother;
+use lumenmesh::{Config, InputConfig};
+use lumenmesh::{Decoder, Dtype};
 use lumenmesh::{Error, Result};
+use lumenmesh::{FULL, HALF};
+use lumenmesh::{SeriesInfo, slice_name};
 
 /// Largest slice, in bytes, that the harness decodes after fitting the
 /// input to the series' size (the real intake has no such cap; it only

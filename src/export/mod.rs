@@ -150,7 +150,7 @@ pub fn write_all(
                 t.elapsed().as_secs_f64() * 1e3
             );
         }
-        write_one(e, &set, hex.as_ref(), &path)?;
+        write_export(e, &set, hex.as_ref(), &path)?;
         let ms = t.elapsed().as_secs_f64() * 1e3;
         tracing::info!("export {}: {} in {ms:.0} ms", e.name(), path.display());
         done.push(ExportEntry {
@@ -162,7 +162,13 @@ pub fn write_all(
     Ok(done)
 }
 
-fn write_one(
+/// Writes one export of `set` (and, for the hex formats, of `hex`) to
+/// `path`.
+///
+/// # Errors
+/// A hex format without its hex mesh; the writer's own errors (a ring set
+/// it cannot hold, a file that cannot be written).
+pub fn write_export(
     e: Export,
     set: &RingSet,
     hex: Option<&crate::mesh::hex::HexMesh>,

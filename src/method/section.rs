@@ -109,7 +109,9 @@ impl SectionSampler {
     }
 
     /// Grows the lumen region (field ≥ `iso`, 4-connected) from the pixel at
-    /// the plane origin, or from the nearest lumen pixel within 3 pixels.
+    /// the plane origin, or from the nearest lumen pixel within 3 pixels
+    /// (the tests' entry; the sectioner chooses its own seed distance).
+    #[cfg(test)]
     pub fn grow<F: LumenField + ?Sized>(
         &mut self,
         field: &F,
@@ -120,8 +122,9 @@ impl SectionSampler {
         self.grow_near(field, plane, iso, 3, out)
     }
 
-    /// As [`SectionSampler::grow`], from the nearest lumen pixel within
-    /// `seed_px` pixels (Chebyshev) of the plane origin.
+    /// Grows the lumen region (field ≥ `iso`, 4-connected) from the pixel at
+    /// the plane origin, or from the nearest lumen pixel within `seed_px`
+    /// pixels (Chebyshev) of it.
     pub fn grow_near<F: LumenField + ?Sized>(
         &mut self,
         field: &F,

@@ -185,6 +185,7 @@ impl LiveGeometry {
 
     /// Whether the slices arrive against the slice normal row × column (the
     /// frame is then left-handed, see [`LiveGeometry::frame`]).
+    #[cfg(test)]
     pub fn reversed(&self) -> bool {
         self.frame.mirrors()
     }

@@ -35,8 +35,6 @@ mod start;
 #[cfg(test)]
 mod tests;
 
-pub use growth::{caliper_of, end_tangent};
-
 /// What the tracker emits.
 #[derive(Debug, Clone)]
 pub enum Output {

@@ -2,7 +2,7 @@
 
 use glam::DVec3;
 
-use crate::method::track::end_tangent;
+use crate::method::track::growth::end_tangent;
 
 #[test]
 fn end_tangent_follows_a_circle() {
