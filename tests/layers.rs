@@ -452,3 +452,41 @@ fn the_checker_finds_planted_faults() {
     );
     assert_eq!(f.len(), 5, "{f:#?}");
 }
+
+/// `ARCHITECTURE.md`'s file table matches the tree: every source file has
+/// its line, and every source file it names exists.
+#[test]
+fn the_architecture_file_table_matches_the_tree() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let doc = std::fs::read_to_string(root.join("ARCHITECTURE.md")).unwrap();
+    let mut files = Vec::new();
+    rust_files(&src_dir(), &mut files);
+    let mut missing = Vec::new();
+    for f in &files {
+        let rel = f
+            .strip_prefix(root)
+            .unwrap()
+            .to_string_lossy()
+            .replace('\\', "/");
+        if !doc.contains(&format!("| `{rel}`")) {
+            missing.push(rel);
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "ARCHITECTURE.md has no line for {missing:?}"
+    );
+    let mut gone = Vec::new();
+    for (i, _) in doc.match_indices("`src/") {
+        let rest = &doc[i + 1..];
+        let end = rest.find('`').unwrap();
+        let path = &rest[..end];
+        if path.ends_with(".rs") && !path.contains('*') && !root.join(path).is_file() {
+            gone.push(path.to_string());
+        }
+    }
+    assert!(
+        gone.is_empty(),
+        "ARCHITECTURE.md names files that do not exist: {gone:?}"
+    );
+}
