@@ -157,6 +157,56 @@ fn step_reference(
     }
 }
 
+/// The edge map `f = |∇S|²` of the smoothed field `s`, normalised: by the
+/// largest `|∇S|²` a step smoothed by `sigma_mm` can have (so that boxes
+/// of one study share one scale, which the warm start needs), or by the
+/// box's own maximum.
+fn edge_map(s: &[f32], d: [usize; 3], h: DVec3, sigma_mm: Option<f64>) -> Vec<f32> {
+    let gs = gradient(s, d, h);
+    let mut f: Vec<f32> = (0..s.len())
+        .map(|c| gs[0][c] * gs[0][c] + gs[1][c] * gs[1][c] + gs[2][c] * gs[2][c])
+        .collect();
+    let fmax = match sigma_mm.filter(|s| *s > 0.0) {
+        Some(sigma) => (1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt())).powi(2) as f32,
+        None => f.iter().cloned().fold(0f32, f32::max),
+    };
+    if fmax > 0.0 {
+        f.iter_mut().for_each(|x| *x = (*x / fmax).min(1.0));
+    }
+    f
+}
+
+/// Copies the field `warm` (over another box of the same study) into `cur`
+/// where the two boxes overlap.
+fn warm_start(cur: &mut [Vec<f32>; 3], lumen: &Field3, warm: &GvfField) {
+    let d = lumen.dims();
+    let wd = warm.u.dims();
+    let (wo, o) = (warm.u.origin, lumen.origin);
+    for k in 0..d[2] {
+        let gk = (o[2] + k) as i64 - wo[2] as i64;
+        if gk < 0 || gk >= wd[2] as i64 {
+            continue;
+        }
+        for j in 0..d[1] {
+            let gj = (o[1] + j) as i64 - wo[1] as i64;
+            if gj < 0 || gj >= wd[1] as i64 {
+                continue;
+            }
+            for i in 0..d[0] {
+                let gi = (o[0] + i) as i64 - wo[0] as i64;
+                if gi < 0 || gi >= wd[0] as i64 {
+                    continue;
+                }
+                let (gi, gj, gk) = (gi as usize, gj as usize, gk as usize);
+                let c = idx(d, i, j, k);
+                cur[0][c] = warm.u.data[[gk, gj, gi]];
+                cur[1][c] = warm.v.data[[gk, gj, gi]];
+                cur[2][c] = warm.w.data[[gk, gj, gi]];
+            }
+        }
+    }
+}
+
 /// Computes the GVF of the smoothed lumen field `lumen` (values in [0, 1]).
 pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
     compute_from(lumen, cfg, cfg.iterations, None, None)
@@ -177,20 +227,7 @@ pub fn compute_from(
     let d = lumen.dims();
     let h = lumen.spacing_mm;
     let s: Vec<f32> = lumen.data.iter().copied().collect();
-    // Edge map f = |∇S|², normalised.
-    let gs = gradient(&s, d, h);
-    let mut f: Vec<f32> = (0..s.len())
-        .map(|c| gs[0][c] * gs[0][c] + gs[1][c] * gs[1][c] + gs[2][c] * gs[2][c])
-        .collect();
-    // Normalise by the largest |∇S|² a smoothed unit step can have, so
-    // that boxes of one study share one scale (the warm start needs it).
-    let fmax = match sigma_mm.filter(|s| *s > 0.0) {
-        Some(sigma) => (1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt())).powi(2) as f32,
-        None => f.iter().cloned().fold(0f32, f32::max),
-    };
-    if fmax > 0.0 {
-        f.iter_mut().for_each(|x| *x = (*x / fmax).min(1.0));
-    }
+    let f = edge_map(&s, d, h, sigma_mm);
     let gf = gradient(&f, d, h);
     let b: Vec<f32> = (0..f.len())
         .map(|c| gf[0][c] * gf[0][c] + gf[1][c] * gf[1][c] + gf[2][c] * gf[2][c])
@@ -206,31 +243,7 @@ pub fn compute_from(
     let dt = cfg.time_step_fraction * diffusion_bound.min(reaction_bound);
     let mut cur = gf.clone();
     if let Some(w) = warm {
-        let wd = w.u.dims();
-        let (wo, o) = (w.u.origin, lumen.origin);
-        for k in 0..d[2] {
-            let gk = (o[2] + k) as i64 - wo[2] as i64;
-            if gk < 0 || gk >= wd[2] as i64 {
-                continue;
-            }
-            for j in 0..d[1] {
-                let gj = (o[1] + j) as i64 - wo[1] as i64;
-                if gj < 0 || gj >= wd[1] as i64 {
-                    continue;
-                }
-                for i in 0..d[0] {
-                    let gi = (o[0] + i) as i64 - wo[0] as i64;
-                    if gi < 0 || gi >= wd[0] as i64 {
-                        continue;
-                    }
-                    let (gi, gj, gk) = (gi as usize, gj as usize, gk as usize);
-                    let c = idx(d, i, j, k);
-                    cur[0][c] = w.u.data[[gk, gj, gi]];
-                    cur[1][c] = w.v.data[[gk, gj, gi]];
-                    cur[2][c] = w.w.data[[gk, gj, gi]];
-                }
-            }
-        }
+        warm_start(&mut cur, lumen, w);
     }
     let mut next = cur.clone();
     let (mu_dt, cx, cy, cz) = (
