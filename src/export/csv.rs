@@ -110,15 +110,13 @@ pub fn write_csv(set: &RingSet, path: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::export::surface_fixture::{cylinder, read, ring};
+    use crate::export::surface_fixture::{cylinder, read, refusal, ring, write_to_temp};
 
     #[test]
     fn csv_has_one_row_per_ring_in_full_precision() {
         let (m, n) = (14, 6);
         let set = cylinder(m, n);
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("rings.csv");
-        write_csv(&set, &path).unwrap();
+        let (_dir, path) = write_to_temp(write_csv, &set, "rings.csv");
         let text = read(&path);
         let mut lines = text.lines();
         let head: Vec<&str> = lines.next().unwrap().split(',').collect();
@@ -193,9 +191,7 @@ mod tests {
                 })
                 .collect(),
         };
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("rings.csv");
-        write_csv(&set, &path).unwrap();
+        let (_dir, path) = write_to_temp(write_csv, &set, "rings.csv");
         let kc = CSV_COLUMNS
             .iter()
             .position(|c| *c == "curvature_per_mm")
@@ -210,13 +206,9 @@ mod tests {
     }
     #[test]
     fn bad_sets_are_refused_naming_the_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("rings.csv");
         let mut set = cylinder(3, 6);
         set.rings[0].ring.area_mm2 = f64::INFINITY;
-        let e = write_csv(&set, &path).unwrap_err().to_string();
-        assert!(e.contains("rings.csv"), "{e}");
+        let e = refusal(write_csv, &set, "rings.csv");
         assert!(e.contains("ring 0: area_mm2 is not finite"), "{e}");
-        assert!(!path.exists(), "nothing written");
     }
 }

@@ -37,15 +37,13 @@ pub fn write_obj(set: &RingSet, path: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::export::surface_fixture::{cylinder, read};
+    use crate::export::surface_fixture::{cylinder, empty, read, refusal, write_to_temp};
 
     #[test]
     fn obj_holds_every_vertex_and_outward_quad() {
         let (m, n) = (6, 8);
         let set = cylinder(m, n);
-        let dir = tempfile::tempdir().unwrap();
-        let obj = dir.path().join("mesh.obj");
-        write_obj(&set, &obj).unwrap();
+        let (_dir, obj) = write_to_temp(write_obj, &set, "mesh.obj");
 
         let text = read(&obj);
         assert!(text.starts_with("# lumenmesh"));
@@ -77,14 +75,7 @@ mod tests {
 
     #[test]
     fn bad_sets_are_refused_naming_the_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("mesh.obj");
-        let empty = RingSet {
-            nodes_per_ring: 6,
-            rings: Vec::new(),
-        };
-        let e = write_obj(&empty, &path).unwrap_err().to_string();
-        assert!(e.contains("mesh.obj") && e.contains("no rings"), "{e}");
-        assert!(!path.exists(), "nothing written");
+        let e = refusal(write_obj, &empty(6), "mesh.obj");
+        assert!(e.contains("no rings"), "{e}");
     }
 }

@@ -425,14 +425,12 @@ fn draw_cut_legend(svg: &mut String, plot: &PlotArea) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::export::surface_fixture::{cylinder, read};
+    use crate::export::surface_fixture::{cylinder, empty, read, refusal, write_to_temp};
 
     #[test]
     fn plot_marks_and_labels_the_narrowest_ring() {
         let set = cylinder(12, 6);
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("area_profile.svg");
-        write_plot(&set, &path).unwrap();
+        let (_dir, path) = write_to_temp(write_plot, &set, "area_profile.svg");
         let svg = read(&path);
         assert!(svg.starts_with("<?xml") && svg.trim_end().ends_with("</svg>"));
         assert_eq!(svg.matches("<svg").count(), 1);
@@ -482,17 +480,7 @@ mod tests {
 
     #[test]
     fn an_empty_set_is_refused_naming_the_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("area_profile.svg");
-        let empty = RingSet {
-            nodes_per_ring: 6,
-            rings: Vec::new(),
-        };
-        let e = write_plot(&empty, &path).unwrap_err().to_string();
-        assert!(
-            e.contains("area_profile.svg") && e.contains("no rings"),
-            "{e}"
-        );
-        assert!(!path.exists(), "nothing written");
+        let e = refusal(write_plot, &empty(6), "area_profile.svg");
+        assert!(e.contains("no rings"), "{e}");
     }
 }

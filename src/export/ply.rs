@@ -42,7 +42,7 @@ pub fn write_ply(set: &RingSet, path: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::export::surface_fixture::{R_MM, cylinder, read};
+    use crate::export::surface_fixture::{R_MM, cylinder, empty, read, refusal, write_to_temp};
     use glam::DVec3;
     use std::f64::consts::TAU;
 
@@ -73,9 +73,7 @@ mod tests {
     fn ply_holds_every_vertex_and_outward_quad() {
         let (m, n) = (6, 8);
         let set = cylinder(m, n);
-        let dir = tempfile::tempdir().unwrap();
-        let ply = dir.path().join("mesh.ply");
-        write_ply(&set, &ply).unwrap();
+        let (_dir, ply) = write_to_temp(write_ply, &set, "mesh.ply");
         // the exact volume of the prism on a regular n-gon
         let prism = 0.5 * n as f64 * R_MM * R_MM * (TAU / n as f64).sin() * (m - 1) as f64;
 
@@ -114,18 +112,11 @@ mod tests {
 
     #[test]
     fn bad_sets_are_refused_naming_the_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("mesh.ply");
-        let empty = RingSet {
-            nodes_per_ring: 6,
-            rings: Vec::new(),
-        };
-        let e = write_ply(&empty, &path).unwrap_err().to_string();
-        assert!(e.contains("mesh.ply") && e.contains("no rings"), "{e}");
+        let e = refusal(write_ply, &empty(6), "mesh.ply");
+        assert!(e.contains("no rings"), "{e}");
         let mut set = cylinder(3, 6);
         set.rings[2].nodes[4][1] = f64::NAN;
-        let e = write_ply(&set, &path).unwrap_err().to_string();
+        let e = refusal(write_ply, &set, "mesh.ply");
         assert!(e.contains("ring 2: node 4 is not finite"), "{e}");
-        assert!(!path.exists(), "nothing written");
     }
 }

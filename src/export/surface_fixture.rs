@@ -3,11 +3,44 @@
 //! (1), in the [`RingSet`] every writer takes.
 
 use std::f64::consts::{PI, TAU};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use glam::DVec3;
+use tempfile::TempDir;
 
+use crate::core::error::Result;
 use crate::mesh::ringlog::{RingEntry, RingLine, RingSet};
+
+/// A surface or table writer.
+pub(crate) type Writer = fn(&RingSet, &Path) -> Result<()>;
+
+/// Writes `set` with `write` as the file `name` of a new temporary folder;
+/// the folder (removed when dropped) and the file.
+pub(crate) fn write_to_temp(write: Writer, set: &RingSet, name: &str) -> (TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(name);
+    write(set, &path).unwrap();
+    (dir, path)
+}
+
+/// The error `write` gives for `set` (as the file `name`), checked to name
+/// the file and to leave nothing written.
+pub(crate) fn refusal(write: Writer, set: &RingSet, name: &str) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(name);
+    let e = write(set, &path).unwrap_err().to_string();
+    assert!(e.contains(name), "the error names the file: {e}");
+    assert!(!path.exists(), "nothing written");
+    e
+}
+
+/// A set with no ring.
+pub(crate) fn empty(n: usize) -> RingSet {
+    RingSet {
+        nodes_per_ring: n,
+        rings: Vec::new(),
+    }
+}
 
 pub(crate) const R_MM: f64 = 3.0;
 

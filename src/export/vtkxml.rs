@@ -189,7 +189,7 @@ pub fn write_vtp(set: &RingSet, path: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::export::surface_fixture::{cylinder, read};
+    use crate::export::surface_fixture::{cylinder, empty, read, refusal, write_to_temp};
     use glam::DVec3;
     use std::f64::consts::TAU;
 
@@ -208,9 +208,7 @@ mod tests {
     fn vts_is_an_n_plus_one_by_rings_grid_closed_by_its_last_column() {
         let (m, n) = (5, 7);
         let set = cylinder(m, n);
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("mesh.vts");
-        write_vts(&set, &path).unwrap();
+        let (_dir, path) = write_to_temp(write_vts, &set, "mesh.vts");
         let text = read(&path);
         assert!(text.contains(&format!("WholeExtent=\"0 {n} 0 {} 0 0\"", m - 1)));
         let pts = xml_array(&text, "NumberOfComponents=\"3\"");
@@ -235,9 +233,7 @@ mod tests {
     fn vtp_has_the_mesh_topology_and_outward_cell_normals() {
         let (m, n) = (4, 9);
         let set = cylinder(m, n);
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("mesh.vtp");
-        write_vtp(&set, &path).unwrap();
+        let (_dir, path) = write_to_temp(write_vtp, &set, "mesh.vtp");
         let text = read(&path);
         let q = (m - 1) * n;
         assert!(text.contains(&format!(
@@ -272,23 +268,16 @@ mod tests {
 
     #[test]
     fn bad_sets_are_refused_naming_the_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("mesh.vtp");
-        let empty = RingSet {
-            nodes_per_ring: 6,
-            rings: Vec::new(),
-        };
         for write in [write_vts, write_vtp] {
-            let e = write(&empty, &path).unwrap_err().to_string();
-            assert!(e.contains("mesh.vtp") && e.contains("no rings"), "{e}");
+            let e = refusal(write, &empty(6), "mesh.vtp");
+            assert!(e.contains("no rings"), "{e}");
         }
         let mut set = cylinder(3, 6);
         set.rings[1].nodes.pop();
-        let e = write_vtp(&set, &path).unwrap_err().to_string();
-        assert!(e.contains("mesh.vtp") && e.contains("ring 1: 5 nodes, expected 6"));
-        assert!(!path.exists(), "nothing written");
+        let e = refusal(write_vtp, &set, "mesh.vtp");
+        assert!(e.contains("ring 1: 5 nodes, expected 6"), "{e}");
         // a single ring: its points, no face
-        write_vtp(&cylinder(1, 6), &path).unwrap();
+        let (_dir, path) = write_to_temp(write_vtp, &cylinder(1, 6), "mesh.vtp");
         assert!(read(&path).contains("NumberOfPolys=\"0\""));
     }
 }
