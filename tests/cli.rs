@@ -4,7 +4,7 @@
 //! panic.
 
 mod common;
-use common::{BIN, lumenmesh, nearest_on_polyline, p, stderr};
+use common::{BIN, lumenmesh, nearest_on_polyline, p, stderr, truth_line};
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -122,8 +122,14 @@ fn straight_phantom_meshes_with_every_output() {
     for f in lumenmesh::OUTPUT_FILES {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    let rings = report_rings(&out);
+    check_ring_log(&out, &rings);
+    check_mesh_files(&out, rings.len());
+    check_against_truth(&series, &rings);
+}
 
-    // report.json
+/// `report.json` has the documented structure (CONTRACTS §5); its rings.
+fn report_rings(out: &Path) -> Vec<Value> {
     let report: Value =
         serde_json::from_str(&fs::read_to_string(out.join("report.json")).expect("report.json"))
             .expect("report.json is JSON");
@@ -155,8 +161,11 @@ fn straight_phantom_meshes_with_every_output() {
     for c in centerline {
         point(c, "centerline point");
     }
+    rings.clone()
+}
 
-    // rings.jsonl
+/// `rings.jsonl`: a line per ring of the report, each with its N nodes.
+fn check_ring_log(out: &Path, rings: &[Value]) {
     let log = fs::read_to_string(out.join("rings.jsonl")).expect("rings.jsonl");
     let lines: Vec<&str> = log.lines().collect();
     assert_eq!(
@@ -174,8 +183,10 @@ fn straight_phantom_meshes_with_every_output() {
         }
         assert_eq!(v["index"], rings[k]["index"], "line {}", k + 1);
     }
+}
 
-    // mesh.vtk header
+/// `mesh.vtk` and `mesh.stl` hold the mesh of `rings` rings of N nodes.
+fn check_mesh_files(out: &Path, rings: usize) {
     let vtk = fs::read_to_string(out.join("mesh.vtk")).expect("mesh.vtk");
     let pts = header_numbers(&vtk, "POINTS");
     assert_eq!(pts.len(), 2);
@@ -186,8 +197,8 @@ fn straight_phantom_meshes_with_every_output() {
     let q: usize = polys[0].parse().expect("POLYGONS count");
     let size: usize = polys[1].parse().expect("POLYGONS size");
     assert_eq!(size, 5 * q);
-    assert_eq!(n, rings.len() * NODES);
-    assert_eq!(q, (rings.len() - 1) * NODES);
+    assert_eq!(n, rings * NODES);
+    assert_eq!(q, (rings - 1) * NODES);
 
     // mesh.stl (binary)
     let stl = fs::read(out.join("mesh.stl")).expect("mesh.stl");
@@ -195,23 +206,12 @@ fn straight_phantom_meshes_with_every_output() {
     let tris = u32::from_le_bytes([stl[80], stl[81], stl[82], stl[83]]) as usize;
     assert_eq!(tris, 2 * q);
     assert_eq!(stl.len(), 84 + 50 * tris);
+}
 
-    // geometry against the phantom's truth
-    let truth: Value =
-        serde_json::from_str(&fs::read_to_string(series.join("truth.json")).expect("truth.json"))
-            .expect("truth.json is JSON");
-    let line: Vec<[f64; 3]> = truth["centerline"]
-        .as_array()
-        .expect("truth centerline")
-        .iter()
-        .map(|c| point(c, "truth centerline"))
-        .collect();
-    let radius: Vec<f64> = truth["radius"]
-        .as_array()
-        .expect("truth radius")
-        .iter()
-        .map(|r| num(r, "truth radius"))
-        .collect();
+/// Every ring centre near the phantom's true centerline, every equivalent
+/// diameter near the true one (`truth.json`, r = 3 mm).
+fn check_against_truth(series: &Path, rings: &[Value]) {
+    let (line, radius) = truth_line(series);
     assert_eq!(line.len(), radius.len());
     assert!(line.len() >= 2);
     assert!(radius.iter().all(|r| (r - 3.0).abs() < 1e-9), "r = 3 mm");
