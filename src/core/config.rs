@@ -28,6 +28,9 @@ pub struct Config {
     pub stream: StreamConfig,
     /// The hexahedral O-grid of `--export openfoam,plot3d,vtu`.
     pub hex: HexConfig,
+    /// The fluid and the flow solver (steady incompressible flow on the
+    /// O-grid), and the 1-D pressure-drop estimate of a live run.
+    pub flow: FlowConfig,
 }
 
 /// The streaming pipeline (both `mesh` and `watch` run it).
@@ -310,6 +313,130 @@ impl HexConfig {
     }
 }
 
+/// The convection scheme of the flow solver's momentum equations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FlowScheme {
+    /// The paper's: central differences where the cell Péclet number is
+    /// below 2, upwind above it (first order where convection dominates).
+    Hybrid,
+    /// Second-order upwind (linear extrapolation from the upwind side), less
+    /// numerical diffusion than `hybrid` at the urethra's Reynolds numbers.
+    LinearUpwind,
+}
+
+/// The fluid (urine at body temperature) and the flow solver. A `[flow]`
+/// section of the config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlowConfig {
+    /// Density of the fluid, kg/m³. Default 1015: urine of specific gravity
+    /// 1.015, inside the normal adult range of about 1.005–1.030 (Simerville,
+    /// Maxted & Pahira, "Urinalysis: a comprehensive review", Am Fam
+    /// Physician 71(6):1153–62, 2005). Whether the gravity is read against
+    /// water at 4 °C or at 37 °C changes the density by under 1 %, less than
+    /// its spread between patients.
+    pub density_kg_m3: f64,
+    /// Dynamic viscosity of the fluid, Pa·s. Default 0.00084: the mean
+    /// kinematic viscosity of urine at 37 °C, 0.8293 mm²/s (64 patients,
+    /// Inman et al., "The impact of temperature and urinary constituents on
+    /// urine viscosity and its relevance to bladder hyperthermia
+    /// treatment", Int J Hyperthermia 29(3):206–10, 2013), times the
+    /// default density (0.8293e-6 m²/s × 1015 kg/m³ ≈ 0.84 mPa·s).
+    pub viscosity_pa_s: f64,
+    /// Lengths of the straight flow extensions added at the inlet and the
+    /// outlet, in equivalent diameters of the first and the last ring: the
+    /// inlet's lets the profile develop before the lumen, the outlet's keeps
+    /// the fixed-pressure boundary away from the recirculation behind a
+    /// stricture.
+    pub extension_diameters: [f64; 2],
+    /// Reynolds number (at the narrowest section, hydraulic diameter 4A/P)
+    /// above which `--model auto` solves with the k-ε turbulence model
+    /// instead of laminar flow.
+    pub transition_re: f64,
+    /// Convergence: the mass and momentum residuals, each normalised by the
+    /// inlet's mass or momentum flux, all below this (1e-4: the paper's
+    /// 0.01 %).
+    pub tolerance: f64,
+    /// Largest number of outer (pressure-correction) iterations.
+    pub max_iterations: u32,
+    /// Under-relaxation of the velocity, (0, 1]: the fraction of each
+    /// iteration's new velocity that is taken.
+    pub relax_velocity: f64,
+    /// Under-relaxation of the pressure correction, (0, 1].
+    pub relax_pressure: f64,
+    /// Convection scheme: `"hybrid"` (the paper's, the default) or
+    /// `"linear-upwind"` (converges on straight tubes; on the urethra
+    /// phantom it does not yet).
+    pub scheme: FlowScheme,
+    /// Flow rate of the 1-D pressure-drop estimate a live run shows, ml/s
+    /// (15 ml/s: about a normal peak voiding flow).
+    pub reference_flow_ml_s: f64,
+}
+
+impl Default for FlowConfig {
+    fn default() -> Self {
+        FlowConfig {
+            density_kg_m3: 1015.0,
+            viscosity_pa_s: 0.00084,
+            extension_diameters: [5.0, 10.0],
+            transition_re: 2000.0,
+            tolerance: 1e-4,
+            max_iterations: 3000,
+            relax_velocity: 0.7,
+            relax_pressure: 0.3,
+            scheme: FlowScheme::Hybrid,
+            reference_flow_ml_s: 15.0,
+        }
+    }
+}
+
+impl FlowConfig {
+    /// Checks every value's range; each message names its key.
+    pub fn validate(&self) -> Result<()> {
+        let within = |x: f64, lo: f64, hi: f64| x.is_finite() && x >= lo && x <= hi;
+        let fraction = |x: f64| x.is_finite() && x > 0.0 && x <= 1.0;
+        check(
+            within(self.density_kg_m3, 500.0, 3000.0),
+            "flow.density_kg_m3 must be in [500, 3000] kg/m³",
+        )?;
+        check(
+            within(self.viscosity_pa_s, 1e-5, 1.0),
+            "flow.viscosity_pa_s must be in [1e-5, 1] Pa·s",
+        )?;
+        check(
+            self.extension_diameters
+                .iter()
+                .all(|&d| within(d, 0.0, 100.0)),
+            "flow.extension_diameters must be two lengths in [0, 100] diameters (inlet, outlet)",
+        )?;
+        check(
+            finite_pos(self.transition_re),
+            "flow.transition_re must be > 0",
+        )?;
+        check(
+            finite_pos(self.tolerance) && self.tolerance <= 0.1,
+            "flow.tolerance must be in (0, 0.1]",
+        )?;
+        check(
+            (1..=1_000_000).contains(&self.max_iterations),
+            "flow.max_iterations must be in 1..=1000000",
+        )?;
+        check(
+            fraction(self.relax_velocity),
+            "flow.relax_velocity must be in (0, 1]",
+        )?;
+        check(
+            fraction(self.relax_pressure),
+            "flow.relax_pressure must be in (0, 1]",
+        )?;
+        check(
+            finite_pos(self.reference_flow_ml_s) && self.reference_flow_ml_s <= 1000.0,
+            "flow.reference_flow_ml_s must be in (0, 1000] ml/s",
+        )
+    }
+}
+
 fn check(ok: bool, what: &str) -> Result<()> {
     if ok {
         Ok(())
@@ -441,7 +568,8 @@ impl Config {
             (1..=1000).contains(&self.stream.poll_ms),
             "stream.poll_ms must be in 1..=1000",
         )?;
-        self.hex.validate()
+        self.hex.validate()?;
+        self.flow.validate()
     }
 }
 
@@ -471,5 +599,54 @@ mod tests {
             let cfg: Config = toml::from_str(b).unwrap();
             assert!(cfg.validate().is_err(), "{b} should be refused");
         }
+    }
+
+    #[test]
+    fn flow_values_out_of_range_are_refused_naming_the_key() {
+        let bad = [
+            ("density_kg_m3 = 100.0", "flow.density_kg_m3"),
+            ("density_kg_m3 = inf", "flow.density_kg_m3"),
+            ("viscosity_pa_s = 0.0", "flow.viscosity_pa_s"),
+            ("viscosity_pa_s = nan", "flow.viscosity_pa_s"),
+            (
+                "extension_diameters = [5.0, -1.0]",
+                "flow.extension_diameters",
+            ),
+            (
+                "extension_diameters = [101.0, 10.0]",
+                "flow.extension_diameters",
+            ),
+            ("transition_re = 0.0", "flow.transition_re"),
+            ("tolerance = 0.0", "flow.tolerance"),
+            ("tolerance = 0.5", "flow.tolerance"),
+            ("max_iterations = 0", "flow.max_iterations"),
+            ("relax_velocity = 0.0", "flow.relax_velocity"),
+            ("relax_pressure = 1.5", "flow.relax_pressure"),
+            ("reference_flow_ml_s = 0.0", "flow.reference_flow_ml_s"),
+            ("reference_flow_ml_s = 2000.0", "flow.reference_flow_ml_s"),
+        ];
+        for (line, key) in bad {
+            let cfg: Config = toml::from_str(&format!("[flow]\n{line}\n")).unwrap();
+            let e = cfg.validate().expect_err(line).to_string();
+            assert!(e.contains(key), "{line}: {e}");
+        }
+        // the bounds themselves are accepted
+        let edge = "[flow]\nrelax_velocity = 1.0\nextension_diameters = [0.0, 100.0]\n";
+        let cfg: Config = toml::from_str(edge).unwrap();
+        cfg.validate().expect("bounds are inside the ranges");
+    }
+
+    #[test]
+    fn flow_scheme_is_a_kebab_case_name() {
+        let cfg: Config = toml::from_str("[flow]\nscheme = \"hybrid\"\n").unwrap();
+        assert_eq!(cfg.flow.scheme, FlowScheme::Hybrid);
+        let cfg: Config = toml::from_str("[flow]\nscheme = \"linear-upwind\"\n").unwrap();
+        assert_eq!(cfg.flow.scheme, FlowScheme::LinearUpwind);
+        for bad in ["\"upwind\"", "\"LinearUpwind\"", "1"] {
+            let text = format!("[flow]\nscheme = {bad}\n");
+            assert!(toml::from_str::<Config>(&text).is_err(), "{bad} accepted");
+        }
+        // two extension lengths, no more, no fewer
+        assert!(toml::from_str::<Config>("[flow]\nextension_diameters = [5.0]\n").is_err());
     }
 }
