@@ -43,6 +43,12 @@ pub use crate::export::{Export, parse_list, write_export};
 pub use crate::mesh::hex;
 pub use crate::mesh::ringlog::{RingSet, decode_line};
 
+// The flow: the finite-volume mesh, the laminar solver, the read-outs.
+pub use crate::flow::case::{developed_inlet, ring_areas_m2, ring_pressures};
+pub use crate::flow::fvmesh::FvMesh;
+pub use crate::flow::simple::{Convergence, FlowState, LaminarCase, Scheme, solve};
+pub use crate::flow::study::{FlowRun, FlowSummary, run_flow};
+
 // The mesher and the pipeline.
 pub use crate::stream::mesher::{MeshResult, Study, mesh_study};
 pub use crate::stream::pipeline::{self, Mode, RunOptions, RunOutcome, run_batch};

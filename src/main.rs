@@ -173,6 +173,23 @@ enum Cmd {
         #[command(flatten)]
         args: PhantomArgs,
     },
+    /// Laminar flow through a finished mesh (the OUT of `mesh` or `watch`)
+    /// at each flow rate: steady incompressible SIMPLE on the hex O-grid
+    /// with flow extensions. Writes OUT/flow/summary.json (pressure drop,
+    /// Reynolds numbers, convergence, the 1-D estimate) and
+    /// OUT/flow/q{Q}/profile.csv (pressure along the urethra, per ring).
+    Flow {
+        /// A finished mesh output folder.
+        out: PathBuf,
+        /// Flow rates, ml/s, comma-separated (each run starts from the
+        /// previous one's solution).
+        #[arg(long, value_name = "LIST", value_delimiter = ',', required = true)]
+        flow_ml_s: Vec<f64>,
+        /// TOML config overriding config/default.toml's values ([flow],
+        /// [hex]).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// The built-in example: a urethra-like phantom of the paper's size
     /// (286 × 286 × 151), meshed and checked against its truth.
     Demo {
@@ -354,6 +371,11 @@ fn run(cli: Cli) -> lumenmesh::Result<()> {
             preset,
             config,
         } => demo_cmd(&out, preset, config),
+        Cmd::Flow {
+            out,
+            flow_ml_s,
+            config,
+        } => flow_cmd(&out, &flow_ml_s, config.as_deref()),
     }
 }
 
@@ -450,6 +472,52 @@ fn simulate_cmd(
         w.max_behind_ms,
         to.display()
     );
+    Ok(())
+}
+
+/// `lumenmesh flow`: the laminar solve at each flow rate, with a progress
+/// line, and a word where the flow is likely turbulent.
+fn flow_cmd(out: &Path, flows_ml_s: &[f64], config: Option<&Path>) -> lumenmesh::Result<()> {
+    let cfg = load_config(config)?;
+    eprintln!(
+        "lumenmesh: flow through {} at {flows_ml_s:?} ml/s (laminar)",
+        out.display()
+    );
+    let mut progress = |run: usize, it: usize, mass: f64, momentum: f64| {
+        if it.is_multiple_of(50) {
+            eprint!(
+                "\rlumenmesh: flow {} ml/s: iteration {it:5}, residuals mass {mass:.2e} momentum {momentum:.2e} ",
+                flows_ml_s[run]
+            );
+        }
+    };
+    let summary = lumenmesh::run_flow(out, flows_ml_s, &cfg, &mut progress)?;
+    eprintln!();
+    for r in &summary.runs {
+        eprintln!(
+            "lumenmesh: {} ml/s: Δp {:.1} Pa over the urethra ({:.1} Pa with the extensions; 1-D estimate {:.1} Pa), Re {:.0} at the inlet, {:.0} at the narrowest ring, {} after {} iterations, {:.1} s",
+            r.flow_ml_s,
+            r.dp_pa,
+            r.dp_patches_pa,
+            r.estimate_dp_pa,
+            r.reynolds_inlet,
+            r.reynolds_narrowest,
+            if r.converged {
+                "converged"
+            } else {
+                "NOT CONVERGED"
+            },
+            r.iterations,
+            r.wall_s
+        );
+        if r.reynolds_narrowest > cfg.flow.transition_re {
+            eprintln!(
+                "lumenmesh: {} ml/s: Reynolds {:.0} passes flow.transition_re ({:.0}): the flow is likely turbulent there, and a laminar solution underestimates its loss",
+                r.flow_ml_s, r.reynolds_narrowest, cfg.flow.transition_re
+            );
+        }
+    }
+    eprintln!("lumenmesh: wrote {}", out.join("flow").display());
     Ok(())
 }
 

@@ -1,3 +1,12 @@
 //! The flow solver's layer (beside `export`, above `mesh`): steady
-//! incompressible flow on the hex O-grid. It holds no code yet; the layer
-//! rule (`tests/layers.rs`) already places it.
+//! incompressible flow through the lumen on the hex O-grid — the
+//! finite-volume mesh, the flow extensions, the linear solvers, SIMPLE for
+//! laminar flow, one flow problem and its read-outs, and the 1-D estimate.
+
+pub mod case;
+pub mod estimate;
+pub mod extend;
+pub mod fvmesh;
+pub mod linear;
+pub mod simple;
+pub mod study;

@@ -1,0 +1,178 @@
+//! One laminar flow problem on a ring set: the developed inlet profile,
+//! the solve, and what a urologist reads off it — the area-weighted mean
+//! pressure on every ring and the pressure drop between two rings.
+
+use glam::{DVec2, DVec3};
+
+use crate::flow::fvmesh::{Boundary, FvMesh};
+use crate::flow::simple::FlowState;
+use crate::mesh::ringlog::RingSet;
+
+/// Distance from `p` to the closed polygon `poly` (2-D), mm or m alike.
+fn distance_to_polygon(p: DVec2, poly: &[DVec2]) -> f64 {
+    let mut best = f64::INFINITY;
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        let ab = b - a;
+        let t = ((p - a).dot(ab) / ab.length_squared().max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
+        best = best.min((p - (a + ab * t)).length());
+    }
+    best
+}
+
+/// The developed laminar inlet profile for a volume flow `flow_m3_s`: on
+/// each inlet face, along the inward normal, `u = U (1 − (1 − δ/δ_max)²)`
+/// with δ the face centre's distance to the first ring's wall (exactly
+/// Hagen–Poiseuille's parabola in a circle, and a parabola in the wall
+/// distance elsewhere), scaled so that the faces carry exactly
+/// `flow_m3_s`. In the order of the mesh's inlet faces.
+pub fn developed_inlet(mesh: &FvMesh, set: &RingSet, flow_m3_s: f64) -> Vec<DVec3> {
+    let first = &set.rings[0];
+    let centre_m = DVec3::from_array(first.ring.center) * 1e-3;
+    let normal = DVec3::from_array(first.ring.normal).normalize_or_zero();
+    let e1 = crate::core::geometry::any_perpendicular(normal);
+    let e2 = normal.cross(e1);
+    let to_plane = |p: DVec3| {
+        let d = p - centre_m;
+        DVec2::new(d.dot(e1), d.dot(e2))
+    };
+    let wall: Vec<DVec2> = first
+        .nodes
+        .iter()
+        .map(|n| to_plane(DVec3::from_array(*n) * 1e-3))
+        .collect();
+    let inlet: Vec<usize> = (mesh.internal_faces..mesh.faces())
+        .filter(|&f| mesh.boundary[f - mesh.internal_faces] == Boundary::Inlet)
+        .collect();
+    let depth: Vec<f64> = inlet
+        .iter()
+        .map(|&f| distance_to_polygon(to_plane(mesh.face_centre_m[f]), &wall))
+        .collect();
+    let depth_max = depth
+        .iter()
+        .cloned()
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let shape: Vec<f64> = depth
+        .iter()
+        .map(|d| {
+            let x = 1.0 - d / depth_max;
+            1.0 - x * x
+        })
+        .collect();
+    // the flow the unscaled profile carries: Σ shape |S| (inward)
+    let carried: f64 = inlet
+        .iter()
+        .zip(&shape)
+        .map(|(&f, s)| s * mesh.face_area_m2[f].length())
+        .sum();
+    let scale = flow_m3_s / carried.max(f64::MIN_POSITIVE);
+    inlet
+        .iter()
+        .zip(&shape)
+        .map(|(&f, s)| -mesh.face_area_m2[f].normalize_or_zero() * (s * scale))
+        .collect()
+}
+
+/// Per ring of the mesh: the area-weighted mean pressure over the faces on
+/// it (internal faces interpolated between their two cells; inlet faces
+/// the owner's value, zero-gradient; outlet faces the fixed 0), Pa.
+pub fn ring_pressures(mesh: &FvMesh, state: &FlowState) -> Vec<f64> {
+    let mut sum = vec![0.0; mesh.rings];
+    let mut area = vec![0.0; mesh.rings];
+    for f in 0..mesh.faces() {
+        let r = mesh.face_ring[f];
+        if r == u32::MAX {
+            continue;
+        }
+        let o = mesh.owner[f] as usize;
+        let p = if f < mesh.internal_faces {
+            let n = mesh.neighbour[f] as usize;
+            // faces on a ring are (nearly) halfway between their cells
+            0.5 * (state.pressure_pa[o] + state.pressure_pa[n])
+        } else if mesh.boundary[f - mesh.internal_faces] == Boundary::Outlet {
+            0.0
+        } else {
+            state.pressure_pa[o]
+        };
+        let a = mesh.face_area_m2[f].length();
+        sum[r as usize] += p * a;
+        area[r as usize] += a;
+    }
+    sum.iter()
+        .zip(&area)
+        .map(|(s, a)| if *a > 0.0 { s / a } else { f64::NAN })
+        .collect()
+}
+
+/// Per ring of the mesh: its section area, the summed area of the faces
+/// on it, m².
+pub fn ring_areas_m2(mesh: &FvMesh) -> Vec<f64> {
+    let mut area = vec![0.0; mesh.rings];
+    for f in 0..mesh.faces() {
+        let r = mesh.face_ring[f];
+        if r != u32::MAX {
+            area[r as usize] += mesh.face_area_m2[f].length();
+        }
+    }
+    area
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::config::HexConfig;
+    use crate::flow::simple::{LaminarCase, Scheme, solve};
+    use crate::mesh::hex::{build, tests::cylinder};
+
+    /// Laminar flow in a straight pipe against Hagen–Poiseuille from the
+    /// mesh's own section areas: Δp/L = 8 π μ Q / A², on an O-grid 24 cells
+    /// across at Re 100 (the three-level refinement study is
+    /// `examples/flow_validation.rs`).
+    #[test]
+    fn straight_pipe_gives_hagen_poiseuille() {
+        let (radius_mm, len_mm) = (3.0, 30.0);
+        let set = cylinder(32, 31, radius_mm, len_mm);
+        let hex_cfg = HexConfig {
+            radial_layers: 8,
+            ..HexConfig::default()
+        };
+        let hex = build(&set, &hex_cfg).unwrap();
+        let mesh = FvMesh::from_hex(&hex);
+        let (rho, mu) = (1000.0, 1e-3);
+        let area = ring_areas_m2(&mesh);
+        let a_mid = area[15];
+        // Re = ρ U D / μ = 100
+        let d_m = 2.0 * radius_mm * 1e-3;
+        let u_mean = 100.0 * mu / (rho * d_m);
+        let q = u_mean * a_mid;
+        for scheme in [Scheme::Hybrid, Scheme::LinearUpwind] {
+            let case = LaminarCase {
+                mesh: &mesh,
+                density_kg_m3: rho,
+                viscosity_pa_s: mu,
+                inlet_velocity_m_s: developed_inlet(&mesh, &set, q),
+                scheme,
+                relax_velocity: 0.7,
+                relax_pressure: 0.3,
+                tolerance: 1e-4,
+                max_iterations: 3000,
+            };
+            let mut st = FlowState::at_rest(&mesh);
+            let conv = solve(&case, &mut st, &mut |_, _, _| {});
+            assert!(conv.converged, "{scheme:?}: {conv:?}");
+            let p = ring_pressures(&mesh, &st);
+            let (a, b) = (8, 22);
+            let length_m = (b - a) as f64 * len_mm / 30.0 * 1e-3;
+            let mean_area = area[a..=b].iter().sum::<f64>() / (b - a + 1) as f64;
+            let want = 8.0 * std::f64::consts::PI * mu * q * length_m / (mean_area * mean_area);
+            let got = p[a] - p[b];
+            let err = (got - want) / want;
+            assert!(
+                err.abs() < 0.02,
+                "{scheme:?}: Δp {got:.6} Pa vs Hagen–Poiseuille {want:.6} Pa ({:+.2} %)",
+                100.0 * err
+            );
+        }
+    }
+}

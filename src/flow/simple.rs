@@ -1,0 +1,531 @@
+//! Steady incompressible laminar flow on the finite-volume mesh by the
+//! SIMPLE algorithm (Patankar & Spalding), as the paper solves it:
+//! collocated cell-centred velocities and pressure, face mass fluxes by
+//! Rhie–Chow interpolation, convection by the paper's hybrid scheme or by
+//! linear upwind as a deferred correction on upwind (the default), diffusion
+//! with an over-relaxed non-orthogonal correction, under-relaxation of both
+//! fields. Every operator is a loop over faces.
+//!
+//! Boundaries: a fixed velocity on the inlet faces (the developed profile
+//! the caller gives), zero-gradient velocity and p = 0 on the outlet,
+//! no-slip walls; the pressure is zero-gradient on inlet and wall.
+//! Converged when the mass and momentum residuals, summed over the cells
+//! and normalised by the inlet's mass and momentum fluxes, are both below
+//! the tolerance (the paper's 0.01 %).
+
+// Face and cell loops index several parallel arrays by the same number.
+#![allow(clippy::needless_range_loop)]
+
+use glam::DVec3;
+
+use crate::flow::fvmesh::{Boundary, FvMesh};
+use crate::flow::linear::{CellFaces, FaceMatrix};
+
+/// How convection is discretised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheme {
+    /// Spalding's hybrid: central where the cell Péclet number is below 2,
+    /// upwind (without diffusion) above — the paper's.
+    Hybrid,
+    /// Upwind plus a deferred correction to linear upwind (second order
+    /// where the field is smooth), its face values bounded by the two
+    /// cells' values.
+    LinearUpwind,
+}
+
+/// The problem: the mesh, the fluid and the controls of the iteration.
+pub struct LaminarCase<'a> {
+    pub mesh: &'a FvMesh,
+    pub density_kg_m3: f64,
+    pub viscosity_pa_s: f64,
+    /// Per inlet face (in the order of the mesh's inlet faces): the
+    /// velocity there, m/s.
+    pub inlet_velocity_m_s: Vec<DVec3>,
+    pub scheme: Scheme,
+    pub relax_velocity: f64,
+    pub relax_pressure: f64,
+    pub tolerance: f64,
+    pub max_iterations: usize,
+}
+
+/// The flow: per cell velocity (m/s) and pressure (Pa), per face the mass
+/// flux (kg/s, from the owner to the neighbour, out of the domain on the
+/// boundary).
+#[derive(Debug, Clone)]
+pub struct FlowState {
+    pub velocity_m_s: Vec<DVec3>,
+    pub pressure_pa: Vec<f64>,
+    pub mass_flux_kg_s: Vec<f64>,
+}
+
+/// How the iteration ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Convergence {
+    pub converged: bool,
+    pub iterations: usize,
+    /// The last mass residual, normalised by the inlet's mass flux.
+    pub mass_residual: f64,
+    /// The last momentum residual, normalised by the inlet's momentum flux.
+    pub momentum_residual: f64,
+}
+
+/// Per-face geometry the discretisation uses.
+struct FaceGeometry {
+    /// Linear interpolation weight of the owner's value at the face.
+    weight: Vec<f64>,
+    /// `|S|² / (d · S)`: the over-relaxed orthogonal part's coefficient, m.
+    delta_coeff: Vec<f64>,
+    /// `S − d · delta_coeff`: the non-orthogonal remainder, m².
+    nonorth: Vec<DVec3>,
+    /// Per boundary face: the owner's centre to the face centre, m.
+    boundary_d: Vec<DVec3>,
+}
+
+impl FaceGeometry {
+    fn new(m: &FvMesh) -> Self {
+        let ni = m.internal_faces;
+        let mut weight = Vec::with_capacity(ni);
+        let mut delta_coeff = Vec::with_capacity(m.faces());
+        let mut nonorth = Vec::with_capacity(ni);
+        let mut boundary_d = Vec::with_capacity(m.faces() - ni);
+        for f in 0..m.faces() {
+            let s = m.face_area_m2[f];
+            let xo = m.cell_centre_m[m.owner[f] as usize];
+            let d = if f < ni {
+                let xn = m.cell_centre_m[m.neighbour[f] as usize];
+                let (to_face, from_face) = (
+                    s.dot(m.face_centre_m[f] - xo),
+                    s.dot(xn - m.face_centre_m[f]),
+                );
+                weight.push((from_face / (to_face + from_face)).clamp(0.0, 1.0));
+                xn - xo
+            } else {
+                let d = m.face_centre_m[f] - xo;
+                boundary_d.push(d);
+                d
+            };
+            let dc = s.length_squared() / d.dot(s);
+            delta_coeff.push(dc);
+            if f < ni {
+                nonorth.push(s - d * dc);
+            }
+        }
+        FaceGeometry {
+            weight,
+            delta_coeff,
+            nonorth,
+            boundary_d,
+        }
+    }
+}
+
+/// Gauss-linear gradient of a cell field with its face values on the
+/// boundary given by `boundary_value(face, owner value)`.
+fn gradient(
+    m: &FvMesh,
+    g: &FaceGeometry,
+    phi: &[f64],
+    boundary_value: &dyn Fn(usize, f64) -> f64,
+    out: &mut [DVec3],
+) {
+    out.iter_mut().for_each(|v| *v = DVec3::ZERO);
+    for f in 0..m.internal_faces {
+        let (o, n) = (m.owner[f] as usize, m.neighbour[f] as usize);
+        let w = g.weight[f];
+        let sf = m.face_area_m2[f] * (w * phi[o] + (1.0 - w) * phi[n]);
+        out[o] += sf;
+        out[n] -= sf;
+    }
+    for f in m.internal_faces..m.faces() {
+        let o = m.owner[f] as usize;
+        out[o] += m.face_area_m2[f] * boundary_value(f, phi[o]);
+    }
+    for (v, vol) in out.iter_mut().zip(&m.cell_volume_m3) {
+        *v /= *vol;
+    }
+}
+
+/// The solver's working state: geometry, scratch, the inlet's fluxes.
+struct Simple<'a> {
+    case: &'a LaminarCase<'a>,
+    g: FaceGeometry,
+    rows: CellFaces,
+    /// Per boundary face: its index among the inlet faces, if it is one.
+    inlet_index: Vec<Option<usize>>,
+    inlet_mass_kg_s: f64,
+    inlet_momentum_n: f64,
+}
+
+impl<'a> Simple<'a> {
+    fn new(case: &'a LaminarCase<'a>) -> Self {
+        let m = case.mesh;
+        let mut next = 0;
+        let inlet_index = m
+            .boundary
+            .iter()
+            .map(|b| {
+                (*b == Boundary::Inlet).then(|| {
+                    next += 1;
+                    next - 1
+                })
+            })
+            .collect();
+        let mut s = Simple {
+            case,
+            g: FaceGeometry::new(m),
+            rows: CellFaces::new(m.cells(), &m.owner[..m.internal_faces], &m.neighbour),
+            inlet_index,
+            inlet_mass_kg_s: 0.0,
+            inlet_momentum_n: 0.0,
+        };
+        for f in m.internal_faces..m.faces() {
+            if let Some(i) = s.inlet_index[f - m.internal_faces] {
+                let u = case.inlet_velocity_m_s[i];
+                let flux = case.density_kg_m3 * u.dot(m.face_area_m2[f]);
+                s.inlet_mass_kg_s += flux.abs();
+                s.inlet_momentum_n += flux.abs() * u.length();
+            }
+        }
+        s
+    }
+
+    fn boundary(&self, f: usize) -> Boundary {
+        self.case.mesh.boundary[f - self.case.mesh.internal_faces]
+    }
+
+    fn inlet_u(&self, f: usize) -> DVec3 {
+        self.inlet_index[f - self.case.mesh.internal_faces]
+            .map_or(DVec3::ZERO, |i| self.case.inlet_velocity_m_s[i])
+    }
+
+    /// The boundary value of velocity component `k` at face `f`.
+    fn u_boundary(&self, f: usize, k: usize, owner_value: f64) -> f64 {
+        match self.boundary(f) {
+            Boundary::Inlet => self.inlet_u(f)[k],
+            Boundary::Wall => 0.0,
+            Boundary::Outlet => owner_value,
+        }
+    }
+
+    /// The boundary value of the pressure at face `f`.
+    fn p_boundary(&self, f: usize, owner_value: f64) -> f64 {
+        match self.boundary(f) {
+            Boundary::Outlet => 0.0,
+            _ => owner_value,
+        }
+    }
+
+    /// The momentum matrix (shared by the three components) and the three
+    /// right-hand sides, before relaxation, at the current fluxes.
+    fn momentum_matrix(
+        &self,
+        st: &FlowState,
+        grad_u: &[[DVec3; 3]],
+    ) -> (FaceMatrix, [Vec<f64>; 3]) {
+        let (m, c, g) = (self.case.mesh, self.case, &self.g);
+        let mu = c.viscosity_pa_s;
+        let mut a = FaceMatrix::zeros(m.cells(), m.internal_faces);
+        let mut b = [
+            vec![0.0; m.cells()],
+            vec![0.0; m.cells()],
+            vec![0.0; m.cells()],
+        ];
+        for f in 0..m.internal_faces {
+            let (o, n) = (m.owner[f] as usize, m.neighbour[f] as usize);
+            let flux = st.mass_flux_kg_s[f];
+            // diffusion conductance μ |S|² / (d · S), kg/s
+            let diff = mu * g.delta_coeff[f];
+            let (a_on, a_no) = match c.scheme {
+                Scheme::Hybrid => (
+                    (-flux).max(diff - 0.5 * flux).max(0.0),
+                    flux.max(diff + 0.5 * flux).max(0.0),
+                ),
+                Scheme::LinearUpwind => (diff + (-flux).max(0.0), diff + flux.max(0.0)),
+            };
+            a.diag[o] += a_on + flux;
+            a.upper[f] = -a_on;
+            a.diag[n] += a_no - flux;
+            a.lower[f] = -a_no;
+            let w = g.weight[f];
+            for k in 0..3 {
+                // non-orthogonal diffusion, explicit
+                let gf = grad_u[o][k] * w + grad_u[n][k] * (1.0 - w);
+                let nonorth = mu * gf.dot(g.nonorth[f]);
+                b[k][o] += nonorth;
+                b[k][n] -= nonorth;
+                if c.scheme == Scheme::LinearUpwind {
+                    // deferred correction from upwind to linear upwind,
+                    // bounded: the face value stays between the two cells'
+                    // (unbounded, it diverged where the lumen narrows and
+                    // bends)
+                    let (uo, un) = (st.velocity_m_s[o][k], st.velocity_m_s[n][k]);
+                    let (up, grad, xc) = if flux >= 0.0 {
+                        (uo, grad_u[o][k], m.cell_centre_m[o])
+                    } else {
+                        (un, grad_u[n][k], m.cell_centre_m[n])
+                    };
+                    let face =
+                        (up + grad.dot(m.face_centre_m[f] - xc)).clamp(uo.min(un), uo.max(un));
+                    let corr = flux * (face - up);
+                    b[k][o] -= corr;
+                    b[k][n] += corr;
+                }
+            }
+        }
+        for f in m.internal_faces..m.faces() {
+            let o = m.owner[f] as usize;
+            let s = m.face_area_m2[f];
+            let flux = st.mass_flux_kg_s[f];
+            match self.boundary(f) {
+                Boundary::Inlet | Boundary::Wall => {
+                    let diff = mu * s.length_squared() / g.boundary_d[f - m.internal_faces].dot(s);
+                    a.diag[o] += diff;
+                    // a fixed value: a_b = D − F (the inflow carries it in),
+                    // and the diagonal's a_b + F = D
+                    let ub = self.inlet_u(f);
+                    for k in 0..3 {
+                        b[k][o] += (diff - flux) * ub[k];
+                    }
+                }
+                Boundary::Outlet => {
+                    a.diag[o] += flux.max(0.0);
+                    for k in 0..3 {
+                        b[k][o] += (-flux).max(0.0) * st.velocity_m_s[o][k];
+                    }
+                }
+            }
+        }
+        (a, b)
+    }
+
+    /// One SIMPLE iteration: momentum predictor, Rhie–Chow fluxes, pressure
+    /// correction, corrections of p, u and the fluxes. Returns the mass and
+    /// momentum residuals, normalised.
+    fn iterate(&self, st: &mut FlowState, work: &mut Work) -> (f64, f64) {
+        let (m, c) = (self.case.mesh, self.case);
+        let ni = m.internal_faces;
+        let (owner, neighbour) = (&m.owner[..ni], &m.neighbour[..]);
+        // gradients of u and p at the current fields
+        for k in 0..3 {
+            let comp: Vec<f64> = st.velocity_m_s.iter().map(|u| u[k]).collect();
+            gradient(
+                m,
+                &self.g,
+                &comp,
+                &|f, v| self.u_boundary(f, k, v),
+                &mut work.grad,
+            );
+            for (gu, gk) in work.grad_u.iter_mut().zip(&work.grad) {
+                gu[k] = *gk;
+            }
+        }
+        gradient(
+            m,
+            &self.g,
+            &st.pressure_pa,
+            &|f, v| self.p_boundary(f, v),
+            &mut work.grad_p,
+        );
+        let (mut a, mut b) = self.momentum_matrix(st, &work.grad_u);
+        for k in 0..3 {
+            for (bi, (gp, vol)) in b[k]
+                .iter_mut()
+                .zip(work.grad_p.iter().zip(&m.cell_volume_m3))
+            {
+                *bi -= gp[k] * vol;
+            }
+        }
+        // the momentum residual at the current velocity
+        let mut momentum = 0.0;
+        for k in 0..3 {
+            let comp: Vec<f64> = st.velocity_m_s.iter().map(|u| u[k]).collect();
+            momentum += a.residual_sum(owner, neighbour, &comp, &b[k]);
+        }
+        // relaxation, then the predictor
+        let alpha = c.relax_velocity;
+        for (p, d) in a.diag.iter_mut().enumerate() {
+            *d /= alpha;
+            for k in 0..3 {
+                b[k][p] += (1.0 - alpha) * *d * st.velocity_m_s[p][k];
+            }
+        }
+        for k in 0..3 {
+            let mut comp: Vec<f64> = st.velocity_m_s.iter().map(|u| u[k]).collect();
+            a.gauss_seidel(&self.rows, &mut comp, &b[k], 3);
+            for (u, v) in st.velocity_m_s.iter_mut().zip(&comp) {
+                u[k] = *v;
+            }
+        }
+        let d_p: Vec<f64> = m
+            .cell_volume_m3
+            .iter()
+            .zip(&a.diag)
+            .map(|(v, d)| v / d)
+            .collect();
+        let mass = self.rhie_chow(st, &d_p, &work.grad_p);
+        self.correct_pressure(st, &d_p, work);
+        (
+            mass / self.inlet_mass_kg_s.max(f64::MIN_POSITIVE),
+            momentum / self.inlet_momentum_n.max(f64::MIN_POSITIVE),
+        )
+    }
+
+    /// Face mass fluxes from the predicted velocity by Rhie–Chow
+    /// interpolation; returns the summed magnitude of the cells' mass
+    /// imbalance.
+    fn rhie_chow(&self, st: &mut FlowState, d_p: &[f64], grad_p: &[DVec3]) -> f64 {
+        let (m, rho, g) = (self.case.mesh, self.case.density_kg_m3, &self.g);
+        let (u, p) = (&st.velocity_m_s, &st.pressure_pa);
+        for f in 0..m.internal_faces {
+            let (o, n) = (m.owner[f] as usize, m.neighbour[f] as usize);
+            let w = g.weight[f];
+            let s = m.face_area_m2[f];
+            let u_f = u[o] * w + u[n] * (1.0 - w);
+            let d_f = d_p[o] * w + d_p[n] * (1.0 - w);
+            let gp_f = grad_p[o] * w + grad_p[n] * (1.0 - w);
+            let dx = m.cell_centre_m[n] - m.cell_centre_m[o];
+            st.mass_flux_kg_s[f] =
+                rho * (u_f.dot(s) - d_f * g.delta_coeff[f] * ((p[n] - p[o]) - gp_f.dot(dx)));
+        }
+        for f in m.internal_faces..m.faces() {
+            let o = m.owner[f] as usize;
+            let s = m.face_area_m2[f];
+            st.mass_flux_kg_s[f] = match self.boundary(f) {
+                Boundary::Inlet => rho * self.inlet_u(f).dot(s),
+                Boundary::Wall => 0.0,
+                Boundary::Outlet => {
+                    let d = self.g.boundary_d[f - m.internal_faces];
+                    rho * (u[o].dot(s)
+                        - d_p[o] * g.delta_coeff[f] * ((0.0 - p[o]) - grad_p[o].dot(d)))
+                }
+            };
+        }
+        let imbalance = self.imbalance(st);
+        imbalance.iter().map(|v| v.abs()).sum()
+    }
+
+    /// Per cell: the net mass flux out of it, kg/s.
+    fn imbalance(&self, st: &FlowState) -> Vec<f64> {
+        let m = self.case.mesh;
+        let mut out = vec![0.0; m.cells()];
+        for f in 0..m.faces() {
+            out[m.owner[f] as usize] += st.mass_flux_kg_s[f];
+            if f < m.internal_faces {
+                out[m.neighbour[f] as usize] -= st.mass_flux_kg_s[f];
+            }
+        }
+        out
+    }
+
+    /// The pressure correction: solves for p′ so that the corrected fluxes
+    /// conserve mass, then corrects p (relaxed), u and the fluxes.
+    fn correct_pressure(&self, st: &mut FlowState, d_p: &[f64], work: &mut Work) {
+        let (m, rho, g) = (self.case.mesh, self.case.density_kg_m3, &self.g);
+        let ni = m.internal_faces;
+        let mut a = FaceMatrix::zeros(m.cells(), ni);
+        let mut coef = vec![0.0; m.faces()];
+        for f in 0..ni {
+            let (o, n) = (m.owner[f] as usize, m.neighbour[f] as usize);
+            let w = g.weight[f];
+            let cf = rho * (d_p[o] * w + d_p[n] * (1.0 - w)) * g.delta_coeff[f];
+            coef[f] = cf;
+            a.diag[o] += cf;
+            a.diag[n] += cf;
+            a.upper[f] = -cf;
+            a.lower[f] = -cf;
+        }
+        for f in ni..m.faces() {
+            if self.boundary(f) == Boundary::Outlet {
+                let o = m.owner[f] as usize;
+                let cf = rho * d_p[o] * g.delta_coeff[f];
+                coef[f] = cf;
+                a.diag[o] += cf;
+            }
+        }
+        let rhs: Vec<f64> = self.imbalance(st).iter().map(|v| -v).collect();
+        let pc = &mut work.p_corr;
+        pc.iter_mut().for_each(|v| *v = 0.0);
+        let abs_tol = 1e-3 * self.case.tolerance * self.inlet_mass_kg_s;
+        a.solve_pcg(
+            &m.owner[..ni],
+            &m.neighbour,
+            pc,
+            &rhs,
+            (1e-2, abs_tol, 2000),
+        );
+        // fluxes: F' = −c (p′_N − p′_P); outlet: F' = c p′_P
+        for f in 0..ni {
+            let (o, n) = (m.owner[f] as usize, m.neighbour[f] as usize);
+            st.mass_flux_kg_s[f] -= coef[f] * (pc[n] - pc[o]);
+        }
+        for f in ni..m.faces() {
+            if self.boundary(f) == Boundary::Outlet {
+                st.mass_flux_kg_s[f] += coef[f] * pc[m.owner[f] as usize];
+            }
+        }
+        let pc_now = pc.clone();
+        gradient(m, g, &pc_now, &|f, v| self.p_boundary(f, v), &mut work.grad);
+        for (c, u) in st.velocity_m_s.iter_mut().enumerate() {
+            *u -= work.grad[c] * d_p[c];
+        }
+        for (p, corr) in st.pressure_pa.iter_mut().zip(&pc_now) {
+            *p += self.case.relax_pressure * corr;
+        }
+    }
+}
+
+/// Scratch of one solve (made once).
+struct Work {
+    grad: Vec<DVec3>,
+    grad_u: Vec<[DVec3; 3]>,
+    grad_p: Vec<DVec3>,
+    p_corr: Vec<f64>,
+}
+
+/// Solves the case from `state` (zero fields, or a previous solution as a
+/// warm start), calling `progress(iteration, mass, momentum)` after each
+/// iteration. Stops when converged or at the iteration cap.
+pub fn solve(
+    case: &LaminarCase<'_>,
+    state: &mut FlowState,
+    progress: &mut dyn FnMut(usize, f64, f64),
+) -> Convergence {
+    let s = Simple::new(case);
+    let n = case.mesh.cells();
+    let mut work = Work {
+        grad: vec![DVec3::ZERO; n],
+        grad_u: vec![[DVec3::ZERO; 3]; n],
+        grad_p: vec![DVec3::ZERO; n],
+        p_corr: vec![0.0; n],
+    };
+    let mut last = (f64::INFINITY, f64::INFINITY);
+    for it in 1..=case.max_iterations {
+        last = s.iterate(state, &mut work);
+        progress(it, last.0, last.1);
+        if last.0 < case.tolerance && last.1 < case.tolerance {
+            return Convergence {
+                converged: true,
+                iterations: it,
+                mass_residual: last.0,
+                momentum_residual: last.1,
+            };
+        }
+    }
+    Convergence {
+        converged: false,
+        iterations: case.max_iterations,
+        mass_residual: last.0,
+        momentum_residual: last.1,
+    }
+}
+
+impl FlowState {
+    /// Zero velocity and pressure, no flux: the cold start.
+    pub fn at_rest(mesh: &FvMesh) -> Self {
+        FlowState {
+            velocity_m_s: vec![DVec3::ZERO; mesh.cells()],
+            pressure_pa: vec![0.0; mesh.cells()],
+            mass_flux_kg_s: vec![0.0; mesh.faces()],
+        }
+    }
+}
