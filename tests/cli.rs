@@ -680,3 +680,67 @@ fn live_time_out_waiting_for_the_next_slice() {
     assert!(report["rings"].as_array().unwrap().len() > 15);
     assert!(out.join("mesh.vtk").is_file());
 }
+
+/// `lumenmesh flow` on the straight phantom's mesh: every run converges,
+/// its pressure drop is the Hagen–Poiseuille drop of the rings' own
+/// sections (the 1-D estimate, which is exactly that for a straight tube)
+/// within 5 %, doubling the flow doubles the drop within 5 % (laminar:
+/// only the short development behind the inlet is inertial), and the
+/// profile has a row per ring of the ring log, in its order.
+#[test]
+fn flow_through_a_straight_mesh_is_poiseuille() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let series = phantom(&dir);
+    let out = dir.path().join("out");
+    let o = lumenmesh(&["mesh", p(&series), "--out", p(&out)]);
+    assert!(o.status.success(), "mesh failed:\n{}", stderr(&o));
+    let cfg = dir.path().join("flow.toml");
+    fs::write(&cfg, "[flow]\nextension_diameters = [1.0, 1.0]\n").unwrap();
+    let o = lumenmesh(&["flow", p(&out), "--flow-ml-s", "0.5,1", "--config", p(&cfg)]);
+    assert!(o.status.success(), "flow failed:\n{}", stderr(&o));
+    let summary: Value =
+        serde_json::from_str(&fs::read_to_string(out.join("flow/summary.json")).unwrap()).unwrap();
+    let runs = summary["runs"].as_array().expect("runs");
+    assert_eq!(runs.len(), 2);
+    for r in runs {
+        assert_eq!(r["converged"], true, "{r}");
+        assert_eq!(r["model"], "laminar");
+        let (dp, hp) = (
+            num(&r["dp_pa"], "dp_pa"),
+            num(&r["estimate_dp_pa"], "estimate"),
+        );
+        assert!(
+            ((dp - hp) / hp).abs() < 0.05,
+            "Δp {dp} Pa vs Poiseuille {hp} Pa"
+        );
+    }
+    let (dp1, dp2) = (num(&runs[0]["dp_pa"], "dp"), num(&runs[1]["dp_pa"], "dp"));
+    assert!((dp2 / dp1 - 2.0).abs() < 0.1, "Δp {dp1} then {dp2}");
+    let log_rings = fs::read_to_string(out.join("rings.jsonl"))
+        .unwrap()
+        .lines()
+        .count();
+    let profile = fs::read_to_string(out.join("flow/q0.5/profile.csv")).unwrap();
+    let rows: Vec<&str> = profile.lines().skip(1).collect();
+    assert_eq!(rows.len(), log_rings, "a profile row per ring");
+    for (k, row) in rows.iter().enumerate() {
+        assert!(row.starts_with(&format!("{k},")), "row {k}: {row}");
+    }
+    // the mesh outputs are untouched by the flow run
+    assert!(out.join("mesh.vtk").is_file() && out.join("report.json").is_file());
+}
+
+/// Bad input to `lumenmesh flow`: a folder without a mesh, a flow rate
+/// that is not one; each a clear error.
+#[test]
+fn flow_refuses_bad_input_clearly() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let o = lumenmesh(&["flow", p(dir.path()), "--flow-ml-s", "2"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("rings.jsonl"), "{}", stderr(&o));
+    for bad in ["0", "-1", "nan"] {
+        let o = lumenmesh(&["flow", p(dir.path()), "--flow-ml-s", bad]);
+        assert!(!o.status.success(), "{bad} accepted");
+        assert!(stderr(&o).contains("flow"), "{bad}: {}", stderr(&o));
+    }
+}
