@@ -52,6 +52,14 @@ pub struct FlowRun {
     pub estimate_dp_pa: f64,
     pub estimate_friction_pa: f64,
     pub estimate_expansion_pa: f64,
+    /// The loss split of `dp_pa`: the frictional loss is the developed
+    /// laminar (Poiseuille) friction of the rings' own sections
+    /// (`estimate_friction_pa`); the minor loss is the rest of the drop
+    /// once the change of kinetic pressure ½ρ(U_last² − U_first²) is taken
+    /// off: what the narrowing, the widening after it and the bends cost
+    /// beyond friction, Pa.
+    pub loss_friction_pa: f64,
+    pub loss_minor_pa: f64,
     pub wall_s: f64,
     pub cells: usize,
 }
@@ -227,6 +235,10 @@ pub fn run_flow(
             estimate_dp_pa: est.dp_pa,
             estimate_friction_pa: est.friction_pa,
             estimate_expansion_pa: est.expansion_pa,
+            loss_friction_pa: est.friction_pa,
+            loss_minor_pa: (p[urethra.start] - p[urethra.end - 1])
+                - est.friction_pa
+                - est.kinetic_pa,
             wall_s: t.elapsed().as_secs_f64(),
             cells: mesh.cells(),
         });
