@@ -366,8 +366,8 @@ pub struct FlowConfig {
     /// Under-relaxation of the pressure correction, (0, 1].
     pub relax_pressure: f64,
     /// Convection scheme: `"hybrid"` (the paper's, the default) or
-    /// `"linear-upwind"` (converges on straight tubes; on the urethra
-    /// phantom it does not yet).
+    /// `"linear-upwind"` (on the urethra phantom it converges at Re 230 at
+    /// the narrowing but stalls at Re 910, where hybrid converges).
     pub scheme: FlowScheme,
     /// Flow rate of the 1-D pressure-drop estimate a live run shows, ml/s
     /// (15 ml/s: about a normal peak voiding flow).
