@@ -70,15 +70,8 @@ pub struct Estimate {
     pub narrowest_ring: usize,
 }
 
-/// The 1-D pressure-drop estimate of `flow_ml_s` through the rings of
-/// `set`, first ring to last.
-///
-/// # Errors
-/// Fewer than 2 rings; a flow rate or fluid property that is not finite and
-/// positive; a ring whose area or perimeter is not finite and positive, or
-/// whose arc length is not finite and above the previous ring's (each names
-/// the ring); a pressure too large to represent.
-pub fn estimate(set: &RingSet, flow_ml_s: f64, fluid: Fluid) -> Result<Estimate> {
+/// What [`estimate`] refuses (see its errors).
+fn check_input(set: &RingSet, flow_ml_s: f64, fluid: Fluid) -> Result<()> {
     let rings = &set.rings;
     if rings.len() < 2 {
         return Err(Error::Study(format!(
@@ -117,7 +110,20 @@ pub fn estimate(set: &RingSet, flow_ml_s: f64, fluid: Fluid) -> Result<Estimate>
             )));
         }
     }
+    Ok(())
+}
 
+/// The 1-D pressure-drop estimate of `flow_ml_s` through the rings of
+/// `set`, first ring to last.
+///
+/// # Errors
+/// Fewer than 2 rings; a flow rate or fluid property that is not finite and
+/// positive; a ring whose area or perimeter is not finite and positive, or
+/// whose arc length is not finite and above the previous ring's (each names
+/// the ring); a pressure too large to represent.
+pub fn estimate(set: &RingSet, flow_ml_s: f64, fluid: Fluid) -> Result<Estimate> {
+    check_input(set, flow_ml_s, fluid)?;
+    let rings = &set.rings;
     let q = flow_ml_s * M3_S_PER_ML_S;
     let rho = fluid.density_kg_m3;
     let mu = fluid.viscosity_pa_s;
