@@ -123,6 +123,7 @@ fn straight_phantom_meshes_with_every_output() {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     let rings = report_rings(&out);
+    check_flow_estimate(&out, &rings);
     check_ring_log(&out, &rings);
     check_mesh_files(&out, rings.len());
     check_against_truth(&series, &rings);
@@ -162,6 +163,58 @@ fn report_rings(out: &Path) -> Vec<Value> {
         point(c, "centerline point");
     }
     rings.clone()
+}
+
+/// `report.json`'s 1-D flow estimate at the reference flow rate, from the
+/// default config's fluid: the rings' laminar friction from their area A
+/// and perimeter P (2 μ Q P² / A³ per metre, Hagen–Poiseuille's for a
+/// circle) summed over the segments, and within 6 % of Hagen–Poiseuille
+/// from the areas alone (8 π μ Q / A²: the measured contours' perimeters
+/// are a few per cent longer than a circle's of their area).
+fn check_flow_estimate(out: &Path, rings: &[Value]) {
+    let report: Value =
+        serde_json::from_str(&fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let defaults: toml::Table =
+        fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/default.toml"))
+            .unwrap()
+            .parse()
+            .unwrap();
+    let flow = &defaults["flow"];
+    let q_ml_s = flow["reference_flow_ml_s"].as_float().unwrap();
+    let q_m3_s = q_ml_s * 1e-6;
+    let mu = flow["viscosity_pa_s"].as_float().unwrap();
+    let segment = |w: &[Value], resistance: &dyn Fn(&Value) -> f64| {
+        let length_m =
+            (num(&w[1]["arc_length_mm"], "arc") - num(&w[0]["arc_length_mm"], "arc")) * 1e-3;
+        0.5 * (resistance(&w[0]) + resistance(&w[1])) * q_m3_s * length_m
+    };
+    let area = |r: &Value| num(&r["area_mm2"], "area") * 1e-6;
+    let perimeter = |r: &Value| num(&r["perimeter_mm"], "perimeter") * 1e-3;
+    let from_perimeter: f64 = rings
+        .windows(2)
+        .map(|w| segment(w, &|r| 2.0 * mu * perimeter(r).powi(2) / area(r).powi(3)))
+        .sum();
+    let from_area: f64 = rings
+        .windows(2)
+        .map(|w| segment(w, &|r| 8.0 * std::f64::consts::PI * mu / area(r).powi(2)))
+        .sum();
+    let e = &report["flow_estimate"];
+    assert_eq!(num(&e["flow_ml_s"], "flow_ml_s"), q_ml_s);
+    let got = num(&e["dp_pa"], "flow_estimate.dp_pa");
+    let friction = num(&e["friction_pa"], "flow_estimate.friction_pa");
+    assert!(
+        ((friction - from_perimeter) / from_perimeter).abs() < 1e-9,
+        "1-D friction {friction} Pa vs {from_perimeter} Pa from the rings"
+    );
+    // a straight tube: friction is (nearly) all of it
+    assert!(
+        ((got - friction) / got).abs() < 0.02,
+        "Δp {got} Pa, friction {friction} Pa"
+    );
+    assert!(
+        ((got - from_area) / from_area).abs() < 0.06,
+        "1-D Δp {got} Pa vs Hagen–Poiseuille {from_area} Pa"
+    );
 }
 
 /// `rings.jsonl`: a line per ring of the report, each with its N nodes.

@@ -24,7 +24,7 @@
 //! The rings are in mm, the flow in ml/s; everything inside is SI.
 
 use crate::core::error::{Error, Result};
-use crate::mesh::ringlog::RingSet;
+use crate::mesh::ringlog::{RingEntry, RingSet};
 
 /// m per mm.
 const M_PER_MM: f64 = 1e-3;
@@ -68,6 +68,91 @@ pub struct Estimate {
     pub reynolds_max: f64,
     /// The ring of the smallest area, as its index in the ring log.
     pub narrowest_ring: usize,
+}
+
+/// The estimate built ring by ring, as rings arrive: what a live run's
+/// status line and report show. Rings that cannot take part (a section
+/// not positive, an arc length not past the last ring's, a ring the
+/// image's border cuts, whose area is only what the image shows) are
+/// passed over.
+#[derive(Debug, Clone)]
+pub struct RunningEstimate {
+    flow_ml_s: f64,
+    q_m3_s: f64,
+    fluid: Fluid,
+    /// Σ friction and Σ widening losses so far, Pa.
+    pub friction_pa: f64,
+    pub expansion_pa: f64,
+    /// The first ring's kinetic pressure, Pa.
+    first_kinetic_pa: Option<f64>,
+    /// The last ring taken: area m², arc length mm, resistance Pa·s/m⁴,
+    /// kinetic pressure Pa.
+    last: Option<(f64, f64, f64, f64)>,
+}
+
+impl RunningEstimate {
+    /// No ring yet, for `flow_ml_s` of `fluid`.
+    pub fn new(flow_ml_s: f64, fluid: Fluid) -> Self {
+        RunningEstimate {
+            flow_ml_s,
+            q_m3_s: flow_ml_s * M3_S_PER_ML_S,
+            fluid,
+            friction_pa: 0.0,
+            expansion_pa: 0.0,
+            first_kinetic_pa: None,
+            last: None,
+        }
+    }
+
+    /// Takes the next ring along the lumen.
+    pub fn add(&mut self, r: &RingEntry) {
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        let past_last = self.last.is_none_or(|(_, s, _, _)| r.arc_length_mm > s);
+        if r.cut_by_border || !positive(r.area_mm2) || !positive(r.perimeter_mm) || !past_last {
+            return;
+        }
+        let (q, rho, mu) = (
+            self.q_m3_s,
+            self.fluid.density_kg_m3,
+            self.fluid.viscosity_pa_s,
+        );
+        let (a, p) = (r.area_mm2 * M2_PER_MM2, r.perimeter_mm * M_PER_MM);
+        // Poiseuille pressure gradient per unit flow rate, Pa·s/m⁴:
+        // 32 μ / (A D_h²) with D_h = 4A/P
+        let resistance = 2.0 * mu * p * p / (a * a * a);
+        let u = q / a;
+        let kinetic = 0.5 * rho * u * u;
+        if let Some((a_prev, s_prev, r_prev, _)) = self.last {
+            let length_m = (r.arc_length_mm - s_prev) * M_PER_MM;
+            self.friction_pa += 0.5 * (r_prev + resistance) * q * length_m;
+            if a > a_prev {
+                let dv = q / a_prev - q / a;
+                self.expansion_pa += 0.5 * rho * dv * dv;
+            }
+        }
+        self.first_kinetic_pa.get_or_insert(kinetic);
+        self.last = Some((a, r.arc_length_mm, resistance, kinetic));
+    }
+
+    /// ½ρ(U_last² − U_first²) of the rings taken, Pa.
+    pub fn kinetic_pa(&self) -> f64 {
+        match (self.first_kinetic_pa, self.last) {
+            (Some(first), Some((.., last))) => last - first,
+            _ => 0.0,
+        }
+    }
+
+    /// The static pressure drop from the first ring taken to the last, Pa
+    /// (0 after one ring); `None` before any ring.
+    pub fn dp_pa(&self) -> Option<f64> {
+        self.last
+            .map(|_| self.friction_pa + self.expansion_pa + self.kinetic_pa())
+    }
+
+    /// The flow rate it is for, ml/s.
+    pub fn flow_ml_s(&self) -> f64 {
+        self.flow_ml_s
+    }
 }
 
 /// What [`estimate`] refuses (see its errors).
@@ -127,38 +212,15 @@ pub fn estimate(set: &RingSet, flow_ml_s: f64, fluid: Fluid) -> Result<Estimate>
     let q = flow_ml_s * M3_S_PER_ML_S;
     let rho = fluid.density_kg_m3;
     let mu = fluid.viscosity_pa_s;
-    let area_m2 = |k: usize| rings[k].ring.area_mm2 * M2_PER_MM2;
     let perimeter_m = |k: usize| rings[k].ring.perimeter_mm * M_PER_MM;
-    // Poiseuille pressure gradient per unit flow rate at ring k, Pa·s/m⁴:
-    // 32 μ / (A D_h²) with D_h = 4A/P
-    let resistance = |k: usize| {
-        let (a, p) = (area_m2(k), perimeter_m(k));
-        2.0 * mu * p * p / (a * a * a)
-    };
-    let kinetic = |k: usize| {
-        let u = q / area_m2(k);
-        0.5 * rho * u * u
-    };
-
+    let mut running = RunningEstimate::new(flow_ml_s, fluid);
     let mut dp_to_ring_pa = Vec::with_capacity(rings.len());
-    dp_to_ring_pa.push(0.0);
-    let (mut friction_pa, mut expansion_pa) = (0.0, 0.0);
-    let mut r_prev = resistance(0);
-    for k in 1..rings.len() {
-        let length_m = (rings[k].ring.arc_length_mm - rings[k - 1].ring.arc_length_mm) * M_PER_MM;
-        let r_here = resistance(k);
-        friction_pa += 0.5 * (r_prev + r_here) * q * length_m;
-        r_prev = r_here;
-        let (a1, a2) = (area_m2(k - 1), area_m2(k));
-        if a2 > a1 {
-            let dv = q / a1 - q / a2;
-            expansion_pa += 0.5 * rho * dv * dv;
-        }
-        // grouped as dp_pa is below, so that the last ring's value is dp_pa
-        dp_to_ring_pa.push(friction_pa + expansion_pa + (kinetic(k) - kinetic(0)));
+    for line in rings {
+        running.add(&line.ring);
+        dp_to_ring_pa.push(running.dp_pa().unwrap_or(0.0));
     }
-    let last = rings.len() - 1;
-    let kinetic_pa = kinetic(last) - kinetic(0);
+    let (friction_pa, expansion_pa) = (running.friction_pa, running.expansion_pa);
+    let kinetic_pa = running.kinetic_pa();
     let dp_pa = friction_pa + expansion_pa + kinetic_pa;
 
     let reynolds = |k: usize| 4.0 * rho * q / (mu * perimeter_m(k));

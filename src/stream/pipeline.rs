@@ -22,6 +22,7 @@ use crate::core::error::{Error, Result};
 use crate::core::files;
 use crate::export::{Export, ExportEntry, vtk};
 use crate::field::smoother::{Layer, Smoother};
+use crate::flow::estimate::{Fluid, RunningEstimate};
 use crate::intake::series::SeriesInfo;
 pub use crate::stream::intake::Mode;
 use crate::stream::intake::{IntakeEnd, RunClock, SliceMsg, run_intake, wait_for_series};
@@ -219,6 +220,13 @@ fn run_stages(
         t0: clock.t0,
         status: opts.status,
         keep,
+        estimate: RunningEstimate::new(
+            cfg.flow.reference_flow_ml_s,
+            Fluid {
+                density_kg_m3: cfg.flow.density_kg_m3,
+                viscosity_pa_s: cfg.flow.viscosity_pa_s,
+            },
+        ),
     };
     std::thread::scope(|s| {
         let spawn = |name: &str| std::thread::Builder::new().name(name.into());
@@ -470,6 +478,12 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
         total_ms: 0.0,
         tail_ms: 0.0,
         resumed: ctx.resumed.clone(),
+        flow_estimate: st.estimate.dp_pa().map(|dp_pa| report::FlowEstimateEntry {
+            flow_ml_s: st.estimate.flow_ml_s(),
+            dp_pa,
+            friction_pa: st.estimate.friction_pa,
+            expansion_pa: st.estimate.expansion_pa,
+        }),
         exports: ctx.exports.clone(),
     }
 }

@@ -6,6 +6,16 @@ use serde::Serialize;
 use crate::mesh::ringlog::RingEntry;
 use crate::method::track::TrackStats;
 
+/// `report.json`'s `flow_estimate`: Poiseuille friction per ring plus the
+/// Borda–Carnot loss at each widening, at one flow rate.
+#[derive(Debug, Clone, Serialize)]
+pub struct FlowEstimateEntry {
+    pub flow_ml_s: f64,
+    pub dp_pa: f64,
+    pub friction_pa: f64,
+    pub expansion_pa: f64,
+}
+
 #[derive(Debug, Serialize)]
 pub struct DiscardEntry {
     pub center: [f64; 3],
@@ -256,6 +266,10 @@ pub struct Report {
     /// Present when the run resumed an interrupted one (`--resume`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub resumed: Option<ResumeEntry>,
+    /// The 1-D pressure-drop estimate over the rings at the reference flow
+    /// rate (`flow.reference_flow_ml_s`), as the live status line showed
+    /// it; absent before any ring.
+    pub flow_estimate: Option<FlowEstimateEntry>,
 }
 
 /// What a resumed run took over from the interrupted one.

@@ -10,6 +10,7 @@ use crossbeam_channel::Receiver;
 
 use crate::core::error::{Error, Result};
 use crate::core::frame::WorldFrame;
+use crate::flow::estimate::RunningEstimate;
 use crate::mesh::ringlog::{RingLine, nodes_crc};
 use crate::method::ring::Ring;
 use crate::method::sectioner::Discard;
@@ -33,6 +34,8 @@ pub(crate) struct SinkState {
     pub busy_ms: f64,
     /// Recovered rings that the resumed run recomputed and found equal.
     pub verified: usize,
+    /// The 1-D pressure-drop estimate over the rings so far.
+    pub estimate: RunningEstimate,
 }
 
 /// Latency samples the live status line summarises (the last few hundred).
@@ -53,6 +56,8 @@ pub(crate) struct SinkSetup<'a> {
     pub status: bool,
     /// Keep every ring (voxel frame) for the caller.
     pub keep: bool,
+    /// The 1-D estimate to update as rings pass (no ring yet).
+    pub estimate: RunningEstimate,
 }
 
 /// The live status line: slices in, rings out, lag and recent latency.
@@ -90,8 +95,11 @@ impl StatusLine {
         self.printed = true;
         let lat = report::latency_of(self.recent_ms.iter().copied().collect());
         let lag = st.arrival_ms.len().saturating_sub(self.last_final);
+        let dp = st.estimate.dp_pa().map_or(String::new(), |dp| {
+            format!("  Δp({} ml/s) ≈ {dp:.0} Pa", st.estimate.flow_ml_s())
+        });
         eprint!(
-            "\rlumenmesh: slices in {:5}  rings out {:5}  lag {:3} slices  latency p50 {:6.1} ms  p99 {:6.1} ms ",
+            "\rlumenmesh: slices in {:5}  rings out {:5}  lag {:3} slices  latency p50 {:6.1} ms  p99 {:6.1} ms{dp} ",
             st.arrival_ms.len(),
             st.summary.count,
             lag,
@@ -118,6 +126,7 @@ pub(crate) fn run_sink(
         arrival_ms: Vec::new(),
         busy_ms: 0.0,
         verified: 0,
+        estimate: setup.estimate.clone(),
     };
     let mut line = StatusLine::new();
     for msg in rx {
@@ -179,6 +188,7 @@ fn on_ring(
         status.add_latency(r.emitted_ms - a);
     }
     st.summary.add(&line.ring, true);
+    st.estimate.add(&line.ring);
     status.last_final = r.finalized_by_slice + 1;
     if setup.keep {
         st.rings.push(r);
