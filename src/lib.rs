@@ -3,7 +3,7 @@
 //!
 //! The source is in layers, lowest first (`ARCHITECTURE.md` has the table
 //! and `tests/layers.rs` the rule): `core` ← `intake`, `field` ← `method` ←
-//! `mesh` ← `export`, `flow` ← `stream` ← `phantom`. The layers are private;
+//! `mesh` ← `export` ← `flow` ← `stream` ← `phantom`. The layers are private;
 //! what the command line, the tests, the benches and the examples use is
 //! re-exported here. `phantom` (the analytic test data, its writers, the
 //! simulated scanner and the evaluation against truth) is public whole.

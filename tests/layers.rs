@@ -18,9 +18,9 @@ const LAYERS: [(&str, u32); 9] = [
     ("method", 2),
     ("mesh", 3),
     ("export", 4),
-    ("flow", 4),
-    ("stream", 5),
-    ("phantom", 6),
+    ("flow", 5),
+    ("stream", 6),
+    ("phantom", 7),
 ];
 
 fn rank(layer: &str) -> Option<u32> {
