@@ -17,7 +17,7 @@ const M_PER_MM: f64 = 1e-3;
 
 /// The banner and `FoamFile` dictionary that open every OpenFOAM file
 /// (`note`: OpenFOAM's optional free text, here the mesh's counts).
-fn foam_header(
+pub(crate) fn foam_header(
     w: &mut dyn Write,
     class: &str,
     location: &str,
@@ -54,7 +54,7 @@ fn foam_header(
 }
 
 /// The closing rule of every OpenFOAM file.
-fn foam_footer(w: &mut dyn Write) -> io::Result<()> {
+pub(crate) fn foam_footer(w: &mut dyn Write) -> io::Result<()> {
     writeln!(
         w,
         "\n// ************************************************************************* //"

@@ -1,4 +1,5 @@
-//! The flow solver's layer (beside `export`, above `mesh`): steady
+//! The flow solver's layer (above `export`, whose OpenFOAM writer its
+//! reference case uses; below `stream`): steady
 //! incompressible flow through the lumen on the hex O-grid — the
 //! finite-volume mesh, the flow extensions, the linear solvers, SIMPLE for
 //! laminar flow, one flow problem and its read-outs, and the 1-D estimate.
@@ -6,6 +7,7 @@
 pub mod case;
 pub mod estimate;
 pub mod extend;
+pub mod foam_case;
 pub mod fvmesh;
 pub mod linear;
 pub mod simple;

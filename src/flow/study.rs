@@ -2,7 +2,9 @@
 //! rate asked for. Reads the output folder's ring log, adds the flow
 //! extensions, builds the hex O-grid and its finite-volume mesh, solves
 //! each flow rate (each from the previous one's solution), and writes
-//! `OUT/flow/summary.json` and, per flow rate, `OUT/flow/q{Q}/profile.csv`.
+//! `OUT/flow/summary.json` and, per flow rate, `OUT/flow/q{Q}/profile.csv`
+//! and the OpenFOAM reference case of the same problem,
+//! `OUT/flow/openfoam/q{Q}/` (`hil/flow_vs_openfoam.sh` runs it).
 //! Nothing of the mesh outputs is touched.
 
 use std::path::Path;
@@ -17,8 +19,10 @@ use crate::core::files;
 use crate::flow::case::{developed_inlet, ring_areas_m2, ring_pressures};
 use crate::flow::estimate::{Fluid, estimate};
 use crate::flow::extend::with_extensions;
+use crate::flow::foam_case::write_case;
 use crate::flow::fvmesh::FvMesh;
 use crate::flow::simple::{Convergence, FlowState, LaminarCase, Scheme, solve};
+use crate::mesh::hex::HexMesh;
 use crate::mesh::ringlog::{RingLine, RingSet};
 
 /// Nodes per ring of the flow mesh: 32 gives an O-grid 8 + 2 × 8 = 24
@@ -34,6 +38,9 @@ pub struct FlowRun {
     pub scheme: &'static str,
     /// The run's folder, relative to `flow/`.
     pub dir: String,
+    /// The run's simpleFoam reference case (same mesh, fluid, inlet
+    /// profile and boundary conditions), relative to `flow/`.
+    pub openfoam_case: String,
     pub converged: bool,
     pub iterations: usize,
     pub mass_residual: f64,
@@ -73,6 +80,8 @@ pub struct FlowSummary {
     pub rings: usize,
     pub inlet_extension_rings: usize,
     pub outlet_extension_rings: usize,
+    /// Δp = a Q + b Q² over the converged runs (two or more).
+    pub dp_fit: Option<DpFit>,
     pub runs: Vec<FlowRun>,
 }
 
@@ -152,6 +161,34 @@ pub fn run_flow(
     cfg: &Config,
     progress: &mut dyn FnMut(usize, usize, f64, f64),
 ) -> Result<FlowSummary> {
+    check_flows(flows_ml_s)?;
+    let domain = FlowDomain::new(out_dir, cfg)?;
+    let flow_dir = out_dir.join("flow");
+    std::fs::create_dir_all(&flow_dir).map_err(|e| Error::io(&flow_dir, e))?;
+    let mut state = FlowState::at_rest(&domain.mesh);
+    let mut runs = Vec::new();
+    for (k, &q_ml_s) in flows_ml_s.iter().enumerate() {
+        let run = domain.run(&flow_dir, q_ml_s, cfg, &mut state, &mut |it, m, u| {
+            progress(k, it, m, u)
+        })?;
+        runs.push(run);
+    }
+    let fc = &cfg.flow;
+    let summary = FlowSummary {
+        density_kg_m3: fc.density_kg_m3,
+        viscosity_pa_s: fc.viscosity_pa_s,
+        rings: domain.set.rings.len(),
+        inlet_extension_rings: domain.urethra.start,
+        outlet_extension_rings: domain.extended.rings.len() - domain.urethra.end,
+        dp_fit: DpFit::of(&runs),
+        runs,
+    };
+    files::write_json(&flow_dir.join("summary.json"), &summary)?;
+    Ok(summary)
+}
+
+/// At least one flow rate, each positive and finite.
+fn check_flows(flows_ml_s: &[f64]) -> Result<()> {
     if flows_ml_s.is_empty() {
         return Err(Error::Config(
             "--flow-ml-s: give at least one flow rate".into(),
@@ -162,98 +199,187 @@ pub fn run_flow(
             "--flow-ml-s: {q} is not a flow rate (ml/s, > 0)"
         )));
     }
-    let fc = &cfg.flow;
-    let set = resample_rings(
-        &read_rings(out_dir, cfg.ring.nodes_per_ring)?.without_cut_ends(),
-        FLOW_NODES_PER_RING,
-    );
-    let spacing_mm = cfg.snake.spacing_mm;
-    let [in_d, out_d] = fc.extension_diameters;
-    let (extended, inlet_rings) = with_extensions(&set, in_d, out_d, spacing_mm)?;
-    let hex = crate::mesh::hex::build(&extended, &cfg.hex)?;
-    let mesh = FvMesh::from_hex(&hex);
-    mesh.sanity_check()
-        .map_err(|e| Error::Study(format!("flow mesh: {e}")))?;
-    let urethra = inlet_rings..inlet_rings + set.rings.len();
-    let flow_dir = out_dir.join("flow");
-    std::fs::create_dir_all(&flow_dir).map_err(|e| Error::io(&flow_dir, e))?;
-    let fluid = Fluid {
-        density_kg_m3: fc.density_kg_m3,
-        viscosity_pa_s: fc.viscosity_pa_s,
-    };
-    let scheme = match fc.scheme {
-        FlowScheme::Hybrid => Scheme::Hybrid,
-        FlowScheme::LinearUpwind => Scheme::LinearUpwind,
-    };
-    let mut state = FlowState::at_rest(&mesh);
-    let mut runs = Vec::new();
-    for (k, &q_ml_s) in flows_ml_s.iter().enumerate() {
+    Ok(())
+}
+
+/// The flow domain of a mesh: its rings (resampled), the rings with the
+/// flow extensions, the hex O-grid on them and its finite-volume mesh.
+struct FlowDomain {
+    set: RingSet,
+    extended: RingSet,
+    hex: HexMesh,
+    mesh: FvMesh,
+    /// The urethra's rings among the extended set's.
+    urethra: std::ops::Range<usize>,
+    fluid: Fluid,
+    scheme: Scheme,
+}
+
+impl FlowDomain {
+    fn new(out_dir: &Path, cfg: &Config) -> Result<Self> {
+        let fc = &cfg.flow;
+        let set = resample_rings(
+            &read_rings(out_dir, cfg.ring.nodes_per_ring)?.without_cut_ends(),
+            FLOW_NODES_PER_RING,
+        );
+        let [in_d, out_d] = fc.extension_diameters;
+        let (extended, inlet_rings) = with_extensions(&set, in_d, out_d, cfg.snake.spacing_mm)?;
+        let hex = crate::mesh::hex::build(&extended, &cfg.hex)?;
+        let mesh = FvMesh::from_hex(&hex);
+        mesh.sanity_check()
+            .map_err(|e| Error::Study(format!("flow mesh: {e}")))?;
+        Ok(FlowDomain {
+            urethra: inlet_rings..inlet_rings + set.rings.len(),
+            set,
+            extended,
+            hex,
+            mesh,
+            fluid: Fluid {
+                density_kg_m3: fc.density_kg_m3,
+                viscosity_pa_s: fc.viscosity_pa_s,
+            },
+            scheme: match fc.scheme {
+                FlowScheme::Hybrid => Scheme::Hybrid,
+                FlowScheme::LinearUpwind => Scheme::LinearUpwind,
+            },
+        })
+    }
+
+    /// One flow rate: its OpenFOAM case, the solve from `state` (the
+    /// previous rate's solution), its profile and its summary entry.
+    fn run(
+        &self,
+        flow_dir: &Path,
+        q_ml_s: f64,
+        cfg: &Config,
+        state: &mut FlowState,
+        progress: &mut dyn FnMut(usize, f64, f64),
+    ) -> Result<FlowRun> {
+        let (fc, mesh, urethra) = (&cfg.flow, &self.mesh, &self.urethra);
         let t = Instant::now();
         let q_m3_s = q_ml_s * 1e-6;
         let case = LaminarCase {
-            mesh: &mesh,
+            mesh,
             density_kg_m3: fc.density_kg_m3,
             viscosity_pa_s: fc.viscosity_pa_s,
-            inlet_velocity_m_s: developed_inlet(&mesh, &extended, q_m3_s),
-            scheme,
+            inlet_velocity_m_s: developed_inlet(mesh, &self.extended, q_m3_s),
+            scheme: self.scheme,
             relax_velocity: fc.relax_velocity,
             relax_pressure: fc.relax_pressure,
             tolerance: fc.tolerance,
             max_iterations: fc.max_iterations as usize,
         };
-        let conv = solve(&case, &mut state, &mut |it, m, u| progress(k, it, m, u));
-        let p = ring_pressures(&mesh, &state);
+        let openfoam_case = format!("openfoam/q{q_ml_s}");
+        write_case(
+            &flow_dir.join(&openfoam_case),
+            &self.hex,
+            &case.inlet_velocity_m_s,
+            fc.density_kg_m3,
+            fc.viscosity_pa_s,
+            self.scheme,
+            case.max_iterations,
+        )?;
+        let conv = solve(&case, state, progress);
+        report_convergence(q_ml_s, &conv);
+        let p = ring_pressures(mesh, state);
         let dir = format!("q{q_ml_s}");
         let run_dir = flow_dir.join(&dir);
         std::fs::create_dir_all(&run_dir).map_err(|e| Error::io(&run_dir, e))?;
+        let (set, fluid) = (&self.set, self.fluid);
         write_profile(
             &run_dir.join("profile.csv"),
-            &set,
+            set,
             urethra.start,
             &p,
-            &mesh,
+            mesh,
             q_m3_s,
             fluid,
         )?;
-        let est = estimate(&set, q_ml_s, fluid)?;
-        runs.push(FlowRun {
+        let est = estimate(set, q_ml_s, fluid)?;
+        let dp_pa = p[urethra.start] - p[urethra.end - 1];
+        Ok(FlowRun {
             flow_ml_s: q_ml_s,
             model: "laminar",
-            scheme: match scheme {
+            scheme: match self.scheme {
                 Scheme::Hybrid => "hybrid",
                 Scheme::LinearUpwind => "linear-upwind",
             },
             dir,
+            openfoam_case,
             converged: conv.converged,
             iterations: conv.iterations,
             mass_residual: conv.mass_residual,
             momentum_residual: conv.momentum_residual,
-            dp_pa: p[urethra.start] - p[urethra.end - 1],
+            dp_pa,
             dp_patches_pa: p[0] - p[p.len() - 1],
-            reynolds_inlet: reynolds(&set, 0, q_m3_s, fluid),
-            reynolds_narrowest: reynolds(&set, narrowest(&set), q_m3_s, fluid),
+            reynolds_inlet: reynolds(set, 0, q_m3_s, fluid),
+            reynolds_narrowest: reynolds(set, narrowest(set), q_m3_s, fluid),
             estimate_dp_pa: est.dp_pa,
             estimate_friction_pa: est.friction_pa,
             estimate_expansion_pa: est.expansion_pa,
             loss_friction_pa: est.friction_pa,
-            loss_minor_pa: (p[urethra.start] - p[urethra.end - 1])
-                - est.friction_pa
-                - est.kinetic_pa,
+            loss_minor_pa: dp_pa - est.friction_pa - est.kinetic_pa,
             wall_s: t.elapsed().as_secs_f64(),
             cells: mesh.cells(),
-        });
-        report_convergence(q_ml_s, &conv);
+        })
     }
-    let summary = FlowSummary {
-        density_kg_m3: fc.density_kg_m3,
-        viscosity_pa_s: fc.viscosity_pa_s,
-        rings: set.rings.len(),
-        inlet_extension_rings: inlet_rings,
-        outlet_extension_rings: extended.rings.len() - inlet_rings - set.rings.len(),
-        runs,
-    };
-    files::write_json(&flow_dir.join("summary.json"), &summary)?;
-    Ok(summary)
+}
+
+/// The pressure drop's fit over the flow rates, Δp = a Q + b Q² (least
+/// squares through the origin): `a` the viscous part, `b` the inertial
+/// one, as a stenosis's Δp(Q) is usually described. Present with two or
+/// more converged flow rates.
+#[derive(Debug, Clone, Serialize)]
+pub struct DpFit {
+    /// Pa per (ml/s).
+    pub a_pa_per_ml_s: f64,
+    /// Pa per (ml/s)².
+    pub b_pa_per_ml_s2: f64,
+    /// The coefficient of determination of the fit.
+    pub r_squared: f64,
+}
+
+impl DpFit {
+    fn of(runs: &[FlowRun]) -> Option<DpFit> {
+        let pts: Vec<(f64, f64)> = runs
+            .iter()
+            .filter(|r| r.converged)
+            .map(|r| (r.flow_ml_s, r.dp_pa))
+            .collect();
+        if pts.len() < 2 {
+            return None;
+        }
+        // normal equations of min Σ (a q + b q² − dp)²
+        let (mut s2, mut s3, mut s4, mut y1, mut y2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for &(q, dp) in &pts {
+            s2 += q * q;
+            s3 += q * q * q;
+            s4 += q * q * q * q;
+            y1 += q * dp;
+            y2 += q * q * dp;
+        }
+        let det = s2 * s4 - s3 * s3;
+        if det.abs() <= f64::EPSILON * s2 * s4 {
+            return None;
+        }
+        let a = (y1 * s4 - y2 * s3) / det;
+        let b = (s2 * y2 - s3 * y1) / det;
+        let mean = pts.iter().map(|p| p.1).sum::<f64>() / pts.len() as f64;
+        let ss_tot: f64 = pts.iter().map(|p| (p.1 - mean).powi(2)).sum();
+        let ss_res: f64 = pts
+            .iter()
+            .map(|&(q, dp)| (a * q + b * q * q - dp).powi(2))
+            .sum();
+        Some(DpFit {
+            a_pa_per_ml_s: a,
+            b_pa_per_ml_s2: b,
+            r_squared: if ss_tot > 0.0 {
+                1.0 - ss_res / ss_tot
+            } else {
+                1.0
+            },
+        })
+    }
 }
 
 /// A run that did not converge says so on stderr too (and in the summary).
@@ -318,4 +444,71 @@ fn write_profile(
         }
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_at(q: f64, dp: f64, converged: bool) -> FlowRun {
+        FlowRun {
+            flow_ml_s: q,
+            model: "laminar",
+            scheme: "hybrid",
+            dir: String::new(),
+            openfoam_case: String::new(),
+            converged,
+            iterations: 1,
+            mass_residual: 0.0,
+            momentum_residual: 0.0,
+            dp_pa: dp,
+            dp_patches_pa: dp,
+            reynolds_inlet: 0.0,
+            reynolds_narrowest: 0.0,
+            estimate_dp_pa: 0.0,
+            estimate_friction_pa: 0.0,
+            estimate_expansion_pa: 0.0,
+            loss_friction_pa: 0.0,
+            loss_minor_pa: 0.0,
+            wall_s: 0.0,
+            cells: 0,
+        }
+    }
+
+    /// Drops that are exactly a Q + b Q² give back a and b and R² = 1; a
+    /// run that did not converge is left out; one rate gives no fit.
+    #[test]
+    fn the_fit_recovers_a_viscous_and_an_inertial_part() {
+        let (a, b) = (3.5, 0.8);
+        let mut runs: Vec<FlowRun> = [2.0, 5.0, 10.0, 15.0, 20.0]
+            .iter()
+            .map(|&q| run_at(q, a * q + b * q * q, true))
+            .collect();
+        runs.push(run_at(7.0, 1e6, false));
+        let fit = DpFit::of(&runs).unwrap();
+        assert!((fit.a_pa_per_ml_s - a).abs() < 1e-9, "{fit:?}");
+        assert!((fit.b_pa_per_ml_s2 - b).abs() < 1e-9, "{fit:?}");
+        assert!((fit.r_squared - 1.0).abs() < 1e-12, "{fit:?}");
+        assert!(DpFit::of(&runs[..1]).is_none());
+    }
+
+    /// Resampling keeps node 0, spaces the nodes evenly by arc length on
+    /// the ring's polygon, and keeps each ring's figures.
+    #[test]
+    fn resampling_keeps_node_zero_and_the_spacing() {
+        let set = crate::mesh::hex::tests::cylinder(100, 3, 3.0, 2.0);
+        let r = resample_rings(&set, 32);
+        assert_eq!(r.nodes_per_ring, 32);
+        for (a, b) in set.rings.iter().zip(&r.rings) {
+            assert_eq!(a.nodes[0], b.nodes[0]);
+            assert_eq!(a.ring.index, b.ring.index);
+            assert_eq!(b.nodes.len(), 32);
+            let n: Vec<DVec3> = b.nodes.iter().map(|p| DVec3::from_array(*p)).collect();
+            let d: Vec<f64> = (0..32).map(|i| (n[(i + 1) % 32] - n[i]).length()).collect();
+            let (lo, hi) = d
+                .iter()
+                .fold((f64::MAX, 0f64), |(l, h), &x| (l.min(x), h.max(x)));
+            assert!(hi / lo < 1.01, "spacing {lo}..{hi}");
+        }
+    }
 }
