@@ -215,7 +215,10 @@ fn write_system(system: &Path) -> Result<()> {
         })
     };
     dict("controlDict", CONTROL_DICT)?;
-    dict("fvSchemes", FV_SCHEMES)?;
+    dict(
+        "fvSchemes",
+        &fv_schemes("bounded Gauss linearUpwind grad(U)"),
+    )?;
     dict("fvSolution", FV_SOLUTION)
 }
 
@@ -236,6 +239,12 @@ timePrecision   6;
 runTimeModifiable true;
 ";
 
+/// `system/fvSchemes` with `div_phi_u` as the momentum convection scheme
+/// (the flow runs' reference cases choose theirs).
+pub(crate) fn fv_schemes(div_phi_u: &str) -> String {
+    FV_SCHEMES.replace("DIV_PHI_U", div_phi_u)
+}
+
 const FV_SCHEMES: &str = "ddtSchemes
 {
     default         steadyState;
@@ -247,7 +256,7 @@ gradSchemes
 divSchemes
 {
     default         none;
-    div(phi,U)      bounded Gauss linearUpwind grad(U);
+    div(phi,U)      DIV_PHI_U;
     div((nuEff*dev2(T(grad(U))))) Gauss linear;
 }
 laplacianSchemes

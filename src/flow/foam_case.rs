@@ -197,36 +197,7 @@ fn fv_schemes(scheme: Scheme) -> String {
         Scheme::Hybrid => "bounded Gauss upwind",
         Scheme::LinearUpwind => "bounded Gauss linearUpwind grad(U)",
     };
-    format!(
-        "ddtSchemes
-{{
-    default         steadyState;
-}}
-gradSchemes
-{{
-    default         Gauss linear;
-}}
-divSchemes
-{{
-    default         none;
-    div(phi,U)      {convection};
-    // the laminar model's deviatoric stress term
-    div((nuEff*dev2(T(grad(U))))) Gauss linear;
-}}
-laplacianSchemes
-{{
-    default         Gauss linear corrected;
-}}
-interpolationSchemes
-{{
-    default         linear;
-}}
-snGradSchemes
-{{
-    default         corrected;
-}}
-"
-    )
+    crate::export::openfoam::fv_schemes(convection)
 }
 
 /// `system/fvSolution`: plain SIMPLE with our under-relaxation (pressure
