@@ -5,6 +5,7 @@
 mod common;
 use common::{lumenmesh, ok, p, vtk_points};
 
+use std::path::Path;
 use std::process::Command;
 
 const ORIGIN: [f64; 3] = [-120.5, -95.25, 310.0];
@@ -284,26 +285,7 @@ fn surface_exports_have_the_mesh_counts() {
         obj.lines().filter(|l| l.starts_with("f ")).count(),
         (rings - 1) * n
     );
-    // The surface formats' vertices lie on the phantom's analytic wall (the
-    // bounds of the accuracy tests: mean ≤ 0.15 mm, p99 ≤ 0.5 mm).
-    let (line, radius) = common::truth_line(&raw);
-    let on_wall = |what: &str, pts: Vec<[f64; 3]>| {
-        assert_eq!(pts.len(), rings * n, "{what} vertices");
-        let mut err: Vec<f64> = pts
-            .iter()
-            .map(|&q| {
-                let (d, r) = common::nearest_on_polyline(q, &line, &radius);
-                (d - r).abs()
-            })
-            .collect();
-        err.sort_by(f64::total_cmp);
-        let mean = err.iter().sum::<f64>() / err.len() as f64;
-        let p99 = err[(err.len() - 1) * 99 / 100];
-        assert!(
-            mean <= 0.15 && p99 <= 0.5,
-            "{what}: wall mean {mean:.3} p99 {p99:.3} mm"
-        );
-    };
+    let on_wall = |what: &str, pts: Vec<[f64; 3]>| assert_on_wall(&raw, what, pts, rings * n);
     let numbers = |l: &str| -> [f64; 3] {
         let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
         [v[0], v[1], v[2]]
@@ -336,6 +318,28 @@ fn surface_exports_have_the_mesh_counts() {
     assert!(
         !o.status.success() && err.contains("stl2") && !err.contains("panicked"),
         "{err}"
+    );
+}
+
+/// The vertices `pts` of a surface export (`count` of them) lie on the
+/// phantom's analytic wall, within the bounds of the accuracy tests: mean
+/// ≤ 0.15 mm, p99 ≤ 0.5 mm.
+fn assert_on_wall(series: &Path, what: &str, pts: Vec<[f64; 3]>, count: usize) {
+    let (line, radius) = common::truth_line(series);
+    assert_eq!(pts.len(), count, "{what} vertices");
+    let mut err: Vec<f64> = pts
+        .iter()
+        .map(|&q| {
+            let (d, r) = common::nearest_on_polyline(q, &line, &radius);
+            (d - r).abs()
+        })
+        .collect();
+    err.sort_by(f64::total_cmp);
+    let mean = err.iter().sum::<f64>() / err.len() as f64;
+    let p99 = err[(err.len() - 1) * 99 / 100];
+    assert!(
+        mean <= 0.15 && p99 <= 0.5,
+        "{what}: wall mean {mean:.3} p99 {p99:.3} mm"
     );
 }
 

@@ -245,7 +245,7 @@ fn sigkill_then_resume_gives_the_uninterrupted_mesh() {
             .args(["phantom", "urethra", "--slices", "90", "--out"])
             .arg(&src),
     );
-    let mut watcher = bin()
+    let watcher = bin()
         .arg("watch")
         .arg(&live)
         .arg("--out")
@@ -264,24 +264,7 @@ fn sigkill_then_resume_gives_the_uninterrupted_mesh() {
         .unwrap();
     // Kill once a dozen rings are in the log and the scan is still going.
     let log = out.join("rings.jsonl");
-    let t = std::time::Instant::now();
-    let count = || {
-        std::fs::read_to_string(&log)
-            .map(|s| s.lines().count())
-            .unwrap_or(0)
-    };
-    while count() < 12 && t.elapsed().as_secs() < 30 {
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    watcher.kill().expect("SIGKILL"); // std's kill is SIGKILL on Unix
-    watcher.wait().unwrap();
-    assert!(
-        !live.join("slice_00089.raw").exists(),
-        "the scan ended before the kill: the test proves nothing"
-    );
-    assert!(!out.join("report.json").exists(), "killed: no report yet");
-    let before = log_indices(&log).len();
-    assert!(before >= 12, "{before} rings before the kill");
+    let before = kill_after_rings(watcher, &log, 12, &live, &out);
     // A crash mid-write leaves half a line.
     let text = std::fs::read_to_string(&log).unwrap();
     let first = text.lines().next().unwrap();
@@ -312,8 +295,47 @@ fn sigkill_then_resume_gives_the_uninterrupted_mesh() {
             .arg(dir.path().join("ref")),
     );
 
+    assert_resumed_is_uninterrupted(&out, &dir.path().join("ref"), before);
+}
+
+/// SIGKILLs `watcher` once `rings` rings are in its `log` (the scan into
+/// `live` still going), and checks that it left no report; the rings the
+/// log holds.
+fn kill_after_rings(
+    mut watcher: std::process::Child,
+    log: &Path,
+    rings: usize,
+    live: &Path,
+    out: &Path,
+) -> usize {
+    let t = std::time::Instant::now();
+    let count = || {
+        std::fs::read_to_string(log)
+            .map(|s| s.lines().count())
+            .unwrap_or(0)
+    };
+    while count() < rings && t.elapsed().as_secs() < 30 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    watcher.kill().expect("SIGKILL"); // std's kill is SIGKILL on Unix
+    watcher.wait().unwrap();
+    assert!(
+        !live.join("slice_00089.raw").exists(),
+        "the scan ended before the kill: the test proves nothing"
+    );
+    assert!(!out.join("report.json").exists(), "killed: no report yet");
+    let before = log_indices(log).len();
+    assert!(before >= rings, "{before} rings before the kill");
+    before
+}
+
+/// The resumed run's outputs in `out` are those of the uninterrupted run
+/// in `reference`: each ring once, in order, the mesh vertex by vertex,
+/// and the report says how many rings were recovered and checked.
+fn assert_resumed_is_uninterrupted(out: &Path, reference: &Path, before: usize) {
+    let log = out.join("rings.jsonl");
     let got = log_indices(&log);
-    let want = log_indices(&dir.path().join("ref/rings.jsonl"));
+    let want = log_indices(&reference.join("rings.jsonl"));
     assert_eq!(
         got,
         (0..want.len()).collect::<Vec<_>>(),
@@ -336,7 +358,7 @@ fn sigkill_then_resume_gives_the_uninterrupted_mesh() {
     assert_eq!(r["rings"].as_array().unwrap().len(), want.len());
     let (a, b) = (
         vtk_points(&out.join("mesh.vtk")),
-        vtk_points(&dir.path().join("ref/mesh.vtk")),
+        vtk_points(&reference.join("mesh.vtk")),
     );
     assert_eq!(a.len(), b.len());
     assert!(!a.is_empty());
