@@ -779,6 +779,13 @@ fn flow_through_a_straight_mesh_is_poiseuille() {
     for (k, row) in rows.iter().enumerate() {
         assert!(row.starts_with(&format!("{k},")), "row {k}: {row}");
     }
+    // the fields for ParaView: p, U and the wall shear stress per cell
+    let vtu = fs::read_to_string(out.join("flow/q1/fields.vtu")).unwrap();
+    for name in ["p_pa", "U_m_s", "wall_shear_stress_pa"] {
+        assert!(vtu.contains(&format!("Name=\"{name}\"")), "{name} missing");
+    }
+    let cells = num(&runs[1]["cells"], "cells") as usize;
+    assert!(vtu.contains(&format!("NumberOfCells=\"{cells}\"")));
     // the mesh outputs are untouched by the flow run
     assert!(out.join("mesh.vtk").is_file() && out.join("report.json").is_file());
 }

@@ -15,6 +15,20 @@ use crate::mesh::hex::{HexMesh, wall_distance_mm};
 /// between the point and the wall), cell data `block` (0 = core, 1–4 the
 /// outer blocks) and `band` (the ring pair the cell joins).
 pub fn write_vtu(hex: &HexMesh, path: &Path) -> Result<()> {
+    write_vtu_with(hex, path, &[])
+}
+
+/// One cell array more for [`write_vtu_with`]: `components` values per
+/// cell, cell by cell.
+pub struct CellField<'a> {
+    pub name: &'a str,
+    pub components: usize,
+    pub values: &'a [f64],
+}
+
+/// As [`write_vtu`], with `fields` as more cell data (a flow's pressure
+/// and velocity, say).
+pub fn write_vtu_with(hex: &HexMesh, path: &Path, fields: &[CellField<'_>]) -> Result<()> {
     let _span = tracing::info_span!("write_vtu").entered();
     let dist = wall_distance_mm(hex);
     write_atomic(path, |w| {
@@ -39,6 +53,9 @@ pub fn write_vtu(hex: &HexMesh, path: &Path) -> Result<()> {
         let c2 = hex.cells_per_section;
         let bands: Vec<usize> = (0..hex.cells.len()).map(|c| c / c2).collect();
         array(w, "Int32", "band", 1, bands.iter())?;
+        for f in fields {
+            array(w, "Float64", f.name, f.components, f.values.iter())?;
+        }
         writeln!(w, "</CellData>")?;
         writeln!(w, "<Points>")?;
         array(

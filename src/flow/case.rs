@@ -118,6 +118,34 @@ pub fn ring_areas_m2(mesh: &FvMesh) -> Vec<f64> {
     area
 }
 
+/// Per cell: the wall shear stress μ |u_t| / d on its wall faces
+/// (area-weighted over them; u_t the cell velocity's part along the wall,
+/// d the cell centre's distance to the face), Pa; 0 in cells off the wall.
+pub fn wall_shear_stress_pa(mesh: &FvMesh, state: &FlowState, viscosity_pa_s: f64) -> Vec<f64> {
+    let mut tau_area = vec![0.0; mesh.cells()];
+    let mut area = vec![0.0; mesh.cells()];
+    for f in mesh.internal_faces..mesh.faces() {
+        if mesh.boundary[f - mesh.internal_faces] != Boundary::Wall {
+            continue;
+        }
+        let o = mesh.owner[f] as usize;
+        let s = mesh.face_area_m2[f];
+        let n = s.normalize_or_zero();
+        let u = state.velocity_m_s[o];
+        let tangential = u - n * u.dot(n);
+        let d = (mesh.face_centre_m[f] - mesh.cell_centre_m[o]).dot(n);
+        if d > 0.0 {
+            tau_area[o] += viscosity_pa_s * tangential.length() / d * s.length();
+            area[o] += s.length();
+        }
+    }
+    tau_area
+        .iter()
+        .zip(&area)
+        .map(|(t, a)| if *a > 0.0 { t / a } else { 0.0 })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -172,6 +200,21 @@ mod tests {
                 err.abs() < 0.02,
                 "{scheme:?}: Δp {got:.6} Pa vs Hagen–Poiseuille {want:.6} Pa ({:+.2} %)",
                 100.0 * err
+            );
+            // the wall shear stress of Poiseuille flow, 4 μ U / R, on the
+            // wall cells of the middle section (first order in the wall
+            // cell's height: within 10 %)
+            let tau = wall_shear_stress_pa(&mesh, &st, mu);
+            let c2 = hex.cells_per_section;
+            let mid: Vec<f64> = (15 * c2..16 * c2)
+                .map(|c| tau[c])
+                .filter(|t| *t > 0.0)
+                .collect();
+            let tau_mean = mid.iter().sum::<f64>() / mid.len() as f64;
+            let tau_want = 4.0 * mu * (q / a_mid) / (radius_mm * 1e-3);
+            assert!(
+                ((tau_mean - tau_want) / tau_want).abs() < 0.1,
+                "{scheme:?}: wall shear {tau_mean:.5} Pa vs {tau_want:.5} Pa"
             );
         }
     }

@@ -2,8 +2,9 @@
 //! rate asked for. Reads the output folder's ring log, adds the flow
 //! extensions, builds the hex O-grid and its finite-volume mesh, solves
 //! each flow rate (each from the previous one's solution), and writes
-//! `OUT/flow/summary.json` and, per flow rate, `OUT/flow/q{Q}/profile.csv`
-//! and the OpenFOAM reference case of the same problem,
+//! `OUT/flow/summary.json` and, per flow rate, `OUT/flow/q{Q}/profile.csv`,
+//! `OUT/flow/q{Q}/fields.vtu` (cell p, U and wall shear stress, for
+//! ParaView) and the OpenFOAM reference case of the same problem,
 //! `OUT/flow/openfoam/q{Q}/` (`hil/flow_vs_openfoam.sh` runs it).
 //! Nothing of the mesh outputs is touched.
 
@@ -16,7 +17,8 @@ use serde::Serialize;
 use crate::core::config::{Config, FlowScheme};
 use crate::core::error::{Error, Result};
 use crate::core::files;
-use crate::flow::case::{developed_inlet, ring_areas_m2, ring_pressures};
+use crate::export::vtu::{CellField, write_vtu_with};
+use crate::flow::case::{developed_inlet, ring_areas_m2, ring_pressures, wall_shear_stress_pa};
 use crate::flow::estimate::{Fluid, estimate};
 use crate::flow::extend::with_extensions;
 use crate::flow::foam_case::write_case;
@@ -294,6 +296,33 @@ impl FlowDomain {
             mesh,
             q_m3_s,
             fluid,
+        )?;
+        let u: Vec<f64> = state
+            .velocity_m_s
+            .iter()
+            .flat_map(|v| v.to_array())
+            .collect();
+        let tau = wall_shear_stress_pa(mesh, state, fc.viscosity_pa_s);
+        write_vtu_with(
+            &self.hex,
+            &run_dir.join("fields.vtu"),
+            &[
+                CellField {
+                    name: "p_pa",
+                    components: 1,
+                    values: &state.pressure_pa,
+                },
+                CellField {
+                    name: "U_m_s",
+                    components: 3,
+                    values: &u,
+                },
+                CellField {
+                    name: "wall_shear_stress_pa",
+                    components: 1,
+                    values: &tau,
+                },
+            ],
         )?;
         let est = estimate(set, q_ml_s, fluid)?;
         let dp_pa = p[urethra.start] - p[urethra.end - 1];
