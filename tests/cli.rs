@@ -798,9 +798,12 @@ fn flow_refuses_bad_input_clearly() {
     let o = lumenmesh(&["flow", p(dir.path()), "--flow-ml-s", "2"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("rings.jsonl"), "{}", stderr(&o));
-    for bad in ["0", "-1", "nan"] {
-        let o = lumenmesh(&["flow", p(dir.path()), "--flow-ml-s", bad]);
+    for bad in ["0", "-1", "nan", "2,0"] {
+        let arg = format!("--flow-ml-s={bad}");
+        let o = lumenmesh(&["flow", p(dir.path()), &arg]);
         assert!(!o.status.success(), "{bad} accepted");
-        assert!(stderr(&o).contains("flow"), "{bad}: {}", stderr(&o));
+        let err = stderr(&o);
+        assert!(err.contains("is not a flow rate (ml/s, > 0)"), "{bad}: {err}");
+        assert!(!err.contains("panicked"), "{bad}: {err}");
     }
 }
