@@ -803,7 +803,10 @@ fn flow_refuses_bad_input_clearly() {
         let o = lumenmesh(&["flow", p(dir.path()), &arg]);
         assert!(!o.status.success(), "{bad} accepted");
         let err = stderr(&o);
-        assert!(err.contains("is not a flow rate (ml/s, > 0)"), "{bad}: {err}");
+        assert!(
+            err.contains("is not a flow rate (ml/s, > 0)"),
+            "{bad}: {err}"
+        );
         assert!(!err.contains("panicked"), "{bad}: {err}");
     }
 }

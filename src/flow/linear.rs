@@ -81,10 +81,17 @@ impl FaceMatrix {
         }
     }
 
-    /// `Σ |b − A x|`: the absolute residual.
-    pub fn residual_sum(&self, owner: &[u32], neighbour: &[u32], x: &[f64], b: &[f64]) -> f64 {
-        let mut ax = vec![0.0; x.len()];
-        self.multiply(owner, neighbour, x, &mut ax);
+    /// `Σ |b − A x|`: the absolute residual (`ax`: scratch of a row per
+    /// cell).
+    pub fn residual_sum(
+        &self,
+        owner: &[u32],
+        neighbour: &[u32],
+        x: &[f64],
+        b: &[f64],
+        ax: &mut [f64],
+    ) -> f64 {
+        self.multiply(owner, neighbour, x, ax);
         ax.iter().zip(b).map(|(a, b)| (b - a).abs()).sum()
     }
 
@@ -127,6 +134,7 @@ impl FaceMatrix {
         (rel_tol, abs_tol, max_iter): (f64, f64, usize),
     ) -> usize {
         let n = x.len();
+        // dynamic allocation: the factor and four vectors, once per solve
         let r_d = self.dic_factor(owner, neighbour);
         let mut r = vec![0.0; n];
         self.multiply(owner, neighbour, x, &mut r);
@@ -249,6 +257,6 @@ mod tests {
         for (g, w) in x.iter().zip(&want) {
             assert!((g - w).abs() < 1e-8 * want[n - 1], "{g} vs {w}");
         }
-        assert!(d.residual_sum(&o, &nb, &x, &b) < 1e-6);
+        assert!(d.residual_sum(&o, &nb, &x, &b, &mut vec![0.0; n]) < 1e-6);
     }
 }

@@ -224,6 +224,8 @@ impl<'a> Simple<'a> {
     ) -> (FaceMatrix, [Vec<f64>; 3]) {
         let (m, c, g) = (self.case.mesh, self.case, &self.g);
         let mu = c.viscosity_pa_s;
+        // dynamic allocation: the momentum matrix and its right-hand sides,
+        // once per iteration
         let mut a = FaceMatrix::zeros(m.cells(), m.internal_faces);
         let mut b = [
             vec![0.0; m.cells()],
@@ -274,11 +276,10 @@ impl<'a> Simple<'a> {
         }
         for f in m.internal_faces..m.faces() {
             let o = m.owner[f] as usize;
-            let s = m.face_area_m2[f];
             let flux = st.mass_flux_kg_s[f];
             match self.boundary(f) {
                 Boundary::Inlet | Boundary::Wall => {
-                    let diff = mu * s.length_squared() / g.boundary_d[f - m.internal_faces].dot(s);
+                    let diff = mu * g.delta_coeff[f];
                     a.diag[o] += diff;
                     // a fixed value: a_b = D − F (the inflow carries it in),
                     // and the diagonal's a_b + F = D
@@ -305,13 +306,18 @@ impl<'a> Simple<'a> {
         let (m, c) = (self.case.mesh, self.case);
         let ni = m.internal_faces;
         let (owner, neighbour) = (&m.owner[..ni], &m.neighbour[..]);
+        // the velocity's components, once per iteration
+        for k in 0..3 {
+            for (c, u) in work.comp[k].iter_mut().zip(&st.velocity_m_s) {
+                *c = u[k];
+            }
+        }
         // gradients of u and p at the current fields
         for k in 0..3 {
-            let comp: Vec<f64> = st.velocity_m_s.iter().map(|u| u[k]).collect();
             gradient(
                 m,
                 &self.g,
-                &comp,
+                &work.comp[k],
                 &|f, v| self.u_boundary(f, k, v),
                 &mut work.grad,
             );
@@ -338,8 +344,7 @@ impl<'a> Simple<'a> {
         // the momentum residual at the current velocity
         let mut momentum = 0.0;
         for k in 0..3 {
-            let comp: Vec<f64> = st.velocity_m_s.iter().map(|u| u[k]).collect();
-            momentum += a.residual_sum(owner, neighbour, &comp, &b[k]);
+            momentum += a.residual_sum(owner, neighbour, &work.comp[k], &b[k], &mut work.ax);
         }
         // relaxation, then the predictor
         let alpha = c.relax_velocity;
@@ -350,20 +355,20 @@ impl<'a> Simple<'a> {
             }
         }
         for k in 0..3 {
-            let mut comp: Vec<f64> = st.velocity_m_s.iter().map(|u| u[k]).collect();
-            a.gauss_seidel(&self.rows, &mut comp, &b[k], 3);
-            for (u, v) in st.velocity_m_s.iter_mut().zip(&comp) {
+            a.gauss_seidel(&self.rows, &mut work.comp[k], &b[k], 3);
+            for (u, v) in st.velocity_m_s.iter_mut().zip(&work.comp[k]) {
                 u[k] = *v;
             }
         }
-        let d_p: Vec<f64> = m
-            .cell_volume_m3
-            .iter()
-            .zip(&a.diag)
-            .map(|(v, d)| v / d)
-            .collect();
-        let mass = self.rhie_chow(st, &d_p, &work.grad_p);
-        self.correct_pressure(st, &d_p, work);
+        for (d, (v, a_p)) in work
+            .d_p
+            .iter_mut()
+            .zip(m.cell_volume_m3.iter().zip(&a.diag))
+        {
+            *d = v / a_p;
+        }
+        let mass = self.rhie_chow(st, work);
+        self.correct_pressure(st, work);
         (
             mass / self.inlet_mass_kg_s.max(f64::MIN_POSITIVE),
             momentum / self.inlet_momentum_n.max(f64::MIN_POSITIVE),
@@ -373,8 +378,9 @@ impl<'a> Simple<'a> {
     /// Face mass fluxes from the predicted velocity by Rhie–Chow
     /// interpolation; returns the summed magnitude of the cells' mass
     /// imbalance.
-    fn rhie_chow(&self, st: &mut FlowState, d_p: &[f64], grad_p: &[DVec3]) -> f64 {
+    fn rhie_chow(&self, st: &mut FlowState, work: &mut Work) -> f64 {
         let (m, rho, g) = (self.case.mesh, self.case.density_kg_m3, &self.g);
+        let (d_p, grad_p) = (&work.d_p, &work.grad_p);
         let (u, p) = (&st.velocity_m_s, &st.pressure_pa);
         for f in 0..m.internal_faces {
             let (o, n) = (m.owner[f] as usize, m.neighbour[f] as usize);
@@ -400,30 +406,31 @@ impl<'a> Simple<'a> {
                 }
             };
         }
-        let imbalance = self.imbalance(st);
-        imbalance.iter().map(|v| v.abs()).sum()
+        self.imbalance(st, &mut work.imbalance);
+        work.imbalance.iter().map(|v| v.abs()).sum()
     }
 
-    /// Per cell: the net mass flux out of it, kg/s.
-    fn imbalance(&self, st: &FlowState) -> Vec<f64> {
+    /// Per cell: the net mass flux out of it, kg/s, into `out`.
+    fn imbalance(&self, st: &FlowState, out: &mut [f64]) {
         let m = self.case.mesh;
-        let mut out = vec![0.0; m.cells()];
+        out.iter_mut().for_each(|v| *v = 0.0);
         for f in 0..m.faces() {
             out[m.owner[f] as usize] += st.mass_flux_kg_s[f];
             if f < m.internal_faces {
                 out[m.neighbour[f] as usize] -= st.mass_flux_kg_s[f];
             }
         }
-        out
     }
 
     /// The pressure correction: solves for p′ so that the corrected fluxes
     /// conserve mass, then corrects p (relaxed), u and the fluxes.
-    fn correct_pressure(&self, st: &mut FlowState, d_p: &[f64], work: &mut Work) {
+    fn correct_pressure(&self, st: &mut FlowState, work: &mut Work) {
         let (m, rho, g) = (self.case.mesh, self.case.density_kg_m3, &self.g);
         let ni = m.internal_faces;
+        let d_p = &work.d_p;
+        // dynamic allocation: the pressure matrix, once per iteration
         let mut a = FaceMatrix::zeros(m.cells(), ni);
-        let mut coef = vec![0.0; m.faces()];
+        let coef = &mut work.coef;
         for f in 0..ni {
             let (o, n) = (m.owner[f] as usize, m.neighbour[f] as usize);
             let w = g.weight[f];
@@ -442,17 +449,13 @@ impl<'a> Simple<'a> {
                 a.diag[o] += cf;
             }
         }
-        let rhs: Vec<f64> = self.imbalance(st).iter().map(|v| -v).collect();
+        // the imbalance of the fluxes Rhie–Chow just gave, to be cancelled
+        work.imbalance.iter_mut().for_each(|v| *v = -*v);
+        let rhs = &work.imbalance;
         let pc = &mut work.p_corr;
         pc.iter_mut().for_each(|v| *v = 0.0);
         let abs_tol = 1e-3 * self.case.tolerance * self.inlet_mass_kg_s;
-        a.solve_pcg(
-            &m.owner[..ni],
-            &m.neighbour,
-            pc,
-            &rhs,
-            (1e-2, abs_tol, 2000),
-        );
+        a.solve_pcg(&m.owner[..ni], &m.neighbour, pc, rhs, (1e-2, abs_tol, 2000));
         // fluxes: F' = −c (p′_N − p′_P); outlet: F' = c p′_P
         for f in 0..ni {
             let (o, n) = (m.owner[f] as usize, m.neighbour[f] as usize);
@@ -463,12 +466,12 @@ impl<'a> Simple<'a> {
                 st.mass_flux_kg_s[f] += coef[f] * pc[m.owner[f] as usize];
             }
         }
-        let pc_now = pc.clone();
-        gradient(m, g, &pc_now, &|f, v| self.p_boundary(f, v), &mut work.grad);
+        let pc = &work.p_corr;
+        gradient(m, g, pc, &|f, v| self.p_boundary(f, v), &mut work.grad);
         for (c, u) in st.velocity_m_s.iter_mut().enumerate() {
             *u -= work.grad[c] * d_p[c];
         }
-        for (p, corr) in st.pressure_pa.iter_mut().zip(&pc_now) {
+        for (p, corr) in st.pressure_pa.iter_mut().zip(pc) {
             *p += self.case.relax_pressure * corr;
         }
     }
@@ -480,6 +483,16 @@ struct Work {
     grad_u: Vec<[DVec3; 3]>,
     grad_p: Vec<DVec3>,
     p_corr: Vec<f64>,
+    /// The velocity's three components, per cell.
+    comp: [Vec<f64>; 3],
+    /// `A x` of a residual.
+    ax: Vec<f64>,
+    /// `V / a_P` of the relaxed momentum equation, per cell.
+    d_p: Vec<f64>,
+    /// The net mass flux out of each cell.
+    imbalance: Vec<f64>,
+    /// Per face: the pressure-correction coefficient.
+    coef: Vec<f64>,
 }
 
 /// Solves the case from `state` (zero fields, or a previous solution as a
@@ -497,6 +510,11 @@ pub fn solve(
         grad_u: vec![[DVec3::ZERO; 3]; n],
         grad_p: vec![DVec3::ZERO; n],
         p_corr: vec![0.0; n],
+        comp: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+        ax: vec![0.0; n],
+        d_p: vec![0.0; n],
+        imbalance: vec![0.0; n],
+        coef: vec![0.0; case.mesh.faces()],
     };
     let mut last = (f64::INFINITY, f64::INFINITY);
     for it in 1..=case.max_iterations {
