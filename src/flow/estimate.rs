@@ -66,6 +66,8 @@ pub struct Estimate {
     /// area but a longer perimeter. What `--model auto` compares with
     /// `flow.transition_re`.
     pub reynolds_max: f64,
+    /// The Reynolds number at the ring of the smallest area.
+    pub reynolds_narrowest: f64,
     /// The ring of the smallest area, as its index in the ring log.
     pub narrowest_ring: usize,
 }
@@ -155,6 +157,13 @@ impl RunningEstimate {
     }
 }
 
+/// The Reynolds number at a ring, ρ U D_h / μ with U = Q/A and the
+/// hydraulic diameter D_h = 4A/P: 4ρQ/(μP).
+pub fn reynolds(ring: &RingEntry, flow_ml_s: f64, fluid: Fluid) -> f64 {
+    4.0 * fluid.density_kg_m3 * flow_ml_s * M3_S_PER_ML_S
+        / (fluid.viscosity_pa_s * ring.perimeter_mm * M_PER_MM)
+}
+
 /// What [`estimate`] refuses (see its errors).
 fn check_input(set: &RingSet, flow_ml_s: f64, fluid: Fluid) -> Result<()> {
     let rings = &set.rings;
@@ -209,10 +218,6 @@ fn check_input(set: &RingSet, flow_ml_s: f64, fluid: Fluid) -> Result<()> {
 pub fn estimate(set: &RingSet, flow_ml_s: f64, fluid: Fluid) -> Result<Estimate> {
     check_input(set, flow_ml_s, fluid)?;
     let rings = &set.rings;
-    let q = flow_ml_s * M3_S_PER_ML_S;
-    let rho = fluid.density_kg_m3;
-    let mu = fluid.viscosity_pa_s;
-    let perimeter_m = |k: usize| rings[k].ring.perimeter_mm * M_PER_MM;
     let mut running = RunningEstimate::new(flow_ml_s, fluid);
     let mut dp_to_ring_pa = Vec::with_capacity(rings.len());
     for line in rings {
@@ -223,8 +228,10 @@ pub fn estimate(set: &RingSet, flow_ml_s: f64, fluid: Fluid) -> Result<Estimate>
     let kinetic_pa = running.kinetic_pa();
     let dp_pa = friction_pa + expansion_pa + kinetic_pa;
 
-    let reynolds = |k: usize| 4.0 * rho * q / (mu * perimeter_m(k));
-    let reynolds_max = (0..rings.len()).map(reynolds).fold(0.0, f64::max);
+    let reynolds_max = rings
+        .iter()
+        .map(|l| reynolds(&l.ring, flow_ml_s, fluid))
+        .fold(0.0, f64::max);
     // the first of equal smallest areas: the stricture's entrance
     let narrowest = (1..rings.len()).fold(0, |best, k| {
         if rings[k].ring.area_mm2 < rings[best].ring.area_mm2 {
@@ -251,6 +258,7 @@ pub fn estimate(set: &RingSet, flow_ml_s: f64, fluid: Fluid) -> Result<Estimate>
         kinetic_pa,
         dp_to_ring_pa,
         reynolds_max,
+        reynolds_narrowest: reynolds(&rings[narrowest].ring, flow_ml_s, fluid),
         narrowest_ring: rings[narrowest].ring.index,
     })
 }

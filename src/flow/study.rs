@@ -19,7 +19,7 @@ use crate::core::error::{Error, Result};
 use crate::core::files;
 use crate::export::vtu::{CellField, write_vtu_with};
 use crate::flow::case::{developed_inlet, ring_areas_m2, ring_pressures, wall_shear_stress_pa};
-use crate::flow::estimate::{Fluid, estimate};
+use crate::flow::estimate::{Fluid, estimate, reynolds};
 use crate::flow::extend::with_extensions;
 use crate::flow::foam_case::write_case;
 use crate::flow::fvmesh::FvMesh;
@@ -67,7 +67,6 @@ pub struct FlowRun {
     /// once the change of kinetic pressure ½ρ(U_last² − U_first²) is taken
     /// off: what the narrowing, the widening after it and the bends cost
     /// beyond friction, Pa.
-    pub loss_friction_pa: f64,
     pub loss_minor_pa: f64,
     pub wall_s: f64,
     pub cells: usize,
@@ -341,12 +340,11 @@ impl FlowDomain {
             momentum_residual: conv.momentum_residual,
             dp_pa,
             dp_patches_pa: p[0] - p[p.len() - 1],
-            reynolds_inlet: reynolds(set, 0, q_m3_s, fluid),
-            reynolds_narrowest: reynolds(set, narrowest(set), q_m3_s, fluid),
+            reynolds_inlet: reynolds(&set.rings[0].ring, q_ml_s, fluid),
+            reynolds_narrowest: est.reynolds_narrowest,
             estimate_dp_pa: est.dp_pa,
             estimate_friction_pa: est.friction_pa,
             estimate_expansion_pa: est.expansion_pa,
-            loss_friction_pa: est.friction_pa,
             loss_minor_pa: dp_pa - est.friction_pa - est.kinetic_pa,
             wall_s: t.elapsed().as_secs_f64(),
             cells: mesh.cells(),
@@ -421,26 +419,6 @@ fn report_convergence(q_ml_s: f64, c: &Convergence) {
     }
 }
 
-/// The ring (position in the set) with the smallest section.
-fn narrowest(set: &RingSet) -> usize {
-    (0..set.rings.len())
-        .min_by(|&a, &b| {
-            set.rings[a]
-                .ring
-                .area_mm2
-                .total_cmp(&set.rings[b].ring.area_mm2)
-        })
-        .unwrap_or(0)
-}
-
-/// ρ U D_h / μ at ring `r` of the set, D_h = 4A/P.
-fn reynolds(set: &RingSet, r: usize, q_m3_s: f64, fluid: Fluid) -> f64 {
-    let e = &set.rings[r].ring;
-    let area_m2 = e.area_mm2 * 1e-6;
-    let dh_m = 4.0 * area_m2 / (e.perimeter_mm * 1e-3);
-    fluid.density_kg_m3 * (q_m3_s / area_m2) * dh_m / fluid.viscosity_pa_s
-}
-
 /// `profile.csv`: a row per ring of the urethra mesh (`set`, whose first
 /// ring is ring `first` of the flow mesh).
 fn write_profile(
@@ -468,7 +446,7 @@ fn write_profile(
                 area[r] * 1e6,
                 p[r],
                 q_m3_s / area[r],
-                reynolds(set, k, q_m3_s, fluid)
+                reynolds(e, q_m3_s * 1e6, fluid)
             )?;
         }
         Ok(())
@@ -497,7 +475,6 @@ mod tests {
             estimate_dp_pa: 0.0,
             estimate_friction_pa: 0.0,
             estimate_expansion_pa: 0.0,
-            loss_friction_pa: 0.0,
             loss_minor_pa: 0.0,
             wall_s: 0.0,
             cells: 0,
