@@ -2,7 +2,10 @@
 //! people do it: the pressure drop against Hagen–Poiseuille (computed from
 //! the mesh's own section areas) on three O-grids, each twice as fine
 //! across as the last, then the observed order of convergence and Roache's
-//! grid convergence index (GCI, safety factor 1.25) of the finest level.
+//! grid convergence index (GCI, safety factor 1.25) of the finest level,
+//! all of the ratio Δp / Hagen–Poiseuille. The inlet carries the section's
+//! discrete developed profile (`developed_inlet`), so the pipe needs no
+//! development length.
 //!
 //! `cargo run --release --example flow_validation [RE]` (default Re 100;
 //! D 6 mm, L 30 mm, μ 1 mPa·s, ρ 1000 kg/m³, the developed inlet profile).
@@ -102,14 +105,23 @@ fn main() {
             t.elapsed().as_secs_f64()
         );
     }
-    // observed order and GCI from the three levels (refinement ratio 2)
-    let (f3, f2, f1) = (dps[0].0, dps[1].0, dps[2].0);
+    // observed order and GCI of the ratio Δp / Hagen–Poiseuille (each
+    // level against its own section's areas) from the three levels
+    // (refinement ratio 2)
+    let ratio: Vec<f64> = dps.iter().map(|(dp, hp)| dp / hp).collect();
+    let (f3, f2, f1) = (ratio[0], ratio[1], ratio[2]);
+    let spread = 100.0 * ratio.iter().map(|r| (r - 1.0).abs()).fold(0.0, f64::max);
+    if (f3 - f2) * (f2 - f1) <= 0.0 {
+        println!(
+            "Δp/HP oscillates with refinement (no observed order); largest error {spread:.3} %"
+        );
+        return;
+    }
     let order = ((f3 - f2) / (f2 - f1)).abs().ln() / 2f64.ln();
     let gci = 1.25 * ((f2 - f1) / f1).abs() / (2f64.powf(order) - 1.0);
     println!(
-        "observed order {order:.2}; GCI (fine) {:.3} %; Richardson extrapolation {:.6} Pa/m vs Hagen–Poiseuille {:.6} Pa/m",
+        "observed order {order:.2}; GCI (fine) {:.3} %; Richardson extrapolation of Δp/HP {:.5}; largest error {spread:.3} %",
         100.0 * gci,
         f1 + (f1 - f2) / (2f64.powf(order) - 1.0),
-        dps[2].1
     );
 }

@@ -21,16 +21,21 @@ fn distance_to_polygon(p: DVec2, poly: &[DVec2]) -> f64 {
 }
 
 /// The developed laminar inlet profile for a volume flow `flow_m3_s`: on
-/// each inlet face, along the inward normal, `u = U (1 − (1 − δ/δ_max)²)`
-/// with δ the face centre's distance to the first ring's wall (exactly
-/// Hagen–Poiseuille's parabola in a circle, and a parabola in the wall
-/// distance elsewhere), scaled so that the faces carry exactly
-/// `flow_m3_s`. In the order of the mesh's inlet faces.
+/// each inlet face, along the inward normal, the fully developed laminar
+/// velocity of the inlet section, solved on the mesh's own section cells
+/// (`flow::developed`: Hagen–Poiseuille's parabola in a circle, the
+/// right profile of an ellipse or any other section), scaled so that the
+/// faces carry exactly `flow_m3_s`. Where the section cannot be solved
+/// (no wall next to the inlet), a parabola in the wall distance stands in.
+/// In the order of the mesh's inlet faces.
 pub fn developed_inlet(mesh: &FvMesh, set: &RingSet, flow_m3_s: f64) -> Vec<DVec3> {
-    inlet_profile(mesh, set, flow_m3_s, &|x| {
-        let y = 1.0 - x;
-        1.0 - y * y
-    })
+    match crate::flow::developed::developed_shape(mesh) {
+        Some(shape) => scaled_inlet(mesh, &shape, flow_m3_s),
+        None => inlet_profile(mesh, set, flow_m3_s, &|x| {
+            let y = 1.0 - x;
+            1.0 - y * y
+        }),
+    }
 }
 
 /// The developed turbulent inlet profile: the 1/7 power law in the wall
@@ -78,16 +83,26 @@ fn inlet_profile(
         .fold(0.0, f64::max)
         .max(f64::MIN_POSITIVE);
     let shape: Vec<f64> = depth.iter().map(|d| shape(d / depth_max)).collect();
+    scaled_inlet(mesh, &shape, flow_m3_s)
+}
+
+/// The inlet faces' velocities along the inward normal of the speeds
+/// `shape` (one per inlet face, in their order), scaled to carry
+/// `flow_m3_s`.
+fn scaled_inlet(mesh: &FvMesh, shape: &[f64], flow_m3_s: f64) -> Vec<DVec3> {
+    let inlet: Vec<usize> = (mesh.internal_faces..mesh.faces())
+        .filter(|&f| mesh.boundary[f - mesh.internal_faces] == Boundary::Inlet)
+        .collect();
     // the flow the unscaled profile carries: Σ shape |S| (inward)
     let carried: f64 = inlet
         .iter()
-        .zip(&shape)
+        .zip(shape)
         .map(|(&f, s)| s * mesh.face_area_m2[f].length())
         .sum();
     let scale = flow_m3_s / carried.max(f64::MIN_POSITIVE);
     inlet
         .iter()
-        .zip(&shape)
+        .zip(shape)
         .map(|(&f, s)| -mesh.face_area_m2[f].normalize_or_zero() * (s * scale))
         .collect()
 }
@@ -228,8 +243,10 @@ mod tests {
 
     /// Laminar flow in a straight pipe against Hagen–Poiseuille from the
     /// mesh's own section areas: Δp/L = 8 π μ Q / A², on an O-grid 24 cells
-    /// across at Re 100 (the three-level refinement study is
-    /// `examples/flow_validation.rs`).
+    /// across at Re 100 and 1000, within 1 % over the whole pipe but its
+    /// first and last two diameters (the inlet carries the discrete
+    /// developed profile: no development length). The three-level
+    /// refinement study is `examples/flow_validation.rs`.
     #[test]
     fn straight_pipe_gives_hagen_poiseuille() {
         let (radius_mm, len_mm) = (3.0, 30.0);
@@ -243,11 +260,15 @@ mod tests {
         let (rho, mu) = (1000.0, 1e-3);
         let area = ring_areas_m2(&mesh);
         let a_mid = area[15];
-        // Re = ρ U D / μ = 100
         let d_m = 2.0 * radius_mm * 1e-3;
-        let u_mean = 100.0 * mu / (rho * d_m);
-        let q = u_mean * a_mid;
-        for scheme in [Scheme::Hybrid, Scheme::LinearUpwind] {
+        for (re, scheme) in [
+            (100.0, Scheme::Hybrid),
+            (100.0, Scheme::LinearUpwind),
+            (1000.0, Scheme::LinearUpwind),
+        ] {
+            // Re = ρ U D / μ
+            let u_mean = re * mu / (rho * d_m);
+            let q = u_mean * a_mid;
             let case = LaminarCase {
                 mesh: &mesh,
                 density_kg_m3: rho,
@@ -263,15 +284,15 @@ mod tests {
             let conv = solve(&case, &mut st, &mut |_, _, _, _| {});
             assert!(conv.converged, "{scheme:?}: {conv:?}");
             let p = ring_pressures(&mesh, &st);
-            let (a, b) = (8, 22);
+            let (a, b) = (3, 27);
             let length_m = (b - a) as f64 * len_mm / 30.0 * 1e-3;
             let mean_area = area[a..=b].iter().sum::<f64>() / (b - a + 1) as f64;
             let want = 8.0 * std::f64::consts::PI * mu * q * length_m / (mean_area * mean_area);
             let got = p[a] - p[b];
             let err = (got - want) / want;
             assert!(
-                err.abs() < 0.02,
-                "{scheme:?}: Δp {got:.6} Pa vs Hagen–Poiseuille {want:.6} Pa ({:+.2} %)",
+                err.abs() < 0.01,
+                "Re {re} {scheme:?}: Δp {got:.6} Pa vs Hagen–Poiseuille {want:.6} Pa ({:+.2} %)",
                 100.0 * err
             );
             // the total pressure stands above the static by the Poiseuille

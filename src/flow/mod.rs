@@ -6,6 +6,7 @@
 //! the pictures of a flow study.
 
 pub mod case;
+pub mod developed;
 pub mod discrete;
 pub mod estimate;
 pub mod extend;
