@@ -412,7 +412,8 @@ pub struct FlowConfig {
     pub relax_pressure: f64,
     /// Convection scheme: `"hybrid"` (the paper's, the default) or
     /// `"linear-upwind"` (on the urethra phantom it converges at Re 230 at
-    /// the narrowing but stalls at Re 910, where hybrid converges).
+    /// the narrowing but not at Re 910, and neither does simpleFoam's
+    /// linearUpwind on the same case; hybrid converges there).
     pub scheme: FlowScheme,
     /// Flow rate of the 1-D pressure-drop estimate a live run shows, ml/s
     /// (15 ml/s: about a normal peak voiding flow).
