@@ -23,7 +23,7 @@ pub use crate::core::config::{Config, FlowModel, HexConfig, InputConfig};
 pub use crate::core::error::{Error, Result};
 pub use crate::core::frame::WorldFrame;
 pub use crate::core::geometry::{Plane, any_perpendicular, line_angle_deg};
-pub use crate::core::membership::{FULL, HALF};
+pub use crate::core::membership::{FULL, HALF, Threshold};
 
 // Intake and the lumen field.
 pub use crate::field::smoother::Smoother;

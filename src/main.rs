@@ -89,10 +89,12 @@ struct RunArgs {
     /// obj (the surface), csv (one row per ring), plot (area profile, SVG).
     #[arg(long, value_name = "LIST")]
     export: Option<String>,
-    /// Lumen threshold of an intensity series (lumen where value ≥ it; HU
-    /// for DICOM), overriding the config's and the series'.
-    #[arg(long, value_name = "VALUE")]
-    threshold: Option<f64>,
+    /// Lumen threshold of an intensity series (HU for DICOM), overriding
+    /// the config's and the series': VALUE (lumen where value ≥ it) or
+    /// LO:HI (lumen where LO ≤ value ≤ HI: a contrast window that leaves
+    /// out bone cortex; `--threshold=-100:300` for a negative LO).
+    #[arg(long, value_name = "VALUE|LO:HI")]
+    threshold: Option<lumenmesh::Threshold>,
     /// Of a DICOM folder holding several series, the SeriesInstanceUID to
     /// mesh (default: the series with the most files).
     #[arg(long, value_name = "UID")]
@@ -294,11 +296,6 @@ fn mesh(
 ) -> lumenmesh::Result<pipeline::RunOutcome> {
     let mut cfg = load_config(run.config.as_deref())?;
     if let Some(t) = run.threshold {
-        if !t.is_finite() {
-            return Err(lumenmesh::Error::Config(
-                "--threshold must be finite".into(),
-            ));
-        }
         cfg.input.threshold = Some(t);
     }
     if let Some(uid) = &run.series_uid {

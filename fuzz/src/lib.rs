@@ -18,7 +18,7 @@ use lumenmesh::Smoother;
 use lumenmesh::{Config, InputConfig};
 use lumenmesh::{Decoder, Dtype};
 use lumenmesh::{Error, Result};
-use lumenmesh::{FULL, HALF};
+use lumenmesh::{FULL, HALF, Threshold};
 use lumenmesh::{SeriesInfo, slice_name};
 
 /// Largest slice, in bytes, that the harness decodes after fitting the
@@ -111,7 +111,10 @@ pub fn config_toml(label: &Path, data: &[u8]) -> Result<()> {
             &every_u16
         };
         let n = bytes.len() / dtype.bytes();
-        for threshold in [cfg.input.threshold, cfg.input.threshold.or(Some(0.0))] {
+        for threshold in [
+            cfg.input.threshold,
+            cfg.input.threshold.or(Some(Threshold::above(0.0))),
+        ] {
             Decoder::new(dtype, threshold, cfg.input.ramp_width).decode(bytes, &mut out[..n]);
             check_rule(dtype, threshold, bytes, &out[..n]);
         }
@@ -125,12 +128,12 @@ fn intake_settings(mode: u8) -> InputConfig {
     let input = match mode % 4 {
         0 => d,
         1 => InputConfig {
-            threshold: Some(100.0),
+            threshold: Some(Threshold::above(100.0)),
             ramp_width: 0.0,
             ..d
         },
         2 => InputConfig {
-            threshold: Some(-0.5),
+            threshold: Threshold::new(-0.5, 300.25).ok(),
             ramp_width: f64::MIN_POSITIVE,
             ..d
         },
@@ -188,7 +191,8 @@ pub fn sanity_check(info: &SeriesInfo, input: &InputConfig) {
         assert!(s.is_finite() && s > 0.0, "spacing {s} mm accepted");
     }
     assert!(
-        info.threshold.is_none_or(f64::is_finite),
+        info.threshold
+            .is_none_or(|t| t.lo.is_finite() && t.lo < t.hi && !t.hi.is_nan()),
         "threshold {:?} accepted",
         info.threshold
     );
@@ -215,9 +219,9 @@ fn check_membership(info: &SeriesInfo, bytes: &[u8], out: &[u8]) {
     check_rule(info.dtype, info.threshold, bytes, out);
 }
 
-/// CONTRACTS §1: lumen where value ≥ threshold; without one, any non-zero
-/// value (a mask), wholly.
-fn check_rule(dtype: Dtype, threshold: Option<f64>, bytes: &[u8], out: &[u8]) {
+/// CONTRACTS §1: lumen where LO ≤ value ≤ HI (one number: value ≥ it);
+/// without a threshold, any non-zero value (a mask), wholly.
+fn check_rule(dtype: Dtype, threshold: Option<Threshold>, bytes: &[u8], out: &[u8]) {
     for (i, &m) in out.iter().enumerate() {
         let v = match dtype {
             Dtype::U8 => bytes[i] as f64,
@@ -226,7 +230,7 @@ fn check_rule(dtype: Dtype, threshold: Option<f64>, bytes: &[u8], out: &[u8]) {
         };
         let ok = match threshold {
             None => m == if v != 0.0 { FULL } else { 0 },
-            Some(t) => (m >= HALF) == (v >= t),
+            Some(t) => (m >= HALF) == (t.lo <= v && v <= t.hi),
         };
         assert!(
             ok,

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 use crate::core::error::{Error, Result};
+use crate::core::membership::Threshold;
 
 /// Ceiling of `input.max_slice_pixels` (65536 × 65536): intake allocates a
 /// slice's membership before reading it, and a limit near `u64::MAX` let a
@@ -74,8 +75,9 @@ pub struct InputConfig {
     /// refused before anything is allocated. At most [`MAX_SLICE_PIXELS`].
     pub max_slice_pixels: u64,
     /// Lumen threshold for intensity series, overriding `series.toml`'s
-    /// `threshold` (lumen where value ≥ threshold). `None`: use the series'.
-    pub threshold: Option<f64>,
+    /// `threshold`: one number (lumen where value ≥ it) or a window
+    /// `[LO, HI]` (lumen where LO ≤ value ≤ HI). `None`: use the series'.
+    pub threshold: Option<Threshold>,
     /// Of a DICOM folder holding several series, the SeriesInstanceUID to
     /// mesh (`--series-uid`). `None`: the series with the most files.
     pub series_uid: Option<String>,
@@ -550,7 +552,10 @@ impl Config {
             "input.max_slice_pixels must be in 1..=4294967296 (65536 × 65536)",
         )?;
         if let Some(t) = self.input.threshold {
-            check(t.is_finite(), "input.threshold must be finite")?;
+            check(
+                Threshold::new(t.lo, t.hi).is_ok(),
+                "input.threshold must be a number or a window [LO, HI] with LO < HI",
+            )?;
         }
         check(
             self.input.ramp_width.is_finite() && self.input.ramp_width >= 0.0,

@@ -6,3 +6,185 @@
 pub const FULL: u8 = 255;
 /// Membership from which a voxel counts as lumen.
 pub const HALF: u8 = 128;
+
+/// The lumen's intensity window: lumen where `lo ≤ value ≤ hi`. One number
+/// (`threshold = 150`, `--threshold 150`) is the window `[150, ∞)`; a pair
+/// (`threshold = [150, 900]`, `--threshold 150:900`) also cuts off what is
+/// brighter than the lumen, such as bone cortex beside contrast.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "ThresholdToml", into = "ThresholdToml")]
+pub struct Threshold {
+    pub lo: f64,
+    /// `f64::INFINITY` for a one-sided threshold.
+    pub hi: f64,
+}
+
+/// How a threshold is written: one number or a pair.
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(untagged)]
+enum ThresholdToml {
+    One(f64),
+    Pair([f64; 2]),
+}
+
+impl TryFrom<ThresholdToml> for Threshold {
+    type Error = String;
+    fn try_from(t: ThresholdToml) -> Result<Self, String> {
+        match t {
+            ThresholdToml::One(lo) => Threshold::new(lo, f64::INFINITY),
+            ThresholdToml::Pair([lo, hi]) => Threshold::new(lo, hi),
+        }
+    }
+}
+
+impl From<Threshold> for ThresholdToml {
+    fn from(t: Threshold) -> Self {
+        if t.hi == f64::INFINITY {
+            ThresholdToml::One(t.lo)
+        } else {
+            ThresholdToml::Pair([t.lo, t.hi])
+        }
+    }
+}
+
+impl Threshold {
+    /// Lumen where `value ≥ lo`.
+    pub fn above(lo: f64) -> Self {
+        Threshold {
+            lo,
+            hi: f64::INFINITY,
+        }
+    }
+
+    /// The window `[lo, hi]` (`hi` = ∞: one-sided).
+    ///
+    /// # Errors
+    /// A bound is not a number, or the window is empty (`lo ≥ hi`).
+    pub fn new(lo: f64, hi: f64) -> Result<Self, String> {
+        if !lo.is_finite() || hi.is_nan() || hi == f64::NEG_INFINITY {
+            return Err(format!("threshold bounds must be numbers (got {lo}, {hi})"));
+        }
+        if lo >= hi {
+            return Err(format!(
+                "threshold window {lo}:{hi} is empty: its low end must be below its high end"
+            ));
+        }
+        Ok(Threshold { lo, hi })
+    }
+
+    /// Whether `value` lies in the window.
+    pub fn contains(&self, value: f64) -> bool {
+        value >= self.lo && value <= self.hi
+    }
+
+    /// The membership of `value` with a partial-volume ramp of
+    /// `ramp_width` (intensity units) centred on each end of the window:
+    /// at least [`HALF`] inside, below it outside, exactly [`HALF`] on an
+    /// end; 0 = hard threshold.
+    pub fn membership(&self, value: f64, ramp_width: f64) -> u8 {
+        let inside = self.contains(value);
+        if ramp_width > 0.0 {
+            let m = (0.5 + (value - self.lo) / ramp_width)
+                .min(0.5 + (self.hi - value) / ramp_width)
+                .clamp(0.0, 1.0);
+            if inside {
+                ((m * 254.0).round() as u8 + 1).max(HALF)
+            } else {
+                ((m * 254.0).round() as u8).min(HALF - 1)
+            }
+        } else if inside {
+            FULL
+        } else {
+            0
+        }
+    }
+}
+
+impl std::str::FromStr for Threshold {
+    type Err = String;
+    /// `VALUE` or `LO:HI`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let number = |t: &str| {
+            t.trim().parse::<f64>().map_err(|_| {
+                format!("threshold {s:?}: {t:?} is not a number (give VALUE or LO:HI)")
+            })
+        };
+        match s.split_once(':') {
+            Some((lo, hi)) => Threshold::new(number(lo)?, number(hi)?),
+            None => Threshold::new(number(s)?, f64::INFINITY),
+        }
+    }
+}
+
+impl std::fmt::Display for Threshold {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.hi == f64::INFINITY {
+            write!(f, "{}", self.lo)
+        } else {
+            write!(f, "{}:{}", self.lo, self.hi)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thresholds_parse_from_a_number_or_a_window() {
+        assert_eq!("150".parse::<Threshold>(), Ok(Threshold::above(150.0)));
+        assert_eq!(
+            "-100:300".parse::<Threshold>(),
+            Threshold::new(-100.0, 300.0)
+        );
+        for bad in ["", "a", "300:100", "5:5", "1:x", "nan", "inf"] {
+            assert!(bad.parse::<Threshold>().is_err(), "{bad:?}");
+        }
+        #[derive(serde::Deserialize)]
+        struct T {
+            threshold: Threshold,
+        }
+        let one: T = toml::from_str("threshold = 150").unwrap();
+        assert_eq!(one.threshold, Threshold::above(150.0));
+        let pair: T = toml::from_str("threshold = [150, 900.5]").unwrap();
+        assert_eq!(pair.threshold, Threshold::new(150.0, 900.5).unwrap());
+        let err = toml::from_str::<T>("threshold = [900, 150]").err().unwrap();
+        assert!(err.to_string().contains("empty"), "{err}");
+        assert!(toml::from_str::<T>("threshold = [1, 2, 3]").is_err());
+    }
+
+    #[test]
+    fn a_window_ramps_at_both_ends() {
+        let t = Threshold::new(100.0, 900.0).unwrap();
+        for (v, want) in [
+            (50.0, 0),
+            (99.9, 0),
+            (100.0, FULL),
+            (500.0, FULL),
+            (900.0, FULL),
+            (901.0, 0),
+        ] {
+            assert_eq!(t.membership(v, 0.0), want, "{v}");
+        }
+        let w = 100.0;
+        // exactly half on each end, rising inwards, zero a half-width out
+        assert_eq!(t.membership(100.0, w), HALF);
+        assert_eq!(t.membership(900.0, w), HALF);
+        assert_eq!(t.membership(500.0, w), FULL);
+        assert_eq!(t.membership(40.0, w), 0);
+        assert_eq!(t.membership(960.0, w), 0);
+        assert!(t.membership(75.0, w) < HALF && t.membership(75.0, w) > 0);
+        assert!(t.membership(925.0, w) < HALF && t.membership(925.0, w) > 0);
+        assert!(t.membership(125.0, w) > HALF && t.membership(125.0, w) < FULL);
+        assert!(t.membership(875.0, w) > HALF && t.membership(875.0, w) < FULL);
+        // symmetric about the window's middle
+        for d in [5.0, 20.0, 45.0, 70.0] {
+            assert_eq!(t.membership(100.0 + d, w), t.membership(900.0 - d, w));
+            assert_eq!(t.membership(100.0 - d, w), t.membership(900.0 + d, w));
+        }
+        // one-sided: as a plain threshold
+        let one = Threshold::above(100.0);
+        assert_eq!(one.membership(1e9, w), FULL);
+        assert_eq!(one.membership(100.0, w), HALF);
+    }
+}

@@ -3,7 +3,7 @@
 
 use serde::Deserialize;
 
-use crate::core::membership::{FULL, HALF};
+use crate::core::membership::{FULL, Threshold};
 
 /// Pixel type of the slice files (little-endian).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -35,12 +35,13 @@ pub const MASK_LABELS_MAX: usize = 16;
 /// Turns the raw bytes of one slice into lumen membership (0..=255).
 ///
 /// Without a threshold any non-zero value is lumen (a mask). With one, a
-/// value `v` has membership `clamp(0.5 + (v − threshold) / ramp_width)`,
-/// or `v ≥ threshold` when `ramp_width` is 0.
+/// value `v` has the window's membership ([`Threshold::membership`]: a
+/// ramp of `ramp_width` centred on each end, or `lo ≤ v ≤ hi` when
+/// `ramp_width` is 0).
 pub fn decode_slice(
     bytes: &[u8],
     dtype: Dtype,
-    threshold: Option<f64>,
+    threshold: Option<Threshold>,
     ramp_width: f64,
     out: &mut [u8],
 ) {
@@ -56,7 +57,7 @@ pub struct Decoder {
 }
 
 /// The lumen membership of one value (see [`decode_slice`]).
-pub fn membership(v: f64, threshold: Option<f64>, ramp_width: f64) -> u8 {
+pub fn membership(v: f64, threshold: Option<Threshold>, ramp_width: f64) -> u8 {
     match threshold {
         None => {
             if v != 0.0 {
@@ -65,27 +66,12 @@ pub fn membership(v: f64, threshold: Option<f64>, ramp_width: f64) -> u8 {
                 0
             }
         }
-        Some(t) if ramp_width > 0.0 => {
-            let m = (0.5 + (v - t) / ramp_width).clamp(0.0, 1.0);
-            // at the threshold itself membership is exactly HALF
-            if v >= t {
-                ((m * 254.0).round() as u8 + 1).max(HALF)
-            } else {
-                ((m * 254.0).round() as u8).min(HALF - 1)
-            }
-        }
-        Some(t) => {
-            if v >= t {
-                FULL
-            } else {
-                0
-            }
-        }
+        Some(t) => t.membership(v, ramp_width),
     }
 }
 
 impl Decoder {
-    pub fn new(dtype: Dtype, threshold: Option<f64>, ramp_width: f64) -> Self {
+    pub fn new(dtype: Dtype, threshold: Option<Threshold>, ramp_width: f64) -> Self {
         let member = |v: f64| membership(v, threshold, ramp_width);
         let lut = match dtype {
             Dtype::U8 => (0..=255u32).map(|v| member(v as f64)).collect(),
@@ -117,6 +103,7 @@ impl Decoder {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::membership::HALF;
 
     #[test]
     fn membership_of_masks_thresholds_and_ramps() {
@@ -127,9 +114,21 @@ mod tests {
             .iter()
             .flat_map(|v| v.to_le_bytes())
             .collect();
-        decode_slice(&vals, Dtype::I16, Some(165.0), 0.0, &mut out);
+        decode_slice(
+            &vals,
+            Dtype::I16,
+            Some(Threshold::above(165.0)),
+            0.0,
+            &mut out,
+        );
         assert_eq!(out, [0, 0, FULL, FULL]);
-        decode_slice(&vals, Dtype::I16, Some(165.0), 100.0, &mut out);
+        decode_slice(
+            &vals,
+            Dtype::I16,
+            Some(Threshold::above(165.0)),
+            100.0,
+            &mut out,
+        );
         assert_eq!(out[0], 0);
         assert!(out[1] < HALF && out[1] > 100);
         assert!(out[2] >= HALF);
@@ -139,7 +138,21 @@ mod tests {
             .flat_map(|v| v.to_le_bytes())
             .collect();
         let mut out = [0u8; 3];
-        decode_slice(&vals, Dtype::U16, Some(1189.0), 0.0, &mut out);
+        decode_slice(
+            &vals,
+            Dtype::U16,
+            Some(Threshold::above(1189.0)),
+            0.0,
+            &mut out,
+        );
         assert_eq!(out, [0, FULL, FULL]);
+        // a window: bone cortex above it is not lumen
+        let vals: Vec<u8> = [100i16, 400, 1200]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        let window = Threshold::new(150.0, 900.0).ok();
+        decode_slice(&vals, Dtype::I16, window, 0.0, &mut out);
+        assert_eq!(out, [0, FULL, 0]);
     }
 }

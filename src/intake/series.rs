@@ -10,6 +10,7 @@ use serde::Deserialize;
 
 use crate::core::config::InputConfig;
 use crate::core::error::{Error, Result};
+use crate::core::membership::Threshold;
 use crate::intake::decode::{Decoder, Dtype, MASK_LABELS_MAX, MIN_SPACING_MM, membership};
 
 #[derive(Debug, Deserialize)]
@@ -20,7 +21,7 @@ struct SeriesToml {
     spacing: [f64; 3],
     dtype: Dtype,
     slices: Option<u64>,
-    threshold: Option<f64>,
+    threshold: Option<Threshold>,
 }
 
 /// The validated description of a series folder.
@@ -34,8 +35,9 @@ pub struct SeriesInfo {
     pub dtype: Dtype,
     /// Expected number of slices, if the series says.
     pub slices: Option<usize>,
-    /// Lumen where value ≥ threshold; `None`: any non-zero value.
-    pub threshold: Option<f64>,
+    /// Lumen where the value lies in the threshold's window (one number:
+    /// value ≥ it); `None`: any non-zero value.
+    pub threshold: Option<Threshold>,
     /// Partial-volume ramp width around the threshold (0 = hard).
     pub ramp_width: f64,
     /// The frame the outputs are written in (the voxel frame for a raw
@@ -175,9 +177,6 @@ impl SeriesInfo {
                     "spacing along {axis} must be a number of mm ≥ {MIN_SPACING_MM} (got {s})"
                 )));
             }
-        }
-        if raw.threshold.is_some_and(|t| !t.is_finite()) {
-            return Err(bad("threshold must be finite".into()));
         }
         if raw.slices == Some(0) {
             return Err(bad("slices must be > 0 when given".into()));

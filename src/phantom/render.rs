@@ -4,6 +4,7 @@
 
 use glam::DVec3;
 
+use crate::core::membership::Threshold;
 use crate::intake::decode::Dtype;
 use crate::phantom::{
     BRIGHT_HU, CT_STORAGE_OFFSET_HU, CT_THRESHOLD_HU, LUMEN_HU, PhantomSpec, TISSUE_HU, TubeTruth,
@@ -134,10 +135,10 @@ pub fn encode(spec: &PhantomSpec, vals: &[f64], bytes: &mut Vec<u8>) {
 }
 
 /// The threshold a phantom's `series.toml` carries (CT dtypes only).
-pub fn threshold(spec: &PhantomSpec) -> Option<f64> {
+pub fn threshold(spec: &PhantomSpec) -> Option<Threshold> {
     match spec.dtype {
-        Dtype::I16 => Some(CT_THRESHOLD_HU),
-        Dtype::U16 => Some(CT_THRESHOLD_HU + CT_STORAGE_OFFSET_HU),
+        Dtype::I16 => Some(Threshold::above(CT_THRESHOLD_HU)),
+        Dtype::U16 => Some(Threshold::above(CT_THRESHOLD_HU + CT_STORAGE_OFFSET_HU)),
         Dtype::U8 => None,
     }
 }
