@@ -31,21 +31,23 @@ enum DtypeArg {
 
 #[derive(clap::Args)]
 struct PhantomArgs {
-    /// Slice width and height, pixels.
-    #[arg(long, default_value_t = 96)]
-    width: usize,
-    #[arg(long, default_value_t = 96)]
-    height: usize,
-    /// Number of slices.
-    #[arg(long, default_value_t = 90)]
-    slices: usize,
+    /// Slice width and height, pixels (default 96 × 96; the pelvis
+    /// 256 × 208).
+    #[arg(long)]
+    width: Option<usize>,
+    #[arg(long)]
+    height: Option<usize>,
+    /// Number of slices (default 90; the pelvis 100).
+    #[arg(long)]
+    slices: Option<usize>,
     /// Voxel spacing sx,sy,sz in mm.
     #[arg(long, default_value = "0.6,0.6,1.0", value_parser = parse_spacing)]
     spacing: [f64; 3],
     /// u8: binary mask; i16: CT in HU with contrast, noise and a bright
-    /// structure; u16: the same CT values + 1024.
-    #[arg(long, value_enum, default_value = "u8")]
-    dtype: DtypeArg,
+    /// structure (the pelvis: its bones and bladder); u16: the same CT
+    /// values + 1024. Default u8; the pelvis i16.
+    #[arg(long, value_enum)]
+    dtype: Option<DtypeArg>,
     /// Lumen radius, mm.
     #[arg(long, default_value_t = 3.0)]
     radius_mm: f64,
@@ -248,14 +250,15 @@ fn load_config(path: Option<&Path>) -> lumenmesh::Result<Config> {
 
 fn spec_from(preset: Preset, a: &PhantomArgs) -> PhantomSpec {
     let mut s = PhantomSpec::new(preset);
-    s.width = a.width;
-    s.height = a.height;
-    s.slices = a.slices;
+    s.width = a.width.unwrap_or(s.width);
+    s.height = a.height.unwrap_or(s.height);
+    s.slices = a.slices.unwrap_or(s.slices);
     s.spacing_mm = a.spacing;
     s.dtype = match a.dtype {
-        DtypeArg::U8 => Dtype::U8,
-        DtypeArg::U16 => Dtype::U16,
-        DtypeArg::I16 => Dtype::I16,
+        None => s.dtype,
+        Some(DtypeArg::U8) => Dtype::U8,
+        Some(DtypeArg::U16) => Dtype::U16,
+        Some(DtypeArg::I16) => Dtype::I16,
     };
     s.radius_mm = a.radius_mm;
     s.ellipse_ratio = a.ellipse_ratio;

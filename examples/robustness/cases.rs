@@ -451,6 +451,7 @@ fn two_tube_cases(out: &mut Vec<Case>) {
             let render = TubeTruth {
                 samples,
                 bright: truth.bright,
+                pelvis: None,
                 inside_s_mm: truth.inside_s_mm,
                 sectionable_s_mm: truth.sectionable_s_mm,
             };

@@ -7,6 +7,7 @@
 pub mod dicom;
 pub mod evaluate;
 pub mod nifti;
+pub mod pelvis;
 mod raw;
 mod render;
 mod rings;
@@ -42,10 +43,17 @@ pub enum Preset {
     Urethra,
     /// Oblique, elliptical (slit-like) section, axes ratio `ellipse_ratio`.
     Elliptic,
+    /// A pelvic CT framed on the urethra: the urethra leaves a
+    /// contrast-filled bladder at the bladder neck, narrows through the
+    /// prostate and bends forward, among bones (femoral shafts, sacrum,
+    /// ischia, pubis: cortex around marrow) in every slice
+    /// (`phantom::pelvis`). CT only; its series.toml carries the window
+    /// [`CT_THRESHOLD_HU`]:[`PELVIS_WINDOW_HI_HU`].
+    Pelvis,
 }
 
 impl Preset {
-    /// Every preset.
+    /// Every tube preset (the pelvis, a whole anatomy, is apart).
     pub const ALL: [Preset; 6] = [
         Preset::Straight,
         Preset::Oblique,
@@ -102,14 +110,17 @@ impl PhantomSpec {
         }
     }
 
+    /// The pelvis: 256 × 208 pixels of 0.6 mm, 100 slices of 1.0 mm, CT
+    /// (i16), r = 3 mm.
     pub fn new(preset: Preset) -> Self {
+        let pelvis = preset == Preset::Pelvis;
         PhantomSpec {
             preset,
-            width: 96,
-            height: 96,
-            slices: 90,
+            width: if pelvis { 256 } else { 96 },
+            height: if pelvis { 208 } else { 96 },
+            slices: if pelvis { 100 } else { 90 },
             spacing_mm: [0.6, 0.6, 1.0],
-            dtype: Dtype::U8,
+            dtype: if pelvis { Dtype::I16 } else { Dtype::U8 },
             radius_mm: 3.0,
             ellipse_ratio: 0.45,
             boundary_noise_mm: 0.0,
@@ -144,6 +155,9 @@ pub const TISSUE_HU: f64 = 30.0;
 pub const BRIGHT_HU: f64 = 900.0;
 /// The threshold written into CT phantoms' `series.toml`.
 pub const CT_THRESHOLD_HU: f64 = 0.5 * (LUMEN_HU + TISSUE_HU);
+/// The upper end of the pelvis phantom's window: halfway from the contrast
+/// to bone cortex.
+pub const PELVIS_WINDOW_HI_HU: f64 = 0.5 * (LUMEN_HU + pelvis::CORTEX_HU);
 
 /// The voxel spacings the phantoms are tested at, mm (`[sx, sy, sz]`):
 /// fine, the paper's, the coarsest clinical one, and anisotropic in-plane.

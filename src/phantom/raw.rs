@@ -27,8 +27,12 @@ pub fn series_toml(spec: &PhantomSpec) -> String {
         spec.spacing_mm[2],
         spec.slices
     );
-    if let Some(t) = threshold(spec) {
-        toml.push_str(&format!("threshold = {t}\n"));
+    match threshold(spec) {
+        Some(t) if t.hi.is_finite() => {
+            toml.push_str(&format!("threshold = [{}, {}]\n", t.lo, t.hi));
+        }
+        Some(t) => toml.push_str(&format!("threshold = {}\n", t.lo)),
+        None => {}
     }
     toml
 }
@@ -47,6 +51,21 @@ pub struct TruthFile<'a> {
     /// Semi-axes (along the frame's n1, n2) per centerline point, mm.
     pub semi_axes: Vec<[f64; 2]>,
     pub narrowest: Narrowest,
+    /// The pelvis preset's bladder neck, where the centerline above starts
+    /// (the tube runs on into the bladder), mm; `null` for the others.
+    pub bladder_neck: Option<[f64; 3]>,
+    /// The pelvis preset's bones: name, axis ends (mm), outer radius and
+    /// cortex (mm).
+    pub bones: Vec<TruthBone>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct TruthBone {
+    pub name: &'static str,
+    pub from: [f64; 3],
+    pub to: [f64; 3],
+    pub radius_mm: f64,
+    pub cortex_mm: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -128,6 +147,22 @@ pub fn write_truth(
             point: frame.point(truth.samples[nw].pos).to_array(),
             area_mm2: truth.area_at(nw),
         },
+        bladder_neck: truth
+            .pelvis
+            .as_ref()
+            .map(|p| frame.point(p.bladder.neck_mm()).to_array()),
+        bones: truth.pelvis.as_ref().map_or(Vec::new(), |p| {
+            p.bones
+                .iter()
+                .map(|b| TruthBone {
+                    name: b.name,
+                    from: frame.point(glam::DVec3::from_array(b.from_mm)).to_array(),
+                    to: frame.point(glam::DVec3::from_array(b.to_mm)).to_array(),
+                    radius_mm: b.radius_mm,
+                    cortex_mm: b.cortex_mm,
+                })
+                .collect()
+        }),
     };
     let p = dir.join("truth.json");
     let text =

@@ -6,9 +6,10 @@ use glam::DVec3;
 
 use crate::core::membership::Threshold;
 use crate::intake::decode::Dtype;
+use crate::phantom::pelvis::{CORTEX_HU, MARROW_HU, Pelvis, Tissue};
 use crate::phantom::{
-    BRIGHT_HU, CT_STORAGE_OFFSET_HU, CT_THRESHOLD_HU, LUMEN_HU, PhantomSpec, TISSUE_HU, TubeTruth,
-    ct_stored_u16, ellipse_signed_distance,
+    BRIGHT_HU, CT_STORAGE_OFFSET_HU, CT_THRESHOLD_HU, LUMEN_HU, PELVIS_WINDOW_HI_HU, PhantomSpec,
+    Preset, TISSUE_HU, TubeTruth, ct_stored_u16, ellipse_signed_distance,
 };
 
 /// SplitMix64: a tiny seeded generator for the phantom's noise.
@@ -109,9 +110,19 @@ pub fn render_slice(spec: &PhantomSpec, truth: &TubeTruth, k: usize, out: &mut V
             }
             let bright = truth.bright.is_some_and(|(c, r)| (p - c).length() <= r);
             out[j * w + ii] = if ct {
-                let base = if bright { BRIGHT_HU } else { TISSUE_HU };
+                let base = match &truth.pelvis {
+                    Some(pelvis) => anatomy_hu(pelvis, p, sp),
+                    None if bright => BRIGHT_HU,
+                    None => TISSUE_HU,
+                };
                 base + frac * (LUMEN_HU - base) + spec.noise_hu * rng.gauss()
-            } else if frac > 0.5 || bright {
+            } else if frac > 0.5
+                || bright
+                || truth
+                    .pelvis
+                    .as_ref()
+                    .is_some_and(|pv| pv.tissue(p) == Tissue::Bladder)
+            {
                 255.0
             } else {
                 0.0
@@ -136,11 +147,43 @@ pub fn encode(spec: &PhantomSpec, vals: &[f64], bytes: &mut Vec<u8>) {
 
 /// The threshold a phantom's `series.toml` carries (CT dtypes only).
 pub fn threshold(spec: &PhantomSpec) -> Option<Threshold> {
-    match spec.dtype {
-        Dtype::I16 => Some(Threshold::above(CT_THRESHOLD_HU)),
-        Dtype::U16 => Some(Threshold::above(CT_THRESHOLD_HU + CT_STORAGE_OFFSET_HU)),
-        Dtype::U8 => None,
+    let offset = match spec.dtype {
+        Dtype::I16 => 0.0,
+        Dtype::U16 => CT_STORAGE_OFFSET_HU,
+        Dtype::U8 => return None,
+    };
+    let hi = if spec.preset == Preset::Pelvis {
+        PELVIS_WINDOW_HI_HU + offset
+    } else {
+        f64::INFINITY
+    };
+    Some(Threshold {
+        lo: CT_THRESHOLD_HU + offset,
+        hi,
+    })
+}
+
+/// The HU of the pelvis's anatomy at `p` (no lumen of the urethra):
+/// averaged over 3 × 3 × 3 sub-samples of the voxel near a boundary.
+fn anatomy_hu(pelvis: &Pelvis, p: DVec3, spacing: DVec3) -> f64 {
+    let hu = |q: DVec3| match pelvis.tissue(q) {
+        Tissue::Soft => TISSUE_HU,
+        Tissue::Marrow => MARROW_HU,
+        Tissue::Cortex => CORTEX_HU,
+        Tissue::Bladder => LUMEN_HU,
+    };
+    if !pelvis.near_boundary(p, 0.5 * spacing.length()) {
+        return hu(p);
     }
+    let mut sum = 0.0;
+    for a in [-1.0, 0.0, 1.0] {
+        for b in [-1.0, 0.0, 1.0] {
+            for c in [-1.0, 0.0, 1.0] {
+                sum += hu(p + DVec3::new(a, b, c) * spacing / 3.0);
+            }
+        }
+    }
+    sum / 27.0
 }
 
 /// A phantom study in memory, decoded exactly as intake decodes the files

@@ -5,6 +5,7 @@ use glam::DVec3;
 
 use crate::intake::decode::Dtype;
 use crate::method::snake;
+use crate::phantom::pelvis::Pelvis;
 use crate::phantom::{COLLAPSE_TAPER_MM, PhantomSpec, Preset};
 
 /// One sample of the analytic tube.
@@ -25,7 +26,10 @@ pub struct TubeSample {
 pub struct TubeTruth {
     pub samples: Vec<TubeSample>,
     pub bright: Option<(DVec3, f64)>,
-    /// Arc-length range of the centerline inside the volume, mm.
+    /// The pelvis preset's anatomy around the tube (bones, bladder).
+    pub pelvis: Option<Pelvis>,
+    /// Arc-length range of the centerline inside the volume, mm (for the
+    /// pelvis preset: from the bladder neck).
     pub inside_s_mm: (f64, f64),
     /// Arc-length range over which the whole true cross-section lies inside
     /// the volume (where a perpendicular section can exist at all), mm.
@@ -59,6 +63,23 @@ fn bend(from: f64, arc: f64, bend_r: f64) -> Box<dyn Fn(f64) -> f64> {
 fn smoothstep(x: f64) -> f64 {
     let x = x.clamp(0.0, 1.0);
     x * x * (3.0 - 2.0 * x)
+}
+
+/// How far the pelvis preset's tube starts inside the bladder, above its
+/// neck, mm (so that the two are one lumen).
+const PELVIS_TUBE_IN_BLADDER_MM: f64 = 4.0;
+
+/// The pelvis preset's bladder neck: 30 % down the volume, near the slice
+/// plane's centre `(cx, cy)`, moved by up to ±8 mm in x and y with the
+/// spec's seed (studies are framed on the urethra, never exactly).
+fn pelvis_neck_mm(spec: &PhantomSpec, cx: f64, cy: f64) -> DVec3 {
+    let h = spec.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    let unit = |shift: u32| ((h >> shift) & 0xFFFF) as f64 / 65535.0 * 2.0 - 1.0;
+    DVec3::new(
+        cx + 8.0 * unit(0),
+        cy + 8.0 * unit(16),
+        0.3 * spec.extent_mm().z,
+    )
 }
 
 /// Step along a phantom's path, mm.
@@ -103,6 +124,19 @@ fn path_plan(spec: &PhantomSpec, cx: f64, cy: f64, margin: f64) -> PathPlan {
                 dir: DVec3::Z,
                 turn_axis: DVec3::Y,
                 turn: bend(margin + lead, arc, bend_r),
+            }
+        }
+        Preset::Pelvis => {
+            // from inside the bladder, through its neck, down z; bending
+            // forward (towards −y) below the pubis
+            let neck = pelvis_neck_mm(spec, cx, cy);
+            let bend_r = (0.3 * e.z).max(4.0 * r);
+            let arc = 65f64.to_radians() * bend_r;
+            PathPlan {
+                start: neck - DVec3::Z * PELVIS_TUBE_IN_BLADDER_MM,
+                dir: DVec3::Z,
+                turn_axis: DVec3::X,
+                turn: bend(PELVIS_TUBE_IN_BLADDER_MM + 0.3 * e.z, arc, bend_r),
             }
         }
         Preset::Urethra => {
@@ -162,6 +196,13 @@ fn preset_radii(spec: &PhantomSpec, count: usize, margin: f64) -> Vec<(f64, f64)
                     let f = 1.0 - 0.6 * (1.0 - smoothstep(x));
                     (r * f, r * f)
                 }
+                Preset::Pelvis => {
+                    // prostatic narrowing to 55 % 12 mm below the neck
+                    let mid = PELVIS_TUBE_IN_BLADDER_MM + 12.0;
+                    let x = ((s - mid) / 7.0).abs();
+                    let f = 1.0 - 0.45 * (1.0 - smoothstep(x));
+                    (r * f, r * f)
+                }
                 Preset::Urethra => {
                     // prostatic narrowing to 55 % at 35 % of the depth
                     let mid = margin + 0.35 * e.z;
@@ -210,7 +251,26 @@ impl TubeTruth {
         if spec.collapse_mm > 0.0 {
             collapse(spec, &pts, &mut radii);
         }
-        Self::from_path(spec, &pts, &radii)
+        let mut truth = Self::from_path(spec, &pts, &radii);
+        if spec.preset == Preset::Pelvis {
+            truth.pelvis = Some(Pelvis::around(e, pelvis_neck_mm(spec, cx, cy)));
+            truth.bright = None;
+            // the urethra is the tube from the bladder neck on
+            let neck = truth.neck_s_mm();
+            truth.inside_s_mm.0 = truth.inside_s_mm.0.max(neck);
+            truth.sectionable_s_mm.0 = truth.sectionable_s_mm.0.max(neck);
+        }
+        truth
+    }
+
+    /// Arc length of the tube's start inside the bladder, before the
+    /// bladder neck (0 but for the pelvis preset), mm.
+    pub fn neck_s_mm(&self) -> f64 {
+        if self.pelvis.is_some() {
+            PELVIS_TUBE_IN_BLADDER_MM
+        } else {
+            0.0
+        }
     }
 
     /// The tube along any dense path (points ≈ 0.05 mm apart, in mm) with
@@ -284,6 +344,7 @@ impl TubeTruth {
             (far, rad)
         });
         TubeTruth {
+            pelvis: None,
             inside_s_mm: (samples[first].s_mm, samples[last].s_mm),
             sectionable_s_mm: (samples[sec_first].s_mm, samples[sec_last].s_mm),
             samples,
