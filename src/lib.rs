@@ -34,6 +34,7 @@ pub use crate::intake::series::{SeriesInfo, slice_name};
 
 // The method's steps, each a module (benches and property tests call their
 // functions), and the tracker that runs them.
+pub use crate::method::choose::{CandidateInfo, Chooser, Standing};
 pub use crate::method::sectioner::Sectioner;
 pub use crate::method::track::{Output, Tracker};
 pub use crate::method::{contour, gvf, ring, snake};

@@ -101,6 +101,12 @@ struct RunArgs {
     /// mesh (default: the series with the most files).
     #[arg(long, value_name = "UID")]
     series_uid: Option<String>,
+    /// A point on the urethra, mm, in the output frame (voxel frame for a
+    /// raw series, patient LPS for DICOM, the sform frame for NIfTI): the
+    /// structure passing within 5 mm of it is meshed, from its start to
+    /// its end. `--seed=-12.5,30,4` for a negative first value.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_spacing_any, allow_hyphen_values = true)]
+    seed: Option<[f64; 3]>,
     /// After meshing, the flow through the mesh at these flow rates, ml/s,
     /// comma-separated (as `lumenmesh flow OUT --flow-ml-s LIST`).
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
@@ -300,6 +306,9 @@ fn mesh(
     let mut cfg = load_config(run.config.as_deref())?;
     if let Some(t) = run.threshold {
         cfg.input.threshold = Some(t);
+    }
+    if let Some(s) = run.seed {
+        cfg.input.seed = Some(s);
     }
     if let Some(uid) = &run.series_uid {
         cfg.input.series_uid = Some(uid.clone());
@@ -575,6 +584,7 @@ fn demo_cmd(out: &Path, preset: Preset, config: Option<PathBuf>) -> lumenmesh::R
         export: None,
         threshold: None,
         series_uid: None,
+        seed: None,
         flow_ml_s: Vec::new(),
         model: None,
     };

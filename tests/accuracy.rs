@@ -206,9 +206,9 @@ fn bright_structure_in_the_first_slice() {
 }
 
 /// A bright sphere (bone) whose first slices come before the tube's, in a
-/// CT whose tube lies along the slices: the tracking starts on the sphere,
-/// finds it closes within twice its width, drops it (reported as a discard)
-/// and meshes the tube; no ring lies on the sphere.
+/// CT whose tube lies along the slices: the sphere is a candidate, dropped
+/// (as wider than a urethra, in the report's selection), and the tube is
+/// meshed; no ring lies on the sphere.
 #[test]
 fn compact_structure_met_first_is_dropped_for_the_tube() {
     use lumenmesh::phantom::TubeTruth;
@@ -231,17 +231,27 @@ fn compact_structure_met_first_is_dropped_for_the_tube() {
     truth.bright = Some((sphere, 8.0));
     assert!((sphere - glam::DVec3::new(cx, cy, zc)).truncate().length() > 8.0 + r + 5.0);
     let out = run_truth(&spec, &truth).expect("mesh");
-    let dropped: Vec<_> = out
-        .result
-        .discarded
+    let sel = &out.result.selection;
+    let dropped: Vec<_> = sel
         .iter()
-        .filter(|d| d.reason.contains("compact structure"))
+        .filter(|c| matches!(c.standing, lumenmesh::Standing::Dropped(_)))
+        .filter(|c| {
+            (glam::DVec3::from_array(c.start) - sphere)
+                .truncate()
+                .length()
+                < 8.0
+        })
         .collect();
-    assert_eq!(dropped.len(), 1, "{:#?}", out.result.discarded);
+    assert_eq!(dropped.len(), 1, "{sel:#?}");
+    let chosen: Vec<_> = sel
+        .iter()
+        .filter(|c| matches!(c.standing, lumenmesh::Standing::Chosen(_)))
+        .collect();
+    assert_eq!(chosen.len(), 1, "{sel:#?}");
     assert!(
-        (dropped[0].center - sphere).length() < 8.0,
-        "dropped structure at {:?}, sphere at {sphere:?}",
-        dropped[0].center
+        (chosen[0].start[1] - cy).abs() < 2.0 * r && (chosen[0].start[2] - zc).abs() < 2.0 * r,
+        "chosen {:?}, tube along y {cy}, z {zc}",
+        chosen[0].start
     );
     for ring in &out.result.rings {
         assert!(
@@ -283,7 +293,7 @@ fn a_study_with_only_a_sphere_is_refused_clearly() {
         };
         let msg = err.to_string();
         assert!(
-            msg.contains("no tube found") && msg.contains("compact structure"),
+            msg.contains("no tube found") && msg.contains("dropped") && msg.contains("--seed"),
             "sphere at z {z}: {msg}"
         );
     }

@@ -92,6 +92,12 @@ pub struct InputConfig {
     /// Smallest lumen region of a slice, mm², that starts the tracking at
     /// the lumen's first appearance; smaller specks (noise) are ignored.
     pub min_start_area_mm2: f64,
+    /// A point on the urethra, mm, in the output frame (the voxel frame for
+    /// raw series, patient LPS for DICOM, the sform frame for NIfTI): the
+    /// structure passing within 5 mm of it is meshed, from its start to its
+    /// end, whatever the other rules say (`--seed X,Y,Z`). `None`: the
+    /// rules of `method::choose` pick it.
+    pub seed: Option<[f64; 3]>,
 }
 
 /// The smoothed lumen field from which the edge map and the contours come.
@@ -190,6 +196,7 @@ impl Default for InputConfig {
             series_uid: None,
             ramp_width: 200.0,
             min_start_area_mm2: 3.0,
+            seed: None,
         }
     }
 }
@@ -551,6 +558,12 @@ impl Config {
             (1..=MAX_SLICE_PIXELS).contains(&self.input.max_slice_pixels),
             "input.max_slice_pixels must be in 1..=4294967296 (65536 × 65536)",
         )?;
+        if let Some(s) = self.input.seed {
+            check(
+                s.iter().all(|v| v.is_finite()),
+                "input.seed must be three finite numbers [x, y, z] (mm)",
+            )?;
+        }
         if let Some(t) = self.input.threshold {
             check(
                 Threshold::new(t.lo, t.hi).is_ok(),

@@ -2,6 +2,7 @@
 //! ring (intersection prevention, alignment), and the tracker that grows
 //! the snake through the slice window.
 
+pub mod choose;
 pub mod contour;
 pub mod gvf;
 pub mod ring;

@@ -10,11 +10,13 @@ use ndarray::Array3;
 
 use crate::core::config::Config;
 use crate::core::error::{Error, Result};
+use crate::core::frame::WorldFrame;
 use crate::field::{smoother::Layer, window::SliceWindow};
 use crate::mesh::quad::QuadMesh;
+use crate::method::choose::{CandidateInfo, Chooser};
 use crate::method::ring::Ring;
 use crate::method::sectioner::Discard;
-use crate::method::track::{Output, TrackStats, Tracker};
+use crate::method::track::{Output, TrackStats};
 
 /// A study in memory: lumen membership (0..=255, see [`crate::core::membership::FULL`])
 /// indexed `[[k, j, i]]`.
@@ -56,6 +58,9 @@ pub struct MeshResult {
     pub centerline: Vec<DVec3>,
     pub mesh: QuadMesh,
     pub stats: TrackStats,
+    /// Every candidate structure considered and where it stands (the
+    /// chosen one says why; `method::choose`).
+    pub selection: Vec<CandidateInfo>,
     /// Why the tracking stopped.
     pub ended: String,
     pub times: StageTimes,
@@ -65,8 +70,10 @@ pub struct MeshResult {
 /// fed one slice at a time. Batch and live runs both drive it.
 pub struct Mesher {
     window: SliceWindow,
-    tracker: Tracker,
+    tracker: Chooser,
     rings: Vec<Ring>,
+    cfg: Config,
+    spacing_mm: DVec3,
     discarded: Vec<Discard>,
     mesh: QuadMesh,
     /// Keep every ring in memory (for callers that want them back); a
@@ -95,7 +102,9 @@ impl Mesher {
     fn with_window(window: SliceWindow, slice_len: usize, spacing_mm: DVec3, cfg: &Config) -> Self {
         Mesher {
             window,
-            tracker: Tracker::new(cfg, spacing_mm),
+            tracker: Chooser::new(cfg, spacing_mm, None, WorldFrame::voxel()),
+            cfg: cfg.clone(),
+            spacing_mm,
             rings: Vec::new(),
             discarded: Vec::new(),
             mesh: QuadMesh {
@@ -109,6 +118,12 @@ impl Mesher {
             times: StageTimes::default(),
             scratch: Vec::new(),
         }
+    }
+
+    /// The seed (voxel frame, mm) that picks the structure to mesh, and the
+    /// output frame the candidates are reported in. Before any slice.
+    pub fn select(&mut self, seed_mm: Option<DVec3>, frame: WorldFrame) {
+        self.tracker = Chooser::new(&self.cfg, self.spacing_mm, seed_mm, frame);
     }
 
     /// Whether to keep every ring and the mesh in memory (default: yes).
@@ -233,12 +248,20 @@ impl Mesher {
     /// # Errors
     /// No lumen was found, or fewer than two sections gave a ring.
     pub fn into_result(self) -> Result<MeshResult> {
+        if let Some(why) = self.tracker.why_no_choice() {
+            return Err(Error::Study(why.to_string()));
+        }
         let nodes = self.tracker.nodes().to_vec();
         if nodes.is_empty() && self.tracker.rejected() > 0 {
             return Err(Error::Study(format!(
-                "no tube found: {} structure(s) tracked were dropped as not tube-like (first: {}): nothing to mesh",
+                "no tube found: {} structure(s) were dropped as not the urethra ({}): nothing to mesh",
                 self.tracker.rejected(),
-                self.discarded.first().map_or("none", |d| d.reason.as_str())
+                self.tracker
+                    .candidates()
+                    .iter()
+                    .map(|c| format!("[{}] {:?}", c.index, c.standing))
+                    .collect::<Vec<_>>()
+                    .join("; ")
             )));
         }
         if nodes.is_empty() {
@@ -260,7 +283,8 @@ impl Mesher {
             discarded: self.discarded,
             centerline: nodes,
             mesh: self.mesh,
-            stats: self.tracker.stats,
+            stats: self.tracker.stats(),
+            selection: self.tracker.candidates(),
             ended: self
                 .tracker
                 .why_ended()
@@ -277,6 +301,8 @@ pub fn mesh_study(study: &Study, cfg: &Config) -> Result<MeshResult> {
     cfg.validate()?;
     let [nx, ny, nz] = study.dims();
     let mut m = Mesher::new(nx, ny, study.spacing_mm, cfg);
+    // a study in memory is in the voxel frame
+    m.select(cfg.input.seed.map(DVec3::from_array), WorldFrame::voxel());
     let mut out = Vec::new();
     let clock = || 0.0;
     for k in 0..nz {

@@ -303,6 +303,12 @@ fn run_field(
     per_slice_ms
 }
 
+/// A point of the output frame `frame` in the voxel frame (the map is
+/// rigid: the transpose inverts its rotation).
+fn to_voxel_frame(frame: &crate::core::frame::WorldFrame, p: DVec3) -> DVec3 {
+    frame.rotation.transpose() * (p - frame.origin_mm)
+}
+
 /// The mesher stage: feeds the smoothed layers to the [`Mesher`] and sends
 /// on what it emits (and each slice's arrival, for the latency).
 fn run_mesher(
@@ -315,6 +321,12 @@ fn run_mesher(
     tx: Sender<SinkMsg>,
 ) -> Mesher {
     let mut m = Mesher::receiving(info.width, info.height, spacing, cfg);
+    m.select(
+        cfg.input
+            .seed
+            .map(|s| to_voxel_frame(&info.frame, DVec3::from_array(s))),
+        info.frame.clone(),
+    );
     m.keep_rings(keep);
     let now_ms = || clock.now_ms();
     let mut out = Vec::new();
@@ -462,6 +474,8 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
         start_lag_slices: st.summary.start_lag_slices,
         steady_lag_slices: st.summary.steady_lag_slices,
         tracking: result.stats,
+        selection: result.selection.clone(),
+        seed: cfg.input.seed,
         stage_ms: StageTotals {
             intake_ms: ran.intake_ms,
             window_ms: result.times.window_ms,

@@ -245,6 +245,13 @@ pub struct Report {
     pub start_lag_slices: usize,
     pub steady_lag_slices: usize,
     pub tracking: TrackStats,
+    /// Every lumen-like structure considered as the urethra, where it
+    /// starts, how wide it is and where it stands: dropped (and why) or
+    /// chosen (and by which rule); see `method::choose`. Positions in
+    /// the output frame.
+    pub selection: Vec<crate::method::choose::CandidateInfo>,
+    /// The seed the choice was made by (`--seed`, `input.seed`), mm.
+    pub seed: Option<[f64; 3]>,
     pub stage_ms: StageTotals,
     /// Per-slice time in each mesher stage, ms.
     pub stage_per_slice_ms: StagePerSlice,

@@ -149,6 +149,10 @@ pub struct Tracker {
     rejected: Vec<Rejected>,
     /// Voxel spacing of the study, mm.
     spacing_mm: DVec3,
+    /// A candidate's tracker ([`Tracker::starting_on`]): it starts on the
+    /// region of this slice nearest this point (mm), and once it drops
+    /// the structure it searches no further.
+    start_on: Option<(usize, DVec3)>,
 }
 
 /// A compact structure (bone, a bladder) the tracking started on and
@@ -193,7 +197,44 @@ impl Tracker {
             uncentred: Vec::new(),
             rejected: Vec::new(),
             spacing_mm,
+            start_on: None,
         }
+    }
+
+    /// A tracker of one candidate structure: it starts on the lumen region
+    /// of slice `slice` nearest `centroid_mm` (within the region's width),
+    /// and ends (without searching on) if that region is gone or the
+    /// structure proves compact.
+    pub fn starting_on(cfg: &Config, spacing_mm: DVec3, slice: usize, centroid_mm: DVec3) -> Self {
+        let mut t = Tracker::new(cfg, spacing_mm);
+        t.start_on = Some((slice, centroid_mm));
+        t.state = State::Searching { next_slice: slice };
+        t
+    }
+
+    /// Whether the tracker has nothing more to do.
+    pub fn is_done(&self) -> bool {
+        self.state == State::Done
+    }
+
+    /// Whether the structure is known to be a tube (its rings go out).
+    pub fn is_confirmed(&self) -> bool {
+        self.confirmed
+    }
+
+    /// The mean section radius of the nodes placed so far, mm (the start
+    /// region's before the second node).
+    pub fn width_radius_mm(&self) -> f64 {
+        if self.nodes.len() > 1 {
+            self.sum_radius_mm / (self.nodes.len() - 1) as f64
+        } else {
+            self.node_radii.first().copied().unwrap_or(0.0)
+        }
+    }
+
+    /// How far the tracking has gone from its first node, mm.
+    pub fn reach(&self) -> f64 {
+        self.reach_mm()
     }
 
     /// How many compact structures were tracked and dropped as not the tube.

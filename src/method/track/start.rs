@@ -50,8 +50,12 @@ impl Tracker {
             return false;
         }
         let Some(blob) = self.first_appearance(win, next_slice) else {
-            self.state = State::Searching {
-                next_slice: next_slice + 1,
+            self.state = match self.start_on {
+                // a candidate's region is not there (any more)
+                Some(_) => State::Done,
+                None => State::Searching {
+                    next_slice: next_slice + 1,
+                },
             };
             return true;
         };
@@ -71,6 +75,15 @@ impl Tracker {
         let iso = self.cfg.contour.iso_level;
         let min_area_mm2 = self.cfg.input.min_start_area_mm2;
         let blobs = win.blobs(slice, iso);
+        if let Some((_, at)) = self.start_on {
+            // a candidate: the region at its start point
+            let off_mm = |blob: &Blob| (blob.centroid_mm - at).truncate().length();
+            return blobs
+                .into_iter()
+                .filter(|blob| blob.area_mm2 >= min_area_mm2)
+                .filter(|blob| off_mm(blob) <= 2.0 * blob.sd_major_mm + 1.0)
+                .min_by(|x, y| off_mm(x).total_cmp(&off_mm(y)));
+        }
         let centre_mm = image_centre_mm(win);
         let off_centre_mm = |blob: &Blob| (blob.centroid_mm - centre_mm).truncate().length();
         blobs
@@ -300,9 +313,17 @@ impl Tracker {
         fresh.rejected.push(Rejected {
             nodes: self.nodes.iter().copied().zip(radii).collect(),
         });
-        fresh.state = State::Searching {
-            next_slice: start + 1,
+        fresh.state = match self.start_on {
+            // a candidate's tracker searches no further
+            Some(_) => State::Done,
+            None => State::Searching {
+                next_slice: start + 1,
+            },
         };
+        fresh.start_on = self.start_on;
+        if self.start_on.is_some() {
+            fresh.why_ended = Some(format!("dropped as compact ({why})"));
+        }
         *self = fresh;
     }
 

@@ -1,0 +1,127 @@
+//! Pelvic CT (the `pelvis` preset): the urethra found among bones whose
+//! marrow lies inside the contrast window and below a contrast-filled
+//! bladder, automatically and by a seed, and meshed within the core
+//! accuracy bounds from the bladder neck on; where the rules cannot
+//! decide, an error that lists the candidates. Ground truth: the
+//! phantom's own analytic tube and anatomy.
+
+use glam::DVec3;
+use lumenmesh::phantom::evaluate::{BOUNDS, evaluate};
+use lumenmesh::phantom::{self, PhantomSpec, Preset, TubeTruth};
+use lumenmesh::{Config, Dtype, MeshResult, mesh_study};
+
+/// The pelvis at `spacing_mm`, seed `seed` (which moves the neck), noise
+/// `noise_hu`, meshed in memory with `cfg`.
+fn pelvis(
+    spacing_mm: [f64; 3],
+    seed: u64,
+    noise_hu: f64,
+    cfg: &Config,
+) -> (lumenmesh::Result<MeshResult>, TubeTruth) {
+    let extent = [153.0, 125.0, 100.0];
+    let mut spec = PhantomSpec::sized(Preset::Pelvis, spacing_mm, Dtype::I16, extent);
+    spec.seed = seed;
+    spec.noise_hu = noise_hu;
+    let (study, truth) = phantom::study(&spec, &cfg.input);
+    (mesh_study(&study, cfg), truth)
+}
+
+/// The chosen candidate of a result and why.
+fn chosen(r: &MeshResult) -> (&lumenmesh::CandidateInfo, String) {
+    let c = r
+        .selection
+        .iter()
+        .find(|c| matches!(c.standing, lumenmesh::Standing::Chosen(_)))
+        .expect("a chosen candidate");
+    let why = match &c.standing {
+        lumenmesh::Standing::Chosen(w) => w.clone(),
+        _ => unreachable!(),
+    };
+    (c, why)
+}
+
+fn assert_accurate(r: &MeshResult, truth: &TubeTruth, what: &str) {
+    let acc = evaluate(r, truth);
+    let missed: Vec<&str> = BOUNDS
+        .iter()
+        .filter(|b| !b.met_by(&acc))
+        .map(|b| b.name)
+        .collect();
+    assert!(missed.is_empty(), "{what}: misses {missed:?}: {acc:#?}");
+    // the narrowest ring is the prostatic narrowing, not the bladder neck
+    assert!(
+        acc.narrowest_offset_mm <= 2.0,
+        "{what}: narrowest ring {:.1} mm off",
+        acc.narrowest_offset_mm
+    );
+}
+
+/// Without a seed: the bones (their marrow in the window) are dropped as
+/// too wide, the bladder too, and the tube leaving the bladder at its neck
+/// is chosen and meshed from there, on three spacings and noise levels.
+#[test]
+fn the_urethra_is_found_below_the_bladder_among_bones() {
+    let cfg = Config::default();
+    for (spacing, seed, noise) in [
+        ([0.6, 0.6, 1.0], 1, 20.0),
+        ([0.5, 0.5, 0.8], 7, 12.0),
+        ([0.7, 0.7, 1.25], 42, 25.0),
+    ] {
+        let what = format!("{spacing:?} seed {seed} noise {noise} HU");
+        let (r, truth) = pelvis(spacing, seed, noise, &cfg);
+        let r = r.unwrap_or_else(|e| panic!("{what}: {e}"));
+        let (c, why) = chosen(&r);
+        assert!(why.contains("neck"), "{what}: chosen because {why}");
+        let neck_true = truth.pelvis.as_ref().unwrap().bladder.neck_mm();
+        let neck = DVec3::from_array(c.bladder_neck.expect("a neck"));
+        assert!(
+            (neck - neck_true).length() <= 3.0,
+            "{what}: neck {neck} vs {neck_true}"
+        );
+        let dropped_wide = r
+            .selection
+            .iter()
+            .filter(
+                |c| matches!(&c.standing, lumenmesh::Standing::Dropped(w) if w.contains("wider")),
+            )
+            .count();
+        assert!(
+            dropped_wide >= 3,
+            "{what}: the femurs and sacrum: {:#?}",
+            r.selection
+        );
+        assert_accurate(&r, &truth, &what);
+    }
+}
+
+/// With a seed anywhere along the urethra (here two thirds down it), that
+/// tube is meshed from its start; a seed on a femoral shaft, which is no
+/// tube of a urethra's width, stops the run with the candidates listed.
+#[test]
+fn a_seed_picks_the_tube_it_lies_on() {
+    let mut cfg = Config::default();
+    let (_, truth) = pelvis([0.6, 0.6, 1.0], 3, 20.0, &cfg);
+    let (s0, s1) = truth.inside_s_mm;
+    let on = truth
+        .samples
+        .iter()
+        .find(|t| t.s_mm >= s0 + 0.66 * (s1 - s0))
+        .unwrap()
+        .pos;
+    cfg.input.seed = Some((on + DVec3::new(1.0, -1.0, 0.5)).to_array());
+    let (r, truth) = pelvis([0.6, 0.6, 1.0], 3, 20.0, &cfg);
+    let r = r.unwrap_or_else(|e| panic!("seeded: {e}"));
+    let (_, why) = chosen(&r);
+    assert!(why.contains("seed"), "chosen because {why}");
+    assert_accurate(&r, &truth, "seeded");
+    let femur = truth.pelvis.as_ref().unwrap().bones[0];
+    cfg.input.seed = Some([femur.from_mm[0], femur.from_mm[1], 50.0]);
+    let Err(err) = pelvis([0.6, 0.6, 1.0], 3, 20.0, &cfg).0 else {
+        panic!("a seed on a femoral shaft gave a mesh");
+    };
+    let text = err.to_string();
+    assert!(
+        text.contains("--seed") && text.contains("candidate"),
+        "{text}"
+    );
+}
