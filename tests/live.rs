@@ -33,7 +33,8 @@ fn report(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("report.json")).expect("json")
 }
 
-fn live_equals_batch(preset: &str, extra: &[&str], rate: &str) {
+/// Returns the live run's report.
+fn live_equals_batch(preset: &str, extra: &[&str], rate: &str) -> serde_json::Value {
     let dir = tempfile::tempdir().unwrap();
     let src = dir.path().join("source");
     let live = dir.path().join("live");
@@ -125,6 +126,26 @@ fn live_equals_batch(preset: &str, extra: &[&str], rate: &str) {
             assert!((a[k] - b[k]).abs() <= 1e-6, "vertex {a:?} vs {b:?}");
         }
     }
+    rl
+}
+
+/// The pelvis at 50 slices/s: the candidates' rings are held until the
+/// urethra leaving the bladder is chosen, then sent; live = batch, and the
+/// start lag (slices between a first ring's centre and the slice that let
+/// it out) stays within 40 slices.
+#[test]
+fn live_pelvis_holds_rings_only_until_the_choice() {
+    let rl = live_equals_batch("pelvis", &["--slices", "70"], "50");
+    let start_lag = rl["start_lag_slices"].as_u64().unwrap();
+    assert!(start_lag <= 40, "start lag {start_lag} slices");
+    let chosen: Vec<_> = rl["selection"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["state"] == "chosen")
+        .collect();
+    assert_eq!(chosen.len(), 1);
+    assert!(chosen[0]["bladder_neck"].is_array(), "{chosen:?}");
 }
 
 #[test]
