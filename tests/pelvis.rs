@@ -125,3 +125,93 @@ fn a_seed_picks_the_tube_it_lies_on() {
         "{text}"
     );
 }
+
+/// The seed is in the output frame: a DICOM pelvis (patient LPS, a
+/// non-zero origin) seeded on its urethra from its own truth.json (in the
+/// same frame) meshes that tube, and `report.json` says the seed chose it.
+#[test]
+fn a_seed_in_patient_coordinates_picks_the_urethra_of_a_dicom_study() {
+    use std::process::Command;
+    let dir = tempfile::tempdir().unwrap();
+    let dcm = dir.path().join("dcm");
+    let bin = env!("CARGO_BIN_EXE_lumenmesh");
+    let ok = |args: &[&str]| {
+        let o = Command::new(bin).args(args).output().unwrap();
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    let p = |x: &std::path::Path| x.to_str().unwrap().to_string();
+    ok(&[
+        "phantom",
+        "pelvis",
+        "--out",
+        &p(&dcm),
+        "--format",
+        "dicom",
+        "--slices",
+        "70",
+        "--origin-mm=-120.5,80.25,-400",
+    ]);
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dcm.join("truth.json")).unwrap()).unwrap();
+    let line = truth["centerline"].as_array().unwrap();
+    let at = &line[2 * line.len() / 3];
+    let seed = format!(
+        "--seed={},{},{}",
+        at[0].as_f64().unwrap(),
+        at[1].as_f64().unwrap(),
+        at[2].as_f64().unwrap()
+    );
+    let out = dir.path().join("out");
+    ok(&[
+        "mesh",
+        &p(&dcm),
+        "--out",
+        &p(&out),
+        "--threshold",
+        "165:800",
+        &seed,
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let chosen: Vec<_> = report["selection"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["state"] == "chosen")
+        .collect();
+    assert_eq!(chosen.len(), 1, "{report:#}");
+    assert!(
+        chosen[0]["why"].as_str().unwrap().contains("seed"),
+        "{:?}",
+        chosen[0]
+    );
+    assert!(report["seed"].is_array());
+    // its rings lie on the true centre line (LPS)
+    let pts: Vec<[f64; 3]> = line
+        .iter()
+        .map(|v| {
+            [
+                v[0].as_f64().unwrap(),
+                v[1].as_f64().unwrap(),
+                v[2].as_f64().unwrap(),
+            ]
+        })
+        .collect();
+    for r in report["rings"].as_array().unwrap() {
+        let c: Vec<f64> = r["center"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let d = pts
+            .iter()
+            .map(|q| ((q[0] - c[0]).powi(2) + (q[1] - c[1]).powi(2) + (q[2] - c[2]).powi(2)).sqrt())
+            .fold(f64::INFINITY, f64::min);
+        assert!(d < 1.0, "ring at {c:?} is {d:.2} mm from the urethra");
+    }
+}
