@@ -104,6 +104,18 @@ pub struct ExportEntry {
     pub format: &'static str,
     pub path: String,
     pub ms: f64,
+    /// For the hex formats: the rings the CFD domain spans (ring-log
+    /// indices), the end rings left out and why, and the mesh's quality.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cfd_domain: Option<CfdDomain>,
+}
+
+/// The CFD domain a hex export was built on.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CfdDomain {
+    #[serde(flatten)]
+    pub trim: crate::mesh::hex::domain::DomainTrim,
+    pub quality: crate::mesh::hex::HexQuality,
 }
 
 impl Export {
@@ -140,15 +152,24 @@ pub fn write_all(
     let set = RingSet::from_log(log, count, n)?;
     let mut done = Vec::new();
     let mut hex = None;
+    let mut domain = None;
     for &e in exports {
         let t = std::time::Instant::now();
         let path = out_dir.join(e.file_name());
         if e.needs_hex() && hex.is_none() {
-            hex = Some(crate::mesh::hex::build(&set.without_cut_ends(), &cfg.hex)?);
+            let (h, trim) = crate::mesh::hex::domain::build_domain(&set, &cfg.hex)?;
             tracing::info!(
                 "hex mesh built in {:.0} ms",
                 t.elapsed().as_secs_f64() * 1e3
             );
+            for why in &trim.reasons {
+                eprintln!("lumenmesh: CFD domain: {why}: left out");
+            }
+            domain = Some(CfdDomain {
+                trim,
+                quality: h.quality(),
+            });
+            hex = Some(h);
         }
         write_export(e, &set, hex.as_ref(), &path)?;
         let ms = t.elapsed().as_secs_f64() * 1e3;
@@ -157,6 +178,7 @@ pub fn write_all(
             format: e.name(),
             path: path.display().to_string(),
             ms,
+            cfd_domain: e.needs_hex().then(|| domain.clone()).flatten(),
         });
     }
     Ok(done)

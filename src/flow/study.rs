@@ -281,10 +281,18 @@ struct FlowDomain {
 impl FlowDomain {
     fn new(out_dir: &Path, cfg: &Config) -> Result<Self> {
         let fc = &cfg.flow;
-        let set = resample_rings(
-            &read_rings(out_dir, cfg.ring.nodes_per_ring)?.without_cut_ends(),
-            fc.nodes_per_ring,
-        );
+        // the CFD domain's clean ends (no ring cut by the volume's edge, no
+        // closing cap, no end ring tilted across its neighbour)
+        let all = read_rings(out_dir, cfg.ring.nodes_per_ring)?;
+        let (first, last, left_out) = crate::mesh::hex::domain::clean_ends(&all);
+        for why in &left_out {
+            eprintln!("lumenmesh: flow domain: {why}: left out");
+        }
+        let clean = RingSet {
+            nodes_per_ring: all.nodes_per_ring,
+            rings: all.rings[first..last].to_vec(),
+        };
+        let set = resample_rings(&clean, fc.nodes_per_ring);
         let [in_d, out_d] = fc.extension_diameters;
         let (extended, inlet_rings) = with_extensions(&set, in_d, out_d, cfg.snake.spacing_mm)?;
         let hex = crate::mesh::hex::build(&extended, &cfg.hex)?;

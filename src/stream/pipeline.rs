@@ -120,13 +120,19 @@ pub fn run(
         ran.sink.summary.add(r, false);
     }
     let tw = Instant::now();
-    let exported = write_meshes(
-        &log_path,
-        out_dir,
-        ran.sink.summary.count,
-        cfg,
+    write_meshes(&log_path, out_dir, ran.sink.summary.count, cfg)?;
+    // an export that fails still leaves the mesh and the report written
+    let (exported, export_error) = match crate::export::write_all(
         &opts.exports,
-    )?;
+        &log_path,
+        ran.sink.summary.count,
+        cfg.ring.nodes_per_ring,
+        out_dir,
+        cfg,
+    ) {
+        Ok(done) => (done, None),
+        Err(e) => (Vec::new(), Some(e)),
+    };
     let write_ms = tw.elapsed().as_secs_f64() * 1e3;
     let resumed = opts.resume.then(|| report::ResumeEntry {
         rings_recovered: recovered.entries.len(),
@@ -146,7 +152,11 @@ pub fn run(
     let mut report = build_report(&ctx, &mut ran);
     report.total_ms = clock.now_ms();
     report.tail_ms = report.total_ms - ran.last_arrival_ms;
+    report.export_error = export_error.as_ref().map(|e| e.to_string());
     files::write_json(&out_dir.join("report.json"), &report)?;
+    if let Some(e) = export_error {
+        return Err(e);
+    }
     // The final geometry, with the sink's emission times.
     let result = MeshResult {
         rings: std::mem::take(&mut ran.sink.rings),
@@ -389,15 +399,10 @@ fn collect(joined: Joined, series_dir: &Path) -> Result<Ran> {
     })
 }
 
-/// `mesh.vtk`, `mesh.stl`, `centerline.vtk` and the `--export` formats,
-/// all from the first `rings` lines of the ring log.
-fn write_meshes(
-    log_path: &Path,
-    out_dir: &Path,
-    rings: usize,
-    cfg: &Config,
-    exports: &[Export],
-) -> Result<Vec<ExportEntry>> {
+/// `mesh.vtk`, `mesh.stl` and `centerline.vtk`, from the first `rings`
+/// lines of the ring log (the `--export` formats follow, apart: their
+/// failure leaves these and the report written).
+fn write_meshes(log_path: &Path, out_dir: &Path, rings: usize, cfg: &Config) -> Result<()> {
     let n = cfg.ring.nodes_per_ring;
     vtk::write_mesh_from_log(
         log_path,
@@ -406,8 +411,7 @@ fn write_meshes(
         rings,
         n,
     )?;
-    vtk::write_centerline_vtk(&out_dir.join("centerline.vtk"), log_path, rings)?;
-    crate::export::write_all(exports, log_path, rings, n, out_dir, cfg)
+    vtk::write_centerline_vtk(&out_dir.join("centerline.vtk"), log_path, rings)
 }
 
 /// What the report says of the run besides what the stages gathered.
@@ -466,7 +470,16 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
             .iter()
             .map(|p| frame.point(*p).to_array())
             .collect(),
-        minimum_area: st.summary.minimum_area.take(),
+        // the narrowest ring of the clean part (the live status line's
+        // running minimum may have been an end cap)
+        minimum_area: crate::mesh::ringlog::RingSet::from_log(
+            &ctx.log_path,
+            st.summary.count,
+            cfg.ring.nodes_per_ring,
+        )
+        .ok()
+        .and_then(|set| report::MinimumArea::of_clean(&set))
+        .or(st.summary.minimum_area.take()),
         centerline_length_mm: crate::method::snake::length(&result.centerline),
         ended: result.ended.clone(),
         latency_ms: lat,
@@ -475,6 +488,7 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
         steady_lag_slices: st.summary.steady_lag_slices,
         tracking: result.stats,
         selection: result.selection.clone(),
+        export_error: None,
         seed: cfg.input.seed,
         stage_ms: StageTotals {
             intake_ms: ran.intake_ms,

@@ -104,6 +104,7 @@ impl RingSummary {
                 arc_length_mm: r.arc_length_mm,
                 area_mm2: r.area_mm2,
                 equivalent_diameter_mm: r.equivalent_diameter_mm,
+                left_out: Vec::new(),
             });
         }
         let (inverse, origin) = self.to_voxel;
@@ -187,6 +188,30 @@ pub struct MinimumArea {
     pub arc_length_mm: f64,
     pub area_mm2: f64,
     pub equivalent_diameter_mm: f64,
+    /// End rings not considered (cut by the volume's edge, closing caps,
+    /// tilted across their neighbour: `mesh::hex::domain::clean_ends`),
+    /// one line per reason; the bladder's funnel is never in the log.
+    pub left_out: Vec<String>,
+}
+
+impl MinimumArea {
+    /// The narrowest ring of a ring set's clean part (its end rings that
+    /// are no clean section left out, and said).
+    pub fn of_clean(set: &crate::mesh::ringlog::RingSet) -> Option<MinimumArea> {
+        let (a, b, left_out) = crate::mesh::hex::domain::clean_ends(set);
+        set.rings[a..b]
+            .iter()
+            .map(|l| &l.ring)
+            .min_by(|x, y| x.area_mm2.total_cmp(&y.area_mm2))
+            .map(|r| MinimumArea {
+                ring: r.index,
+                center: r.center,
+                arc_length_mm: r.arc_length_mm,
+                area_mm2: r.area_mm2,
+                equivalent_diameter_mm: r.equivalent_diameter_mm,
+                left_out,
+            })
+    }
 }
 
 /// Time spent per pipeline stage, ms (totals over the run).
@@ -252,6 +277,9 @@ pub struct Report {
     pub selection: Vec<crate::method::choose::CandidateInfo>,
     /// The seed the choice was made by (`--seed`, `input.seed`), mm.
     pub seed: Option<[f64; 3]>,
+    /// Why the `--export` formats were not written (the mesh outputs and
+    /// this report were), or null.
+    pub export_error: Option<String>,
     pub stage_ms: StageTotals,
     /// Per-slice time in each mesher stage, ms.
     pub stage_per_slice_ms: StagePerSlice,

@@ -21,6 +21,14 @@ use crate::mesh::ringlog::RingSet;
 /// its tangent, or a cell comes out inverted (non-positive Jacobian at a
 /// corner), naming the cell and its rings.
 pub fn build(set: &RingSet, p: &HexConfig) -> Result<HexMesh> {
+    let mesh = build_unchecked(set, p)?;
+    mesh.check_cells()?;
+    Ok(mesh)
+}
+
+/// [`build`] without the final check of every cell's Jacobian (the CFD
+/// domain looks at the bad cells itself: `domain::build_domain`).
+pub(crate) fn build_unchecked(set: &RingSet, p: &HexConfig) -> Result<HexMesh> {
     let _span = tracing::info_span!("hex_build", rings = set.rings.len()).entered();
     check_input(set, p)?;
     let (rc, n) = (set.rings.len(), set.nodes_per_ring);
@@ -52,7 +60,6 @@ pub fn build(set: &RingSet, p: &HexConfig) -> Result<HexMesh> {
         cells_per_section: lay.quads.len(),
         layout: lay,
     };
-    mesh.check_cells()?;
     Ok(mesh)
 }
 

@@ -25,6 +25,7 @@
 
 mod build;
 mod core_block;
+pub mod domain;
 mod frame;
 mod layout;
 mod quality;
@@ -98,7 +99,7 @@ pub struct HexMesh {
 }
 
 /// Mesh quality figures (vertex-average cell centres).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct HexQuality {
     /// Largest angle between an internal face's normal and the line joining
     /// its two cell centres, degrees (OpenFOAM's non-orthogonality).
@@ -112,6 +113,11 @@ pub struct HexQuality {
     pub max_wall_edge_angle_deg: f64,
     /// The cell of that edge.
     pub worst_wall_cell: u32,
+    /// Largest face skewness: the distance from an internal face's centre
+    /// to where the line joining its two cell centres crosses the face's
+    /// plane, over that line's length (as OpenFOAM's checkMesh measures
+    /// it).
+    pub max_skewness: f64,
 }
 
 /// The face of a hexahedron over edge `e` of its 2-D quad (the edge from

@@ -85,24 +85,16 @@ impl HexMesh {
 
     /// Quality figures: non-orthogonality, corner Jacobians, wall angles.
     pub fn quality(&self) -> HexQuality {
-        let centre = |c: u32| {
-            self.cells[c as usize]
-                .iter()
-                .map(|&v| self.points[v as usize])
-                .sum::<DVec3>()
-                / 8.0
-        };
         let area = |f: &[u32; 4]| {
             let p = |k: usize| self.points[f[k] as usize];
             0.5 * (p(2) - p(0)).cross(p(3) - p(1))
         };
-        let (mut non_orth, mut worst_non_orth) = (0.0, 0);
+        let (mut non_orth, mut worst_non_orth, mut skew) = (0.0, 0, 0.0f64);
         for f in self.internal_faces() {
-            let d = centre(f.neighbour) - centre(f.owner);
-            let s = area(&f.vertices);
-            let cos = (d.dot(s) / (d.length() * s.length())).clamp(-1.0, 1.0);
-            if cos.acos().to_degrees() > non_orth {
-                (non_orth, worst_non_orth) = (cos.acos().to_degrees(), f.owner);
+            let (angle, s) = self.face_quality(&f);
+            skew = skew.max(s);
+            if angle > non_orth {
+                (non_orth, worst_non_orth) = (angle, f.owner);
             }
         }
         let min_j = (0..self.cells.len())
@@ -136,7 +128,53 @@ impl HexMesh {
             min_corner_jacobian_mm3: min_j,
             max_wall_edge_angle_deg: wall_angle,
             worst_wall_cell: worst_wall,
+            max_skewness: skew,
         }
+    }
+
+    /// An internal face's non-orthogonality (degrees) and skewness.
+    fn face_quality(&self, f: &super::InternalFace) -> (f64, f64) {
+        let centre = |c: u32| {
+            self.cells[c as usize]
+                .iter()
+                .map(|&v| self.points[v as usize])
+                .sum::<DVec3>()
+                / 8.0
+        };
+        let p = |k: usize| self.points[f.vertices[k] as usize];
+        let s = 0.5 * (p(2) - p(0)).cross(p(3) - p(1));
+        let fc = (p(0) + p(1) + p(2) + p(3)) / 4.0;
+        let (co, cn) = (centre(f.owner), centre(f.neighbour));
+        let d = cn - co;
+        let cos = (d.dot(s) / (d.length() * s.length())).clamp(-1.0, 1.0);
+        let t = (fc - co).dot(s) / d.dot(s);
+        let skew = if t.is_finite() {
+            (fc - (co + d * t)).length() / d.length()
+        } else {
+            f64::INFINITY
+        };
+        (cos.acos().to_degrees(), skew)
+    }
+
+    /// The bands (cells between rings `r` and `r + 1`) holding an inverted
+    /// cell or a face past `max_non_orth_deg` or `max_skew`, in order.
+    pub fn bad_bands(&self, max_non_orth_deg: f64, max_skew: f64) -> Vec<usize> {
+        let c2 = self.cells_per_section;
+        let mut bad = vec![false; self.rings.saturating_sub(1)];
+        for c in 0..self.cells.len() {
+            let j = self.min_corner_jacobian_mm3(c);
+            if j.is_nan() || j <= 0.0 {
+                bad[c / c2] = true;
+            }
+        }
+        for f in self.internal_faces() {
+            let (angle, skew) = self.face_quality(&f);
+            if !(angle <= max_non_orth_deg && skew <= max_skew) {
+                bad[f.owner as usize / c2] = true;
+                bad[f.neighbour as usize / c2] = true;
+            }
+        }
+        (0..bad.len()).filter(|&r| bad[r]).collect()
     }
 
     /// Checks the invariants: counts, index ranges, blocks covering every
