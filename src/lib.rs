@@ -42,7 +42,8 @@ pub use crate::method::{contour, gvf, ring, snake};
 // Meshes and their exports.
 pub use crate::export::{Export, parse_list, write_export};
 pub use crate::mesh::hex;
-pub use crate::mesh::ringlog::{RingSet, decode_line};
+pub use crate::mesh::quad::QuadMesh;
+pub use crate::mesh::ringlog::{RingLine, RingSet, decode_line};
 
 // The flow: the finite-volume mesh, the laminar solver, the read-outs.
 pub use crate::flow::case::{

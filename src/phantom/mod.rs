@@ -17,7 +17,7 @@ mod truth;
 pub use crate::phantom::raw::{
     Narrowest, TruthFile, series_toml, write_series, write_series_of, write_truth,
 };
-pub use crate::phantom::render::{encode, render_slice, study, threshold};
+pub use crate::phantom::render::{encode, render_slice, study, study_of, threshold};
 pub use crate::phantom::rings::{pipe_rings, profile_rings, profile_rings_at};
 pub use crate::phantom::truth::{Local, TubeSample, TubeTruth, ellipse_signed_distance};
 

@@ -193,21 +193,30 @@ pub fn study(
     input: &crate::core::config::InputConfig,
 ) -> (crate::stream::mesher::Study, TubeTruth) {
     let truth = TubeTruth::new(spec);
+    (study_of(spec, &truth, input), truth)
+}
+
+/// The study of any tube `truth` on `spec`'s grid, decoded as intake
+/// decodes the files (for tubes beyond the presets).
+pub fn study_of(
+    spec: &PhantomSpec,
+    truth: &TubeTruth,
+    input: &crate::core::config::InputConfig,
+) -> crate::stream::mesher::Study {
     let mut mask = ndarray::Array3::<u8>::zeros((spec.slices, spec.height, spec.width));
     let (mut vals, mut bytes) = (Vec::new(), Vec::new());
     let thr = input.threshold.or(threshold(spec));
     for k in 0..spec.slices {
-        render_slice(spec, &truth, k, &mut vals);
+        render_slice(spec, truth, k, &mut vals);
         encode(spec, &vals, &mut bytes);
         let mut slice = mask.index_axis_mut(ndarray::Axis(0), k);
         if let Some(out) = slice.as_slice_mut() {
             crate::intake::decode::decode_slice(&bytes, spec.dtype, thr, input.ramp_width, out);
         }
     }
-    let study = crate::stream::mesher::Study {
+    crate::stream::mesher::Study {
         mask,
         spacing_mm: spec.spacing(),
         arrival_ms: vec![0.0; spec.slices],
-    };
-    (study, truth)
+    }
 }

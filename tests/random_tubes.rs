@@ -1,0 +1,325 @@
+//! Random tubes through the whole method: a generator of smooth random
+//! centre lines (bends up to 90°, torsion, a narrowing to 40 % of the
+//! radius, elliptic sections down to b/a = 0.5, ends closing inside the
+//! volume or leaving it through any face, random anisotropic spacing),
+//! each meshed and exported as the hex CFD domain, against its own
+//! analytic truth: the core accuracy bounds, and the hex mesh valid and of
+//! checkMesh-grade quality with its volume within 2 % of the analytic
+//! lumen between its end rings.
+//!
+//! Cases: the seeds in `tests/random_tube_seeds.txt` (regressions: a seed
+//! that failed and was fixed) and `RANDOM_TUBES` (default 6) fresh ones
+//! from `RANDOM_TUBES_BASE` (default 1); `RANDOM_TUBES_KNOWN=1` adds the
+//! seeds of `tests/random_tube_known_failures.txt`, which fail today.
+//! Each case prints its seed and its figures (`RANDOM_TUBES_DEBUG=1`: and
+//! its discarded sections); `RANDOM_TUBES=200 RANDOM_TUBES_BASE=1000
+//! cargo test --release --test random_tubes -- --nocapture` is the long
+//! search (200 cases, about 80 s: 15 fail, listed in the known failures).
+//!
+//! For closing ends the bounds apply to the tube proper: the mesh's clean
+//! part (`hex::domain::clean_ends`, as the CFD domain and the minimum take
+//! it) against the true tube from one diameter beyond where its cap
+//! reaches 80 % of its area.
+
+use std::f64::consts::{FRAC_PI_2, PI};
+
+use glam::{DQuat, DVec3};
+use lumenmesh::hex::domain::{MAX_NON_ORTHOGONALITY_DEG, MAX_SKEWNESS, build_domain, clean_ends};
+use lumenmesh::phantom::evaluate::{BOUNDS, evaluate};
+use lumenmesh::phantom::{PhantomSpec, Preset, TubeTruth, study_of};
+use lumenmesh::{Config, Dtype, QuadMesh, RingLine, RingSet, mesh_study};
+
+/// SplitMix64, seeded per case.
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, a: f64, b: f64) -> f64 {
+        a + (b - a) * self.next()
+    }
+}
+
+/// One random tube: its grid and its analytic truth.
+struct Case {
+    spec: PhantomSpec,
+    truth: TubeTruth,
+    closed: bool,
+    what: String,
+}
+
+/// A closing end's section reaches 80 % of its full area this far (mm)
+/// from the end (smoothstep(x) = 0.8 at x = 0.7236 of the 4 mm taper).
+/// The tube proper, where the bounds apply, begins one diameter beyond
+/// that: a section plane nearer the cap cuts its curved end, the
+/// sections there cross their neighbours and are discarded (eq. 8), and
+/// neither the CFD domain nor the minimum takes them.
+const CAP_PROPER_MM: f64 = 0.7236 * 4.0;
+
+const STEP_MM: f64 = 0.05;
+
+fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+/// The tube of `seed`: a path from near the volume's centre traced both
+/// ways with a smooth curvature bump (total turn up to 90°) about an axis
+/// that itself turns (torsion), a narrowing bump, an elliptic section, and
+/// either closing ends inside the volume or open ends leaving it.
+fn case(seed: u64) -> Case {
+    let mut g = Rng(seed.wrapping_mul(0xD1B5_4A32_D192_ED03));
+    let inplane = g.range(0.5, 0.8);
+    let spacing = [inplane, inplane * g.range(0.9, 1.1), g.range(0.6, 1.5)];
+    let dtype = if g.next() < 0.5 {
+        Dtype::U8
+    } else {
+        Dtype::I16
+    };
+    let extent = [
+        g.range(45.0, 60.0),
+        g.range(45.0, 60.0),
+        g.range(50.0, 70.0),
+    ];
+    let mut spec = PhantomSpec::sized(Preset::Straight, spacing, dtype, extent);
+    spec.seed = seed;
+    let e = spec.extent_mm();
+    let r0 = g.range(2.6, 3.5);
+    let ratio = g.range(0.5, 1.0);
+    let narrow = g.range(0.4, 1.0);
+    let closed = g.next() < 0.5;
+    let turn = g.range(0.0, FRAC_PI_2);
+    let torsion = g.range(-0.05, 0.05); // rad/mm of the turn axis about the tangent
+    let start = 0.5 * e + DVec3::new(g.range(-5.0, 5.0), g.range(-5.0, 5.0), g.range(-5.0, 5.0));
+    let tilt = g.range(0.0, 0.5);
+    let az = g.range(0.0, 2.0 * PI);
+    let dir = DVec3::new(tilt.sin() * az.cos(), tilt.sin() * az.sin(), tilt.cos());
+    // the bend: a smooth curvature bump centred `bend_at` mm along the
+    // forward half, `bend_len` long, turning by `turn` in all
+    let (bend_at, bend_len) = (g.range(5.0, 20.0), g.range(12.0, 25.0));
+    let half_len = if closed { g.range(18.0, 26.0) } else { 400.0 };
+    let axis0 = dir.any_orthonormal_vector();
+    let inside = |p: DVec3, m: f64| {
+        p.x > -m && p.y > -m && p.z > -m && p.x < e.x + m && p.y < e.y + m && p.z < e.z + m
+    };
+    let margin = 4.0 * r0;
+    let trace = |sign: f64| {
+        let (mut p, mut d, mut axis) = (start, dir * sign, axis0);
+        let mut pts = Vec::new();
+        let mut s = 0.0;
+        while s < half_len && inside(p, margin) {
+            pts.push(p);
+            let k = if sign > 0.0 {
+                let x = (s - bend_at) / bend_len;
+                if (0.0..=1.0).contains(&x) {
+                    turn / bend_len * 1.5 * (1.0 - (2.0 * x - 1.0).powi(2))
+                } else {
+                    0.0
+                }
+            } else {
+                0.0
+            };
+            axis = (DQuat::from_axis_angle(d, torsion * STEP_MM) * axis).normalize();
+            let axis_perp = (axis - d * axis.dot(d)).normalize_or_zero();
+            d = (DQuat::from_axis_angle(axis_perp, k * STEP_MM) * d).normalize();
+            p += d * STEP_MM;
+            s += STEP_MM;
+        }
+        pts
+    };
+    let back = trace(-1.0);
+    let fwd = trace(1.0);
+    let mut pts: Vec<DVec3> = back.into_iter().skip(1).rev().collect();
+    let join = pts.len();
+    pts.extend(fwd);
+    let n = pts.len();
+    let narrow_at = g.range(0.3, 0.7) * n as f64 * STEP_MM;
+    let radii: Vec<(f64, f64)> = (0..n)
+        .map(|i| {
+            let s = i as f64 * STEP_MM;
+            let x = ((s - narrow_at) / 8.0).abs();
+            let f = 1.0 - (1.0 - narrow) * (1.0 - smoothstep(x));
+            // closing ends: taper to 0 over the last 4 mm
+            let to_end = (s.min((n - 1) as f64 * STEP_MM - s) / 4.0).min(1.0);
+            let cap = if closed {
+                smoothstep(to_end).sqrt()
+            } else {
+                1.0
+            };
+            let (a, b) = (r0 / ratio.sqrt(), r0 * ratio.sqrt());
+            (a * f * cap, b * f * cap)
+        })
+        .collect();
+    let mut truth = TubeTruth::from_path(&spec, &pts, &radii);
+    if closed {
+        // the bounds apply to the tube proper: its caps, where the
+        // section falls under 80 % of its area, are no clean section
+        let len = (n - 1) as f64 * STEP_MM;
+        let end_mm = CAP_PROPER_MM + 2.0 * r0;
+        let (lo, hi) = (end_mm, len - end_mm);
+        truth.inside_s_mm = (truth.inside_s_mm.0.max(lo), truth.inside_s_mm.1.min(hi));
+        truth.sectionable_s_mm = (
+            truth.sectionable_s_mm.0.max(lo),
+            truth.sectionable_s_mm.1.min(hi),
+        );
+    }
+    let what = format!(
+        "seed {seed}: {dtype:?} spacing {spacing:.2?}, r {r0:.2} mm, b/a {ratio:.2}, narrowing to {narrow:.2}, \
+         turn {:.0}°, torsion {torsion:.3}/mm, {} ends, start tilt {:.0}° (join at sample {join})",
+        turn.to_degrees(),
+        if closed { "closed" } else { "open" },
+        tilt.to_degrees()
+    );
+    Case {
+        spec,
+        truth,
+        closed,
+        what,
+    }
+}
+
+/// The seeds to run: the regressions, then the fresh ones.
+fn seeds() -> Vec<u64> {
+    let parse = |text: &str| -> Vec<u64> {
+        text.lines()
+            .map(|l| l.split('#').next().unwrap_or("").trim())
+            .filter(|l| !l.is_empty())
+            .map(|l| l.parse().expect("a seed per line"))
+            .collect()
+    };
+    let mut v = parse(include_str!("random_tube_seeds.txt"));
+    if std::env::var_os("RANDOM_TUBES_KNOWN").is_some() {
+        v.extend(parse(include_str!("random_tube_known_failures.txt")));
+    }
+    let count: u64 = std::env::var("RANDOM_TUBES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(6);
+    let base: u64 = std::env::var("RANDOM_TUBES_BASE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1);
+    v.extend(base..base + count);
+    v
+}
+
+/// The analytic lumen volume between the planes through two ring centres
+/// (∫ A ds along the true centre line between their nearest samples), mm³.
+fn lumen_volume_mm3(truth: &TubeTruth, from: DVec3, to: DVec3) -> f64 {
+    let (i, j) = (truth.nearest_index(from), truth.nearest_index(to));
+    let (i, j) = (i.min(j), i.max(j));
+    (i..j)
+        .map(|k| PI * truth.samples[k].a_mm * truth.samples[k].b_mm * STEP_MM)
+        .sum()
+}
+
+#[test]
+fn random_tubes_mesh_within_the_bounds_and_export_a_clean_hex_domain() {
+    let cfg = Config::default();
+    let mut failures = Vec::new();
+    for seed in seeds() {
+        let c = case(seed);
+        let study = study_of(&c.spec, &c.truth, &cfg.input);
+        let r = match mesh_study(&study, &cfg) {
+            Ok(r) => r,
+            Err(e) => {
+                failures.push(format!("{}: meshing failed: {e}", c.what));
+                continue;
+            }
+        };
+        let set = RingSet {
+            nodes_per_ring: cfg.ring.nodes_per_ring,
+            rings: r.rings.iter().map(RingLine::new).collect(),
+        };
+        // the mesh's clean part, as the CFD domain and the minimum take it
+        // (closing caps and end rings the volume's edge cut left out)
+        let (a, b, _) = clean_ends(&set);
+        let mut clean = r.clone();
+        clean.rings = r.rings[a..b].to_vec();
+        clean.mesh = QuadMesh::from_rings(&clean.rings);
+        let acc = evaluate(&clean, &c.truth);
+        if std::env::var_os("RANDOM_TUBES_DEBUG").is_some() {
+            for d in &r.discarded {
+                println!("discard at {:?}: {}", d.center, d.reason);
+            }
+            println!(
+                "clean {a}..{b} of {}, truth s {:?}, first ring {:?}, last {:?}",
+                r.rings.len(),
+                c.truth.sectionable_s_mm,
+                r.rings.first().map(|x| x.center),
+                r.rings.last().map(|x| x.center)
+            );
+        }
+        let missed: Vec<&str> = BOUNDS
+            .iter()
+            .filter(|b| !b.met_by(&acc))
+            .map(|b| b.name)
+            .collect();
+        let hex = build_domain(&set, &cfg.hex);
+        let line = match &hex {
+            Ok((h, trim)) => {
+                let q = h.quality();
+                let first = DVec3::from_array(set.rings[trim.first_ring].ring.center);
+                let last = DVec3::from_array(set.rings[trim.last_ring].ring.center);
+                let want = lumen_volume_mm3(&c.truth, first, last);
+                let vol_err = (h.volume_mm3() - want) / want;
+                let mut bad = Vec::new();
+                if q.max_non_orthogonality_deg > MAX_NON_ORTHOGONALITY_DEG {
+                    bad.push("non-orthogonality");
+                }
+                if q.max_skewness > MAX_SKEWNESS {
+                    bad.push("skewness");
+                }
+                if q.min_corner_jacobian_mm3.is_nan() || q.min_corner_jacobian_mm3 <= 0.0 {
+                    bad.push("inverted");
+                }
+                if vol_err.abs() > 0.02 {
+                    bad.push("volume");
+                }
+                if !bad.is_empty() {
+                    failures.push(format!(
+                        "{}: hex {bad:?}: {q:?}, volume {:+.2} %",
+                        c.what,
+                        100.0 * vol_err
+                    ));
+                }
+                format!(
+                    "hex non-orth {:.1}°, skew {:.2}, volume {:+.2} %, left out {}+{}",
+                    q.max_non_orthogonality_deg,
+                    q.max_skewness,
+                    100.0 * vol_err,
+                    trim.left_out_start,
+                    trim.left_out_end
+                )
+            }
+            Err(e) => {
+                failures.push(format!("{}: hex export failed: {e}", c.what));
+                "hex failed".into()
+            }
+        };
+        if !missed.is_empty() {
+            failures.push(format!("{}: misses {missed:?}: {acc:?}", c.what));
+        }
+        println!(
+            "{} | {} rings, centre mean {:.3} mm, wall mean {:.3} mm, area median {:.2} %, tilt max {:.1}°, coverage {:.3}{} | {line}",
+            c.what,
+            acc.rings,
+            acc.center_mean_mm,
+            acc.wall_mean_mm,
+            100.0 * acc.area_median_rel,
+            acc.angle_max_deg,
+            acc.coverage_sectionable,
+            if c.closed { " (closed)" } else { "" }
+        );
+    }
+    assert!(
+        failures.is_empty(),
+        "{} failing case(s):\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
