@@ -85,6 +85,23 @@ fn live_equals_batch(preset: &str, extra: &[&str], rate: &str) -> serde_json::Va
     );
     assert_eq!(rl["mode"], "live");
     assert_eq!(rb["mode"], "batch");
+    // Arrival is when a slice became visible (file-system events, or the
+    // polling loop where there are none); the writer's part before it is
+    // reported apart, per slice, and is never negative.
+    assert_eq!(rb["arrival_stamp"], "modification time");
+    assert!(rb["writer_ms"].is_null());
+    let stamp = rl["arrival_stamp"].as_str().unwrap();
+    assert!(
+        stamp == "file-system events" || stamp == "polling",
+        "{stamp}"
+    );
+    let writer = rl["slice_writer_ms"].as_array().unwrap();
+    assert_eq!(writer.len(), n_slices);
+    assert!(
+        writer.iter().all(|w| w.as_f64().is_some_and(|w| w >= 0.0)),
+        "{writer:?}"
+    );
+    assert!(rl["writer_ms"]["p50"].as_f64().is_some());
 
     // The ring log is complete: one valid line per ring, in order.
     let log = std::fs::read_to_string(dir.path().join("out_live/rings.jsonl")).unwrap();

@@ -33,6 +33,88 @@ impl Mode {
     }
 }
 
+/// What intake measured besides the slices.
+#[derive(Debug, Default)]
+pub(crate) struct IntakeStats {
+    /// Time spent waiting for, mapping and decoding slices, ms.
+    pub busy_ms: f64,
+    /// Per slice: the writer's part of its latency, ms — from the file's
+    /// modification time to when it became visible in the folder (the
+    /// rename into place, as the file system reported it); `None` in batch
+    /// runs.
+    pub writer_ms: Vec<Option<f64>>,
+    /// Whether slices' arrivals were stamped by file-system events
+    /// (inotify) rather than by the polling loop.
+    pub events: bool,
+}
+
+/// Live: when each file of the series folder became visible, as the file
+/// system reports it (inotify on Linux, through `notify`): the rename of
+/// a slice into place, or its creation. Without events (a file system
+/// that gives none), the polling loop's own sightings stand in.
+struct Arrivals {
+    rx: crossbeam_channel::Receiver<(std::ffi::OsString, Instant)>,
+    seen: std::collections::HashMap<std::ffi::OsString, Instant>,
+    _watcher: Option<notify::RecommendedWatcher>,
+}
+
+impl Arrivals {
+    fn watch(dir: &Path) -> Self {
+        use notify::{EventKind, RecursiveMode, Watcher, event::ModifyKind};
+        let (tx, rx) = crossbeam_channel::unbounded();
+        let handler = move |ev: notify::Result<notify::Event>| {
+            let now = Instant::now();
+            let Ok(ev) = ev else { return };
+            let into_place = matches!(
+                ev.kind,
+                EventKind::Create(_) | EventKind::Modify(ModifyKind::Name(_))
+            );
+            if into_place {
+                for p in &ev.paths {
+                    if let Some(name) = p.file_name() {
+                        let _ = tx.send((name.to_owned(), now));
+                    }
+                }
+            }
+        };
+        let watcher = notify::recommended_watcher(handler)
+            .and_then(|mut w| w.watch(dir, RecursiveMode::NonRecursive).map(|_| w))
+            .map_err(|e| {
+                tracing::warn!("no file-system events for {}: {e}; polling", dir.display())
+            })
+            .ok();
+        Arrivals {
+            rx,
+            seen: std::collections::HashMap::new(),
+            _watcher: watcher,
+        }
+    }
+
+    fn events(&self) -> bool {
+        self._watcher.is_some()
+    }
+
+    /// Waits up to `timeout` for the next event (at once if one came).
+    fn wait(&mut self, timeout: Duration) {
+        if let Ok((name, t)) = self.rx.recv_timeout(timeout) {
+            self.seen.entry(name).or_insert(t);
+        }
+        self.drain();
+    }
+
+    fn drain(&mut self) {
+        for (name, t) in self.rx.try_iter() {
+            self.seen.entry(name).or_insert(t);
+        }
+    }
+
+    /// When `path` became visible, if an event said so.
+    fn visible(&mut self, path: &Path) -> Option<Instant> {
+        self.drain();
+        path.file_name().and_then(|n| self.seen.remove(n))
+    }
+}
+
 /// One slice from intake: its membership and when it arrived.
 pub(crate) struct SliceMsg {
     pub k: usize,
@@ -166,12 +248,14 @@ pub(crate) fn run_intake(
     stop: &AtomicBool,
     clock: RunClock,
     tx: Sender<SliceMsg>,
-    busy_ms: &mut f64,
+    stats: &mut IntakeStats,
 ) -> Result<IntakeEnd> {
     let expected = match mode {
         Mode::Batch => Some(batch_slice_count(info)?),
         Mode::Live => info.slices,
     };
+    let mut arrivals = (mode == Mode::Live).then(|| Arrivals::watch(&info.dir));
+    stats.events = arrivals.as_ref().is_some_and(Arrivals::events);
     let mut k = 0usize;
     loop {
         if expected.is_some_and(|n| k >= n) {
@@ -180,19 +264,27 @@ pub(crate) fn run_intake(
         if stop.load(Ordering::Relaxed) {
             return Ok(IntakeEnd::Stopped);
         }
-        let path = match mode {
-            Mode::Batch => info.slice_path(k),
-            Mode::Live => match wait_for_slice(info, cfg, k, stop, clock)? {
-                Some(path) => path,
+        let (path, visible) = match (mode, arrivals.as_mut()) {
+            (Mode::Live, Some(arr)) => match wait_for_slice(info, cfg, k, stop, clock, arr)? {
+                Some(found) => found,
                 None if stop.load(Ordering::Relaxed) => return Ok(IntakeEnd::Stopped),
                 None => return Ok(IntakeEnd::Complete),
             },
+            _ => (info.slice_path(k), None),
         };
         let ts = Instant::now();
         let mut membership = vec![0u8; info.width * info.height];
         info.read_slice(k, &mut membership)?;
-        let arrival_ms = arrival_ms(&path, clock);
-        *busy_ms += ts.elapsed().as_secs_f64() * 1e3;
+        let (arrival_ms, writer_ms) = match visible {
+            Some(v) => {
+                let visible_ms = (v.saturating_duration_since(clock.t0)).as_secs_f64() * 1e3;
+                let modified_ms = modified_ms(&path, clock).unwrap_or(visible_ms);
+                (visible_ms, Some((visible_ms - modified_ms).max(0.0)))
+            }
+            None => (arrival_ms(&path, clock), None),
+        };
+        stats.writer_ms.push(writer_ms);
+        stats.busy_ms += ts.elapsed().as_secs_f64() * 1e3;
         let msg = SliceMsg {
             k,
             membership,
@@ -252,7 +344,8 @@ fn wait_for_slice(
     k: usize,
     stop: &AtomicBool,
     clock: RunClock,
-) -> Result<Option<PathBuf>> {
+    arrivals: &mut Arrivals,
+) -> Result<Option<(PathBuf, Option<Instant>)>> {
     let end_file = info.dir.join("END");
     let poll = Duration::from_millis(cfg.stream.poll_ms);
     let wait_start = Instant::now();
@@ -295,13 +388,17 @@ fn wait_for_slice(
                 ),
             ));
         }
-        std::thread::sleep(poll);
+        // woken by the file system's event, or after a poll period
+        arrivals.wait(poll);
         path = info.slice_path(k);
     }
+    // visible: when the file system said the file came into place, else
+    // now (the polling loop saw it)
+    let visible = arrivals.visible(&path).unwrap_or_else(Instant::now);
     if matches!(info.source, Source::Raw) {
         wait_until_whole(&path, info.slice_bytes() as u64, poll, stop);
     }
-    Ok(Some(path))
+    Ok(Some((path, Some(visible))))
 }
 
 /// Arrival of a slice: when its file was complete (its modification time:
@@ -309,11 +406,17 @@ fn wait_for_slice(
 /// mesher counts its wait; never before the run started, never after now.
 fn arrival_ms(path: &Path, clock: RunClock) -> f64 {
     let seen_ms = clock.now_ms();
+    modified_ms(path, clock).map_or(seen_ms, |m| m.min(seen_ms))
+}
+
+/// A file's modification time on the run's clock, ms (`None` before the
+/// run started or unreadable).
+fn modified_ms(path: &Path, clock: RunClock) -> Option<f64> {
     std::fs::metadata(path)
         .and_then(|m| m.modified())
         .ok()
         .and_then(|m| m.duration_since(clock.t0_wall).ok())
-        .map_or(seen_ms, |d| (d.as_secs_f64() * 1e3).min(seen_ms))
+        .map(|d| d.as_secs_f64() * 1e3)
 }
 
 /// A raw slice written in place, rather than renamed into place as the

@@ -25,7 +25,9 @@ use crate::field::smoother::{Layer, Smoother};
 use crate::flow::estimate::{Fluid, RunningEstimate};
 use crate::intake::series::SeriesInfo;
 pub use crate::stream::intake::Mode;
-use crate::stream::intake::{IntakeEnd, RunClock, SliceMsg, run_intake, wait_for_series};
+use crate::stream::intake::{
+    IntakeEnd, IntakeStats, RunClock, SliceMsg, run_intake, wait_for_series,
+};
 use crate::stream::mesher::{MeshResult, Mesher};
 use crate::stream::report::{self, DiscardEntry, Report, StageTotals};
 use crate::stream::ringlog::{Recovered, RingLog};
@@ -202,7 +204,7 @@ fn open_log(log_path: &Path, resume: bool) -> Result<(RingLog, Recovered)> {
 /// What each stage's thread returned (an `Err` where the thread itself
 /// failed).
 struct Joined {
-    intake: Result<(Result<IntakeEnd>, f64)>,
+    intake: Result<(Result<IntakeEnd>, IntakeStats)>,
     mesher: Result<Mesher>,
     sink: Result<Result<SinkState>>,
 }
@@ -242,9 +244,9 @@ fn run_stages(
         let spawn = |name: &str| std::thread::Builder::new().name(name.into());
         let intake_h = spawn("intake").spawn_scoped(s, move || {
             let _span = tracing::info_span!("intake").entered();
-            let mut busy_ms = 0.0;
-            let r = run_intake(info, cfg, mode, stop, clock, slice_tx, &mut busy_ms);
-            (r, busy_ms)
+            let mut stats = IntakeStats::default();
+            let r = run_intake(info, cfg, mode, stop, clock, slice_tx, &mut stats);
+            (r, stats)
         });
         let field_h = spawn("field")
             .spawn_scoped(s, move || run_field(info, spacing, cfg, slice_rx, field_tx));
@@ -369,13 +371,15 @@ struct Ran {
     result: MeshResult,
     sink: SinkState,
     intake_ms: f64,
+    intake: IntakeStats,
     intake_error: Option<Error>,
     last_arrival_ms: f64,
 }
 
 /// The stages' results, or the error that explains an empty result best.
 fn collect(joined: Joined, series_dir: &Path) -> Result<Ran> {
-    let (intake_r, intake_ms) = joined.intake?;
+    let (intake_r, intake) = joined.intake?;
+    let intake_ms = intake.busy_ms;
     let mesher = joined.mesher?;
     let sink = joined.sink??;
     let intake_error = intake_r.err();
@@ -394,6 +398,7 @@ fn collect(joined: Joined, series_dir: &Path) -> Result<Ran> {
         result,
         sink,
         intake_ms,
+        intake,
         intake_error,
         last_arrival_ms,
     })
@@ -483,6 +488,14 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
         centerline_length_mm: crate::method::snake::length(&result.centerline),
         ended: result.ended.clone(),
         latency_ms: lat,
+        arrival_stamp: match (ctx.mode, ran.intake.events) {
+            (Mode::Batch, _) => "modification time",
+            (Mode::Live, true) => "file-system events",
+            (Mode::Live, false) => "polling",
+        },
+        writer_ms: (ctx.mode == Mode::Live)
+            .then(|| report::latency_of(ran.intake.writer_ms.iter().flatten().copied().collect())),
+        slice_writer_ms: std::mem::take(&mut ran.intake.writer_ms),
         lag_slices: st.summary.lag_slices,
         start_lag_slices: st.summary.start_lag_slices,
         steady_lag_slices: st.summary.steady_lag_slices,

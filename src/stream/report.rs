@@ -260,7 +260,20 @@ pub struct Report {
     /// Why the tracking of the lumen stopped.
     pub ended: String,
     /// Per slice: its arrival to the emission of the last ring it finalises.
+    /// Arrival is when the slice became visible in the folder (a live run
+    /// with file-system events: the rename into place as inotify reports
+    /// it; without them, when the polling loop saw it; a batch run: the
+    /// file's modification time), so this is lumenmesh's own part.
     pub latency_ms: Latency,
+    /// How arrivals were stamped: `"file-system events"`, `"polling"` or
+    /// `"modification time"` (batch).
+    pub arrival_stamp: &'static str,
+    /// The writer's part, before arrival: per slice, from the file's
+    /// modification time to when it became visible (the scanner's or
+    /// simulator's write, fsync and rename), ms; and its distribution.
+    /// `null` in batch runs.
+    pub slice_writer_ms: Vec<Option<f64>>,
+    pub writer_ms: Option<Latency>,
     /// Largest number of slices between a ring's centre slice and the slice
     /// whose arrival made it final.
     pub lag_slices: usize,
