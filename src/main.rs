@@ -107,6 +107,14 @@ struct RunArgs {
     /// its end. `--seed=-12.5,30,4` for a negative first value.
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_spacing_any, allow_hyphen_values = true)]
     seed: Option<[f64; 3]>,
+    /// watch: serve the live figures while the run lasts on [HOST:]PORT
+    /// (host 127.0.0.1 unless given): OpenMetrics text at /metrics
+    /// (per-slice latency histogram, slices in, rings out, lag, discarded
+    /// sections, sink busy time) and a live page at / (latency over the
+    /// slices, the area profile). No authentication: keep it on the
+    /// loopback address unless the network is trusted.
+    #[arg(long, value_name = "[HOST:]PORT")]
+    metrics: Option<String>,
     /// After meshing, the flow through the mesh at these flow rates, ml/s,
     /// comma-separated (as `lumenmesh flow OUT --flow-ml-s LIST`).
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
@@ -334,7 +342,13 @@ fn mesh(
         keep_result: keep,
         resume: run.resume,
         exports,
+        metrics: run.metrics.clone(),
     };
+    if mode == Mode::Batch && opts.metrics.is_some() {
+        return Err(lumenmesh::Error::Config(
+            "--metrics serves a live run's figures: use it with watch".into(),
+        ));
+    }
     let o = pipeline::run(series, out, &cfg, &opts)?;
     let r = &o.report;
     eprintln!(
@@ -585,6 +599,7 @@ fn demo_cmd(out: &Path, preset: Preset, config: Option<PathBuf>) -> lumenmesh::R
         threshold: None,
         series_uid: None,
         seed: None,
+        metrics: None,
         flow_ml_s: Vec::new(),
         model: None,
     };

@@ -3,6 +3,7 @@
 
 pub mod intake;
 pub mod mesher;
+pub mod metrics;
 pub mod pipeline;
 pub mod report;
 pub mod ringlog;

@@ -29,6 +29,7 @@ use crate::stream::intake::{
     IntakeEnd, IntakeStats, RunClock, SliceMsg, run_intake, wait_for_series,
 };
 use crate::stream::mesher::{MeshResult, Mesher};
+use crate::stream::metrics::{self, LiveMetrics};
 use crate::stream::report::{self, DiscardEntry, Report, StageTotals};
 use crate::stream::ringlog::{Recovered, RingLog};
 use crate::stream::sink::{SinkMsg, SinkSetup, SinkState, run_sink};
@@ -63,6 +64,9 @@ pub struct RunOptions {
     pub resume: bool,
     /// Formats to write beyond the default outputs (`--export`).
     pub exports: Vec<Export>,
+    /// Serve the live figures (`/metrics`, the live page) on this
+    /// `[HOST:]PORT` while the run lasts (`--metrics`, live runs).
+    pub metrics: Option<String>,
 }
 
 impl RunOptions {
@@ -74,6 +78,7 @@ impl RunOptions {
             keep_result: false,
             resume: false,
             exports: Vec::new(),
+            metrics: None,
         }
     }
 }
@@ -107,6 +112,20 @@ pub fn run(
 ) -> Result<RunOutcome> {
     validate(cfg, opts)?;
     let clock = RunClock::start();
+    let live = opts.metrics.as_ref().map(|_| LiveMetrics::new());
+    let _server = match (&opts.metrics, &live) {
+        (Some(spec), Some(m)) => {
+            let server = metrics::serve(spec, m.clone())?;
+            if opts.status {
+                eprintln!(
+                    "lumenmesh: metrics at http://{a}/metrics, live page at http://{a}/",
+                    a = server.address
+                );
+            }
+            Some(server)
+        }
+        _ => None,
+    };
     let info = match opts.mode {
         Mode::Batch => SeriesInfo::open(series_dir, &cfg.input)?,
         Mode::Live => wait_for_series(series_dir, cfg, &opts.stop, opts.status)?,
@@ -115,7 +134,7 @@ pub fn run(
     files::prepare_out_dir(out_dir)?;
     let log_path = out_dir.join("rings.jsonl");
     let (mut log, recovered) = open_log(&log_path, opts.resume)?;
-    let joined = run_stages(&info, cfg, opts, clock, &mut log, &recovered);
+    let joined = run_stages(&info, cfg, opts, clock, &mut log, &recovered, live.clone());
     let mut ran = collect(joined, series_dir)?;
     // A resumed run stopped before it caught up keeps the log's later rings.
     for r in recovered.entries.iter().skip(ran.sink.summary.count) {
@@ -218,6 +237,7 @@ fn run_stages(
     clock: RunClock,
     log: &mut RingLog,
     recovered: &Recovered,
+    live: Option<Arc<LiveMetrics>>,
 ) -> Joined {
     let spacing = DVec3::from_array(info.spacing_mm);
     let cap = cfg.stream.channel_capacity;
@@ -232,6 +252,7 @@ fn run_stages(
         t0: clock.t0,
         status: opts.status,
         keep,
+        metrics: live,
         estimate: RunningEstimate::new(
             cfg.flow.reference_flow_ml_s,
             Fluid {

@@ -58,6 +58,8 @@ pub(crate) struct SinkSetup<'a> {
     pub keep: bool,
     /// The 1-D estimate to update as rings pass (no ring yet).
     pub estimate: RunningEstimate,
+    /// The live figures to update (`--metrics`).
+    pub metrics: Option<std::sync::Arc<crate::stream::metrics::LiveMetrics>>,
 }
 
 /// The live status line: slices in, rings out, lag and recent latency.
@@ -129,6 +131,10 @@ pub(crate) fn run_sink(
         estimate: setup.estimate.clone(),
     };
     let mut line = StatusLine::new();
+    let m = setup.metrics.clone();
+    // the slice whose rings are coming out, and its last ring's emission:
+    // its latency is final once a later slice's ring comes (or at the end)
+    let mut open_slice: Option<(usize, f64)> = None;
     for msg in rx {
         match msg {
             SinkMsg::Arrived { k, arrival_ms } => {
@@ -136,14 +142,42 @@ pub(crate) fn run_sink(
                     st.arrival_ms.resize(k + 1, f64::NAN);
                 }
                 st.arrival_ms[k] = arrival_ms;
+                if let Some(m) = &m {
+                    m.slice_arrived();
+                    m.lag(st.arrival_ms.len().saturating_sub(line.last_final));
+                }
             }
-            SinkMsg::Out(Output::Ring(r)) => on_ring(r, log, &setup, &mut st, &mut line)?,
-            SinkMsg::Out(Output::Discard(d)) => st.discarded.push(d),
+            SinkMsg::Out(Output::Ring(r)) => {
+                let (k, arc_mm, area_mm2) = (r.finalized_by_slice, r.arc_length_mm, r.area_mm2);
+                let busy = st.busy_ms;
+                let emitted_ms = on_ring(r, log, &setup, &mut st, &mut line)?;
+                if let Some(m) = &m {
+                    m.ring_out(arc_mm, area_mm2);
+                    m.sink_busy(st.busy_ms - busy);
+                    if let Some((j, e)) = open_slice.filter(|(j, _)| *j != k)
+                        && let Some(a) = st.arrival_ms.get(j)
+                    {
+                        m.slice_latency(j, e - a);
+                    }
+                    open_slice = Some((k, emitted_ms));
+                }
+            }
+            SinkMsg::Out(Output::Discard(d)) => {
+                if let Some(m) = &m {
+                    m.discarded();
+                }
+                st.discarded.push(d);
+            }
             SinkMsg::Out(Output::Gap(g)) => on_gap(g, setup.frame, &mut st),
         }
         if setup.status {
             line.show(&st);
         }
+    }
+    if let (Some(m), Some((j, e))) = (&m, open_slice)
+        && let Some(a) = st.arrival_ms.get(j)
+    {
+        m.slice_latency(j, e - a);
     }
     if setup.status && line.printed {
         eprintln!();
@@ -159,7 +193,7 @@ fn on_ring(
     setup: &SinkSetup<'_>,
     st: &mut SinkState,
     status: &mut StatusLine,
-) -> Result<()> {
+) -> Result<f64> {
     let _span = tracing::debug_span!("sink", ring = r.index).entered();
     let ts = Instant::now();
     r.emitted_ms = setup.t0.elapsed().as_secs_f64() * 1e3;
@@ -192,10 +226,11 @@ fn on_ring(
     }
     st.summary.add(&line.ring, true);
     status.last_final = r.finalized_by_slice + 1;
+    let emitted_ms = r.emitted_ms;
     if setup.keep {
         st.rings.push(r);
     }
-    Ok(())
+    Ok(emitted_ms)
 }
 
 /// A gap in the lumen: logged and summarised in the output frame.
