@@ -115,6 +115,14 @@ struct RunArgs {
     /// loopback address unless the network is trusted.
     #[arg(long, value_name = "[HOST:]PORT")]
     metrics: Option<String>,
+    /// watch: an OpenIGTLink server on [HOST:]PORT (host 127.0.0.1 unless
+    /// given; 18944 is the port 3D Slicer's OpenIGTLinkIF connects to):
+    /// POLYDATA lumenmesh_surface and lumenmesh_centerline, STRING
+    /// lumenmesh_status, at most viewer.max_hz times a second. No
+    /// authentication: keep it on the loopback address unless the
+    /// network is trusted.
+    #[arg(long, value_name = "[HOST:]PORT")]
+    igtl: Option<String>,
     /// After meshing, the flow through the mesh at these flow rates, ml/s,
     /// comma-separated (as `lumenmesh flow OUT --flow-ml-s LIST`).
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
@@ -343,10 +351,16 @@ fn mesh(
         resume: run.resume,
         exports,
         metrics: run.metrics.clone(),
+        igtl: run.igtl.clone(),
     };
     if mode == Mode::Batch && opts.metrics.is_some() {
         return Err(lumenmesh::Error::Config(
             "--metrics serves a live run's figures: use it with watch".into(),
+        ));
+    }
+    if mode == Mode::Batch && opts.igtl.is_some() {
+        return Err(lumenmesh::Error::Config(
+            "--igtl serves the growing mesh of a live run: use it with watch".into(),
         ));
     }
     let o = pipeline::run(series, out, &cfg, &opts)?;
@@ -600,6 +614,7 @@ fn demo_cmd(out: &Path, preset: Preset, config: Option<PathBuf>) -> lumenmesh::R
         series_uid: None,
         seed: None,
         metrics: None,
+        igtl: None,
         flow_ml_s: Vec::new(),
         model: None,
     };

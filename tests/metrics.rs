@@ -19,7 +19,8 @@ fn free_port() -> u16 {
         .port()
 }
 
-/// `GET path` on 127.0.0.1:port: the body, if the server answered.
+/// `GET path` on 127.0.0.1:port: the body, if the server answered 200
+/// (a request met by the server's shutdown at the run's end is not).
 fn get(port: u16, path: &str) -> Option<String> {
     let mut s = TcpStream::connect(("127.0.0.1", port)).ok()?;
     s.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
@@ -27,7 +28,8 @@ fn get(port: u16, path: &str) -> Option<String> {
     let mut text = String::new();
     s.read_to_string(&mut text).ok()?;
     let (head, body) = text.split_once("\r\n\r\n")?;
-    head.starts_with("HTTP/1.").then(|| body.to_string())
+    let ok = head.starts_with("HTTP/1.") && head.split(' ').nth(1) == Some("200");
+    ok.then(|| body.to_string())
 }
 
 /// The value of the sample `name` (no labels) in OpenMetrics text.
@@ -90,7 +92,9 @@ fn metrics_and_the_live_page_follow_the_acquisition() {
     // scrape every 100 ms while the run lasts
     let (mut scrapes, mut last, mut page, mut status) = (0, None, None, None);
     while watch.try_wait().unwrap().is_none() {
-        if let Some(text) = get(port, "/metrics") {
+        if let Some(text) =
+            get(port, "/metrics").filter(|t| t.contains("lumenmesh_slices_in_total"))
+        {
             scrapes += 1;
             last = Some(text);
             page = page.or_else(|| get(port, "/"));

@@ -32,6 +32,23 @@ pub struct Config {
     /// The fluid and the flow solver (steady incompressible flow on the
     /// O-grid), and the 1-D pressure-drop estimate of a live run.
     pub flow: FlowConfig,
+    /// The live view (`watch --igtl`).
+    pub viewer: ViewerConfig,
+}
+
+/// The live view's OpenIGTLink snapshots.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ViewerConfig {
+    /// Snapshots of the mesh sent at most this many times a second (and
+    /// once at the end), Hz.
+    pub max_hz: f64,
+}
+
+impl Default for ViewerConfig {
+    fn default() -> Self {
+        ViewerConfig { max_hz: 5.0 }
+    }
 }
 
 /// The streaming pipeline (both `mesh` and `watch` run it).
@@ -557,6 +574,12 @@ impl Config {
         check(
             (1..=MAX_SLICE_PIXELS).contains(&self.input.max_slice_pixels),
             "input.max_slice_pixels must be in 1..=4294967296 (65536 × 65536)",
+        )?;
+        check(
+            self.viewer.max_hz.is_finite()
+                && self.viewer.max_hz > 0.0
+                && self.viewer.max_hz <= 1000.0,
+            "viewer.max_hz must be in (0, 1000] (snapshots a second)",
         )?;
         if let Some(s) = self.input.seed {
             check(

@@ -24,6 +24,7 @@ use crate::export::{Export, ExportEntry, vtk};
 use crate::field::smoother::{Layer, Smoother};
 use crate::flow::estimate::{Fluid, RunningEstimate};
 use crate::intake::series::SeriesInfo;
+use crate::stream::igtl::IgtlServer;
 pub use crate::stream::intake::Mode;
 use crate::stream::intake::{
     IntakeEnd, IntakeStats, RunClock, SliceMsg, run_intake, wait_for_series,
@@ -67,6 +68,9 @@ pub struct RunOptions {
     /// Serve the live figures (`/metrics`, the live page) on this
     /// `[HOST:]PORT` while the run lasts (`--metrics`, live runs).
     pub metrics: Option<String>,
+    /// Serve the growing mesh over OpenIGTLink on this `[HOST:]PORT`
+    /// (`--igtl`, live runs).
+    pub igtl: Option<String>,
 }
 
 impl RunOptions {
@@ -79,6 +83,7 @@ impl RunOptions {
             resume: false,
             exports: Vec::new(),
             metrics: None,
+            igtl: None,
         }
     }
 }
@@ -134,7 +139,25 @@ pub fn run(
     files::prepare_out_dir(out_dir)?;
     let log_path = out_dir.join("rings.jsonl");
     let (mut log, recovered) = open_log(&log_path, opts.resume)?;
-    let joined = run_stages(&info, cfg, opts, clock, &mut log, &recovered, live.clone());
+    let igtl = match &opts.igtl {
+        Some(spec) => {
+            let server = IgtlServer::start(spec, cfg.ring.nodes_per_ring, cfg.viewer.max_hz)?;
+            if opts.status {
+                eprintln!("lumenmesh: OpenIGTLink server on {}", server.address);
+            }
+            Some(server)
+        }
+        None => None,
+    };
+    let joined = run_stages(
+        &info,
+        cfg,
+        opts,
+        clock,
+        (&mut log, &recovered),
+        (live.clone(), igtl.as_ref()),
+    );
+    let viewer = igtl.map(|s| s.finish(std::time::Duration::from_secs(2)));
     let mut ran = collect(joined, series_dir)?;
     // A resumed run stopped before it caught up keeps the log's later rings.
     for r in recovered.entries.iter().skip(ran.sink.summary.count) {
@@ -174,6 +197,7 @@ pub fn run(
     report.total_ms = clock.now_ms();
     report.tail_ms = report.total_ms - ran.last_arrival_ms;
     report.export_error = export_error.as_ref().map(|e| e.to_string());
+    report.viewer = viewer;
     files::write_json(&out_dir.join("report.json"), &report)?;
     if let Some(e) = export_error {
         return Err(e);
@@ -235,9 +259,8 @@ fn run_stages(
     cfg: &Config,
     opts: &RunOptions,
     clock: RunClock,
-    log: &mut RingLog,
-    recovered: &Recovered,
-    live: Option<Arc<LiveMetrics>>,
+    (log, recovered): (&mut RingLog, &Recovered),
+    (live, igtl): (Option<Arc<LiveMetrics>>, Option<&IgtlServer>),
 ) -> Joined {
     let spacing = DVec3::from_array(info.spacing_mm);
     let cap = cfg.stream.channel_capacity;
@@ -253,6 +276,7 @@ fn run_stages(
         status: opts.status,
         keep,
         metrics: live,
+        igtl,
         estimate: RunningEstimate::new(
             cfg.flow.reference_flow_ml_s,
             Fluid {
@@ -523,6 +547,7 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
         tracking: result.stats,
         selection: result.selection.clone(),
         export_error: None,
+        viewer: None,
         seed: cfg.input.seed,
         stage_ms: StageTotals {
             intake_ms: ran.intake_ms,

@@ -293,6 +293,10 @@ pub struct Report {
     /// Why the `--export` formats were not written (the mesh outputs and
     /// this report were), or null.
     pub export_error: Option<String>,
+    /// The OpenIGTLink live view (`--igtl`): clients that connected,
+    /// snapshots sent, and snapshots dropped (replaced before a slow or
+    /// stalled client took them); null without `--igtl`.
+    pub viewer: Option<crate::stream::igtl::ViewerStats>,
     pub stage_ms: StageTotals,
     /// Per-slice time in each mesher stage, ms.
     pub stage_per_slice_ms: StagePerSlice,

@@ -60,6 +60,8 @@ pub(crate) struct SinkSetup<'a> {
     pub estimate: RunningEstimate,
     /// The live figures to update (`--metrics`).
     pub metrics: Option<std::sync::Arc<crate::stream::metrics::LiveMetrics>>,
+    /// The OpenIGTLink server to hand each ring to (`--igtl`).
+    pub igtl: Option<&'a crate::stream::igtl::IgtlServer>,
 }
 
 /// The live status line: slices in, rings out, lag and recent latency.
@@ -86,6 +88,27 @@ impl StatusLine {
             self.recent_ms.pop_front();
         }
         self.recent_ms.push_back(ms);
+    }
+
+    /// What the status says now: slices in, rings out, lag, latency, the
+    /// narrowest ring so far.
+    fn text(&self, st: &SinkState) -> String {
+        let lat = report::latency_of(self.recent_ms.iter().copied().collect());
+        let lag = st.arrival_ms.len().saturating_sub(self.last_final);
+        let narrowest = st.summary.minimum_area.as_ref().map_or(String::new(), |m| {
+            format!(
+                "; narrowest ring {} ({:.2} mm², {:.1} mm along)",
+                m.ring, m.area_mm2, m.arc_length_mm
+            )
+        });
+        format!(
+            "slices in {}, rings out {}, lag {} slices, latency p50 {:.1} ms, p99 {:.1} ms{narrowest}",
+            st.arrival_ms.len(),
+            st.summary.count,
+            lag,
+            lat.p50,
+            lat.p99
+        )
     }
 
     /// Redraws the line if it is due.
@@ -173,6 +196,9 @@ pub(crate) fn run_sink(
         if setup.status {
             line.show(&st);
         }
+        if let Some(igtl) = setup.igtl {
+            igtl.set_status(line.text(&st));
+        }
     }
     if let (Some(m), Some((j, e))) = (&m, open_slice)
         && let Some(a) = st.arrival_ms.get(j)
@@ -219,6 +245,9 @@ fn on_ring(
             st.verified += 1;
         }
         None => log.append(&line)?,
+    }
+    if let Some(igtl) = setup.igtl {
+        igtl.add_ring(&line.nodes, line.ring.center, line.ring.area_mm2);
     }
     st.busy_ms += ts.elapsed().as_secs_f64() * 1e3;
     if let Some(a) = st.arrival_ms.get(r.finalized_by_slice) {
