@@ -14,6 +14,8 @@ Only the Python standard library; builds the release binary first.
 import argparse
 import bisect
 import json
+import socket
+import urllib.request
 import os
 import re
 import shutil
@@ -179,6 +181,71 @@ def completeness(sc, rep, live, out, sim_written):
             "problems": problems}
 
 
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def igtl_reader(port, counts, stop, stall=False):
+    """An OpenIGTLink client: reads every message whole (58-byte header,
+    then its body) and counts them per device; with `stall`, connects and
+    never reads."""
+    s = socket.socket()
+    for _ in range(400):
+        try:
+            s.connect(("127.0.0.1", port))
+            break
+        except OSError:
+            time.sleep(0.025)
+    if stall:
+        stop.wait()
+        s.close()
+        return
+    def exact(n):
+        buf = bytearray(n)
+        view, got = memoryview(buf), 0
+        while got < n:
+            k = s.recv_into(view[got:], n - got)
+            if k == 0:
+                return None
+            got += k
+        return bytes(buf)
+    while True:
+        head = exact(58)
+        if head is None:
+            break
+        device = head[14:34].rstrip(b"\0").decode()
+        size = int.from_bytes(head[42:50], "big")
+        if exact(size) is None:
+            break
+        counts[device] = counts.get(device, 0) + 1
+    s.close()
+
+
+def scraper(port, scrapes, stop):
+    """Scrapes /metrics once a second while the run lasts."""
+    while not stop.wait(1.0):
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=2) as r:
+                if r.status == 200 and b"lumenmesh_slices_in_total" in r.read():
+                    scrapes.append(time.monotonic())
+        except OSError:
+            pass
+
+
+def screenshot(port, path):
+    """The live page in headless Chromium, if there is one."""
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if not browser:
+        return None
+    subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                    "--virtual-time-budget=1500", "--window-size=960,720", f"--screenshot={path}",
+                    f"http://127.0.0.1:{port}/"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   timeout=60)
+    return str(path) if Path(path).is_file() else None
+
+
 def run_scenario(sc, out_root, rate=None, keep=False):
     rate = rate or sc["rate"]
     name = sc["name"] if rate == sc["rate"] else f'{sc["name"]}@{rate:g}'
@@ -188,9 +255,29 @@ def run_scenario(sc, out_root, rate=None, keep=False):
                     "--height", str(sc["height"]), "--slices", str(sc["slices"]), "--spacing", sc["spacing"],
                     "--dtype", sc["dtype"]], check=True, stderr=subprocess.DEVNULL)
     cfg = ["--config", str(ROOT / sc["config"])] if sc.get("config") else []
+    viewer = sc.get("viewer", False)
+    dest = out_root / name
+    dest.mkdir(parents=True, exist_ok=True)
+    if viewer:
+        igtl_port, metrics_port = free_port(), free_port()
+        cfg += ["--igtl", str(igtl_port), "--metrics", str(metrics_port)]
     watch = subprocess.Popen(pinned([str(BIN), "watch", str(live), "--out", str(out)] + cfg),
                              stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
+    side, side_stop, igtl_counts, scrapes, shot = [], threading.Event(), {}, [], [None]
+    if viewer:
+        side.append(threading.Thread(target=igtl_reader, args=(igtl_port, igtl_counts, side_stop), daemon=True))
+        if sc.get("stalled_client", False):
+            side.append(threading.Thread(target=igtl_reader, args=(igtl_port, {}, side_stop, True), daemon=True))
+        side.append(threading.Thread(target=scraper, args=(metrics_port, scrapes, side_stop), daemon=True))
+        if sc.get("screenshot", False):
+            # the live page half-way through the acquisition (Chromium's
+            # start-up competes for the two cores: a scenario of its own)
+            delay = 0.5 * sc["slices"] / rate
+            side.append(threading.Thread(target=lambda: (time.sleep(delay), shot.__setitem__(
+                0, screenshot(metrics_port, dest / "live_page.png"))), daemon=True))
+        for t in side:
+            t.start()
     # taskset execs the command: watch.pid is lumenmesh's own pid.
     rss, rss_stop = [], threading.Event()
     sampler = threading.Thread(target=sample_rss, args=(watch.pid, rss, rss_stop, t0), daemon=True)
@@ -202,6 +289,9 @@ def run_scenario(sc, out_root, rate=None, keep=False):
     finally:
         rss_stop.set()
         sampler.join()
+        side_stop.set()
+        for t in side:
+            t.join(timeout=70)
     wall = time.monotonic() - t0
     if watch.returncode != 0 or sim.returncode != 0:
         raise RuntimeError(f"{name}: watch exit {watch.returncode}, simulate exit {sim.returncode}\n{watch_err}\n{sim.stderr}")
@@ -245,9 +335,9 @@ def run_scenario(sc, out_root, rate=None, keep=False):
         "total_ms": rep["total_ms"],
         "wall_s": wall,
         "simulator": sim_line,
+        "viewer": {"igtl_messages": igtl_counts, "metrics_scrapes": len(scrapes), "live_page_png": shot[0],
+                   "report": rep.get("viewer")} if viewer else None,
     }
-    dest = out_root / name
-    dest.mkdir(parents=True, exist_ok=True)
     (dest / "latency.json").write_text(json.dumps({"summary": summary, "slice_latency_ms": lat,
                                                    "slice_arrival_ms": arrivals,
                                                    "rss_mib": [[round(t, 3), r] for t, r in rss]}, indent=1))

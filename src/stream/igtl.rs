@@ -28,22 +28,36 @@ use std::time::{Duration, Instant, SystemTime};
 
 use crate::core::error::{Error, Result};
 
-/// CRC-64 ECMA-182 (polynomial 0x42F0E1EBA9EA3693, not reflected, initial
-/// value 0, no final xor), as OpenIGTLink checks its bodies.
-pub fn crc64_ecma182(data: &[u8]) -> u64 {
-    const POLY: u64 = 0x42F0_E1EB_A9EA_3693;
-    let mut crc = 0u64;
-    for &b in data {
-        crc ^= (b as u64) << 56;
-        for _ in 0..8 {
+/// CRC-64 ECMA-182's polynomial.
+const CRC64_POLY: u64 = 0x42F0_E1EB_A9EA_3693;
+
+/// The byte-at-a-time table of CRC-64 ECMA-182 (not reflected).
+const CRC64_TABLE: [u64; 256] = {
+    let mut t = [0u64; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut crc = (i as u64) << 56;
+        let mut k = 0;
+        while k < 8 {
             crc = if crc & (1 << 63) != 0 {
-                (crc << 1) ^ POLY
+                (crc << 1) ^ CRC64_POLY
             } else {
                 crc << 1
             };
+            k += 1;
         }
+        t[i] = crc;
+        i += 1;
     }
-    crc
+    t
+};
+
+/// CRC-64 ECMA-182 (polynomial 0x42F0E1EBA9EA3693, not reflected, initial
+/// value 0, no final xor), as OpenIGTLink checks its bodies.
+pub fn crc64_ecma182(data: &[u8]) -> u64 {
+    data.iter().fold(0u64, |crc, &b| {
+        CRC64_TABLE[((crc >> 56) as u8 ^ b) as usize] ^ (crc << 8)
+    })
 }
 
 /// A whole OpenIGTLink (version 1 header) message of `kind` for `device`.
@@ -156,6 +170,9 @@ struct Client {
     gone: AtomicBool,
     /// A snapshot is being written.
     writing: AtomicBool,
+    /// Its last snapshot was replaced before it took it: it is not
+    /// reading (the end does not wait for it).
+    stalled: AtomicBool,
 }
 
 /// Counters for the report.
@@ -269,6 +286,7 @@ impl IgtlServer {
         // the broadcaster's final round
         self.stop.store(true, Ordering::Relaxed);
         for t in self.threads.drain(..) {
+            t.thread().unpark();
             let _ = t.join();
         }
         let t0 = Instant::now();
@@ -276,6 +294,7 @@ impl IgtlServer {
             let pending = self.clients.lock().is_ok_and(|cs| {
                 cs.iter().any(|c| {
                     !c.gone.load(Ordering::Relaxed)
+                        && !c.stalled.load(Ordering::Relaxed)
                         && (c.writing.load(Ordering::Relaxed)
                             || c.slot.lock().is_ok_and(|s| s.is_some()))
                 })
@@ -299,19 +318,45 @@ impl IgtlServer {
     }
 }
 
+/// The POLYDATA body of the quad surface of `points` (`n` nodes a ring,
+/// ring after ring): a quad per ring pair and node, written straight
+/// into the buffer (no cell lists: the snapshot is encoded several times
+/// a second beside the pipeline), and per-point `area`.
+pub fn surface_body(points: &[[f32; 3]], n: usize, area: &[f32]) -> Vec<u8> {
+    let n = n.max(1);
+    let rings = points.len() / n;
+    let quads = rings.saturating_sub(1) * n;
+    let mut b = Vec::with_capacity(40 + 12 * points.len() + 20 * quads + 16 + 4 * area.len());
+    let u32s = |v: usize, b: &mut Vec<u8>| b.extend_from_slice(&(v as u32).to_be_bytes());
+    for v in [points.len(), 0, 0, 0, 0, quads, 20 * quads, 0, 0, 1] {
+        u32s(v, &mut b);
+    }
+    for p in points {
+        for v in p {
+            b.extend_from_slice(&v.to_be_bytes());
+        }
+    }
+    for r in 0..rings.saturating_sub(1) {
+        for i in 0..n {
+            let (a, c) = (r * n + i, r * n + (i + 1) % n);
+            for v in [4, a, c, c + n, a + n] {
+                u32s(v, &mut b);
+            }
+        }
+    }
+    b.push(0x00); // POINT_DATA scalars
+    b.push(1);
+    u32s(area.len(), &mut b);
+    b.extend_from_slice(b"area_mm2\0\0"); // name, padded to an even length
+    for v in area {
+        b.extend_from_slice(&v.to_be_bytes());
+    }
+    b
+}
+
 /// The snapshot of `s`: the surface, the centre line and the status, one
 /// buffer of three messages.
 fn snapshot(s: &Surface) -> Vec<u8> {
-    let n = s.nodes_per_ring.max(1);
-    let rings = s.points.len() / n;
-    let quads: Vec<Vec<u32>> = (0..rings.saturating_sub(1))
-        .flat_map(|r| {
-            (0..n).map(move |i| {
-                let (a, b) = ((r * n + i) as u32, (r * n + (i + 1) % n) as u32);
-                vec![a, b, b + n as u32, a + n as u32]
-            })
-        })
-        .collect();
     let line: Vec<Vec<u32>> = if s.centres.len() >= 2 {
         vec![(0..s.centres.len() as u32).collect()]
     } else {
@@ -320,7 +365,7 @@ fn snapshot(s: &Surface) -> Vec<u8> {
     let mut out = message(
         "POLYDATA",
         "lumenmesh_surface",
-        &polydata_body(&s.points, &[], &quads, &[("area_mm2", &s.area)]),
+        &surface_body(&s.points, s.nodes_per_ring, &s.area),
     );
     out.extend(message(
         "POLYDATA",
@@ -342,9 +387,11 @@ fn publish(clients: &Mutex<Vec<Arc<Client>>>, snap: &Arc<Vec<u8>>, counters: &[A
         cs.retain(|c| !c.gone.load(Ordering::Relaxed));
         for c in cs.iter() {
             if let Ok(mut slot) = c.slot.lock() {
-                if slot.replace(snap.clone()).is_some() {
+                let replaced = slot.replace(snap.clone()).is_some();
+                if replaced {
                     counters[2].fetch_add(1, Ordering::Relaxed);
                 }
+                c.stalled.store(replaced, Ordering::Relaxed);
                 c.ready.notify_one();
             }
         }
@@ -379,7 +426,8 @@ fn broadcast_loop(
         if last_round {
             return;
         }
-        std::thread::sleep(period);
+        // woken early by `finish` for the last round
+        std::thread::park_timeout(period);
     }
 }
 
@@ -400,6 +448,7 @@ fn accept_loop(
                     ready: Condvar::new(),
                     gone: AtomicBool::new(false),
                     writing: AtomicBool::new(false),
+                    stalled: AtomicBool::new(false),
                 });
                 if let Ok(mut cs) = clients.lock() {
                     cs.push(client.clone());
@@ -450,6 +499,27 @@ mod tests {
     fn crc64_matches_the_ecma_182_check_value() {
         assert_eq!(crc64_ecma182(b"123456789"), 0x6C40_DF5F_0B49_7347);
         assert_eq!(crc64_ecma182(b""), 0);
+    }
+
+    /// The surface written straight equals the generic body of the same
+    /// quads (the library-checked encoder, `tests/igtl/check_igtl.sh`).
+    #[test]
+    fn the_direct_surface_body_is_the_generic_one() {
+        let n = 4;
+        let points: Vec<[f32; 3]> = (0..12).map(|k| [k as f32, 0.5 * k as f32, 1.0]).collect();
+        let area: Vec<f32> = (0..12).map(|k| (k / n) as f32 + 2.0).collect();
+        let quads: Vec<Vec<u32>> = (0..2)
+            .flat_map(|r| {
+                (0..n).map(move |i| {
+                    let (a, c) = ((r * n + i) as u32, (r * n + (i + 1) % n) as u32);
+                    vec![a, c, c + n as u32, a + n as u32]
+                })
+            })
+            .collect();
+        assert_eq!(
+            surface_body(&points, n, &area),
+            polydata_body(&points, &[], &quads, &[("area_mm2", &area)])
+        );
     }
 
     #[test]

@@ -157,7 +157,7 @@ pub fn run(
         (&mut log, &recovered),
         (live.clone(), igtl.as_ref()),
     );
-    let viewer = igtl.map(|s| s.finish(std::time::Duration::from_secs(2)));
+    let viewer = igtl.map(|s| s.finish(std::time::Duration::from_millis(250)));
     let mut ran = collect(joined, series_dir)?;
     // A resumed run stopped before it caught up keeps the log's later rings.
     for r in recovered.entries.iter().skip(ran.sink.summary.count) {
