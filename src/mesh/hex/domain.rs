@@ -160,19 +160,9 @@ pub fn build_domain(set: &RingSet, cfg: &HexConfig) -> Result<(HexMesh, DomainTr
         let bands = b - a - 1;
         let (front, back): (Vec<usize>, Vec<usize>) = bad.iter().partition(|&&r| r < bands / 2);
         let quarter = bands.div_ceil(4).max(1);
-        if bad.is_empty() {
-            hex.check_cells()?;
-            let trim = DomainTrim {
-                first_ring: a,
-                last_ring: b - 1,
-                left_out_start: a,
-                left_out_end: set.rings.len() - b,
-                reasons,
-            };
-            return Ok((hex, trim));
-        }
-        if bad.iter().any(|&r| r >= quarter && r + quarter < bands) {
-            // a bad cell in the middle: no end trimming helps
+        // done: nothing bad, or a bad cell in the middle, which no end
+        // trimming helps (the cell check then says whether it is inverted)
+        if bad.is_empty() || bad.iter().any(|&r| r >= quarter && r + quarter < bands) {
             hex.check_cells()?;
             let trim = DomainTrim {
                 first_ring: a,
