@@ -6,8 +6,9 @@
 # unpacked, no CRC failure; the last lumenmesh_surface is mesh.vtk point by
 # point (float32), with a quad per ring pair and node, and its area_mm2
 # attribute; the centre line has a point per ring; the status names the
-# rings; report.json counts both clients; the run ends although one
-# client never read.
+# rings; report.json counts both clients and the snapshots the stalled
+# one never took (dropped), while the reading client got every snapshot;
+# the run ends although one client never read.
 #
 #   tests/igtl/check_igtl.sh [OUT_DIR]
 #
@@ -24,7 +25,7 @@ inc=/usr/include/openigtlink
 lib=$(dirname "$(ls /usr/lib/libOpenIGTLink.so /usr/lib/*/libOpenIGTLink.so 2>/dev/null | head -1)")
 g++ -O1 -o "$out/receiver" "$here/tests/igtl/receiver.cpp" -I"$inc" -L"$lib" -lOpenIGTLink -Wl,-rpath,"$lib"
 port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-"$bin" phantom urethra --out "$out/src" --width 128 --height 128 --slices 100 --dtype i16 >/dev/null 2>&1
+"$bin" phantom urethra --out "$out/src" --width 192 --height 192 --slices 180 --dtype i16 >/dev/null 2>&1
 rm -rf "$out/live" "$out/run"
 "$bin" watch "$out/live" --out "$out/run" --igtl "$port" 2>"$out/watch.log" &
 watch_pid=$!
@@ -34,17 +35,17 @@ recv_pid=$!
 python3 -c "
 import socket, sys, time
 s = socket.socket()
+s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
 for _ in range(200):
     try:
         s.connect(('127.0.0.1', $port)); break
     except OSError:
         time.sleep(0.05)
-s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
 time.sleep(60)
 " &
 stall_pid=$!
 sleep 0.5
-"$bin" simulate --from "$out/src" --to "$out/live" --rate 50 >/dev/null 2>&1
+"$bin" simulate --from "$out/src" --to "$out/live" --rate 25 >/dev/null 2>&1
 wait "$watch_pid"
 wait "$recv_pid"
 kill "$stall_pid" 2>/dev/null || true
@@ -73,6 +74,10 @@ worst = max(abs(a - b) for p, q in zip(sent, vtk) for a, b in zip(p, q))
 assert worst < 1e-4 * max(1.0, max(abs(v) for p in vtk for v in p)), f"points differ from mesh.vtk by {worst} mm"
 viewer = report["viewer"]
 assert viewer["clients"] == 2, viewer
+# the stalled client's socket filled: its later snapshots were replaced
+# untaken (latest wins), while the reading client got every one
+assert viewer["dropped"] >= 1, viewer
+assert counts["lumenmesh_surface"] == viewer["snapshots"], (counts, viewer)
 print(f"check_igtl: {counts} decoded by libopenigtlink with their CRCs, none bad; last surface "
       f"{got['surface_points']} points = mesh.vtk (max |diff| {worst:.2e} mm), {got['surface_polygons']} quads; "
       f"viewer {viewer} (one client stalled throughout); latency {report['latency_ms']}")
