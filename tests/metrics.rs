@@ -131,6 +131,11 @@ fn metrics_and_the_live_page_follow_the_acquisition() {
     assert_eq!(*buckets.last().unwrap(), count);
     assert!(count > 0.0 && count <= slices_in);
     assert!(text.contains("# TYPE lumenmesh_slice_latency_ms histogram"));
+    // the stages' busy time grows with the work done
+    for stage in ["smoothing", "tracking", "sink"] {
+        let ms = sample(&text, &format!("lumenmesh_{stage}_busy_ms_total")).unwrap();
+        assert!(ms > 0.0, "{stage} busy {ms} ms");
+    }
     // the page is self-contained: nothing fetched from outside the machine
     let page = page.expect("the live page");
     assert!(page.contains("<svg") && page.contains("/status.json"));

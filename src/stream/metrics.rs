@@ -2,7 +2,7 @@
 //! `/metrics` serves them as OpenMetrics text (the `prometheus-client`
 //! crate's registry and encoder): a histogram of per-slice latency (ms
 //! buckets), slices in, rings out, discarded sections, the lag in slices
-//! and the sink's busy time. `/` serves one self-contained page (no
+//! and the smoothing, tracking and sink stages' busy time. `/` serves one self-contained page (no
 //! script or style from outside the machine) that polls `/status.json`
 //! twice a second and draws latency over the slices and the area profile
 //! of the rings so far. The HTTP server (`tiny_http`) runs on threads of
@@ -52,7 +52,17 @@ pub struct LiveMetrics {
     discarded: Counter,
     lag: Gauge,
     sink_busy_ms: Counter<f64, AtomicU64>,
+    smoothing_busy_ms: Counter<f64, AtomicU64>,
+    tracking_busy_ms: Counter<f64, AtomicU64>,
     view: Mutex<View>,
+}
+
+/// The stages whose busy time the metrics count.
+#[derive(Debug, Clone, Copy)]
+pub enum Stage {
+    Smoothing,
+    Tracking,
+    Sink,
 }
 
 impl LiveMetrics {
@@ -63,6 +73,8 @@ impl LiveMetrics {
             (Counter::default(), Counter::default(), Counter::default());
         let lag = Gauge::default();
         let sink_busy_ms = Counter::<f64, AtomicU64>::default();
+        let smoothing_busy_ms = Counter::<f64, AtomicU64>::default();
+        let tracking_busy_ms = Counter::<f64, AtomicU64>::default();
         registry.register(
             "lumenmesh_slice_latency_ms",
             "Per slice: from its arrival (visible in the folder) to the emission of the last ring it finalises, ms",
@@ -85,6 +97,16 @@ impl LiveMetrics {
             "Time the sink stage spent writing and summarising rings, ms",
             sink_busy_ms.clone(),
         );
+        registry.register(
+            "lumenmesh_smoothing_busy_ms",
+            "Time the field stage spent smoothing slices, ms",
+            smoothing_busy_ms.clone(),
+        );
+        registry.register(
+            "lumenmesh_tracking_busy_ms",
+            "Time the mesher stage spent tracking and making rings, ms",
+            tracking_busy_ms.clone(),
+        );
         Arc::new(LiveMetrics {
             registry,
             latency,
@@ -93,6 +115,8 @@ impl LiveMetrics {
             discarded,
             lag,
             sink_busy_ms,
+            smoothing_busy_ms,
+            tracking_busy_ms,
             view: Mutex::new(View::default()),
         })
     }
@@ -124,8 +148,13 @@ impl LiveMetrics {
         self.lag.set(slices as i64);
     }
 
-    pub fn sink_busy(&self, ms: f64) {
-        self.sink_busy_ms.inc_by(ms);
+    /// Adds `ms` of work to `stage`'s busy time.
+    pub fn busy(&self, stage: Stage, ms: f64) {
+        match stage {
+            Stage::Smoothing => self.smoothing_busy_ms.inc_by(ms),
+            Stage::Tracking => self.tracking_busy_ms.inc_by(ms),
+            Stage::Sink => self.sink_busy_ms.inc_by(ms),
+        };
     }
 
     /// The OpenMetrics text of every figure.

@@ -275,7 +275,7 @@ fn run_stages(
         t0: clock.t0,
         status: opts.status,
         keep,
-        metrics: live,
+        metrics: live.clone(),
         igtl,
         estimate: RunningEstimate::new(
             cfg.flow.reference_flow_ml_s,
@@ -293,10 +293,12 @@ fn run_stages(
             let r = run_intake(info, cfg, mode, stop, clock, slice_tx, &mut stats);
             (r, stats)
         });
-        let field_h = spawn("field")
-            .spawn_scoped(s, move || run_field(info, spacing, cfg, slice_rx, field_tx));
+        let live_field = live.clone();
+        let field_h = spawn("field").spawn_scoped(s, move || {
+            run_field(info, spacing, cfg, (slice_rx, field_tx), live_field)
+        });
         let mesher_h = spawn("mesher").spawn_scoped(s, move || {
-            run_mesher(info, spacing, cfg, keep, clock, field_rx, sink_tx)
+            run_mesher(info, spacing, cfg, keep, clock, (field_rx, sink_tx), live)
         });
         let sink_h = spawn("sink").spawn_scoped(s, move || run_sink(sink_rx, log, setup));
         let failed = |e: &str| Error::Study(format!("the {e} thread failed"));
@@ -333,8 +335,8 @@ fn run_field(
     info: &SeriesInfo,
     spacing: DVec3,
     cfg: &Config,
-    rx: Receiver<SliceMsg>,
-    tx: Sender<FieldMsg>,
+    (rx, tx): (Receiver<SliceMsg>, Sender<FieldMsg>),
+    live: Option<Arc<LiveMetrics>>,
 ) -> Vec<f32> {
     let mut sm = Smoother::new(info.width, info.height, spacing, cfg.field.sigma_mm);
     let mut per_slice_ms = Vec::new();
@@ -342,7 +344,11 @@ fn run_field(
         let _span = tracing::debug_span!("smooth", k = msg.k).entered();
         let ts = Instant::now();
         let layers = sm.push(&msg.membership);
-        per_slice_ms.push((ts.elapsed().as_secs_f64() * 1e3) as f32);
+        let ms = ts.elapsed().as_secs_f64() * 1e3;
+        per_slice_ms.push(ms as f32);
+        if let Some(m) = &live {
+            m.busy(metrics::Stage::Smoothing, ms);
+        }
         let out = FieldMsg::Slice {
             k: msg.k,
             arrival_ms: msg.arrival_ms,
@@ -374,8 +380,8 @@ fn run_mesher(
     cfg: &Config,
     keep: bool,
     clock: RunClock,
-    rx: Receiver<FieldMsg>,
-    tx: Sender<SinkMsg>,
+    (rx, tx): (Receiver<FieldMsg>, Sender<SinkMsg>),
+    live: Option<Arc<LiveMetrics>>,
 ) -> Mesher {
     let mut m = Mesher::receiving(info.width, info.height, spacing, cfg);
     m.select(
@@ -398,7 +404,11 @@ fn run_mesher(
                 if tx.send(SinkMsg::Arrived { k, arrival_ms }).is_err() {
                     break;
                 }
+                let ts = Instant::now();
                 m.push_layers(k + 1, layers, &now_ms, &mut out);
+                if let Some(live) = &live {
+                    live.busy(metrics::Stage::Tracking, ts.elapsed().as_secs_f64() * 1e3);
+                }
             }
             FieldMsg::End { total, layers } => m.finish_layers(total, layers, &now_ms, &mut out),
         }

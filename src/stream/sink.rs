@@ -176,7 +176,7 @@ pub(crate) fn run_sink(
                 let emitted_ms = on_ring(r, log, &setup, &mut st, &mut line)?;
                 if let Some(m) = &m {
                     m.ring_out(arc_mm, area_mm2);
-                    m.sink_busy(st.busy_ms - busy);
+                    m.busy(crate::stream::metrics::Stage::Sink, st.busy_ms - busy);
                     if let Some((j, e)) = open_slice.filter(|(j, _)| *j != k)
                         && let Some(a) = st.arrival_ms.get(j)
                     {
