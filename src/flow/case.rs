@@ -70,12 +70,9 @@ fn inlet_profile(
         .iter()
         .map(|n| to_plane(DVec3::from_array(*n) * 1e-3))
         .collect();
-    let inlet: Vec<usize> = (mesh.internal_faces..mesh.faces())
-        .filter(|&f| mesh.boundary[f - mesh.internal_faces] == Boundary::Inlet)
-        .collect();
-    let depth: Vec<f64> = inlet
-        .iter()
-        .map(|&f| distance_to_polygon(to_plane(mesh.face_centre_m[f]), &wall))
+    let depth: Vec<f64> = mesh
+        .inlet_faces()
+        .map(|f| distance_to_polygon(to_plane(mesh.face_centre_m[f]), &wall))
         .collect();
     let depth_max = depth
         .iter()
@@ -90,20 +87,16 @@ fn inlet_profile(
 /// `shape` (one per inlet face, in their order), scaled to carry
 /// `flow_m3_s`.
 fn scaled_inlet(mesh: &FvMesh, shape: &[f64], flow_m3_s: f64) -> Vec<DVec3> {
-    let inlet: Vec<usize> = (mesh.internal_faces..mesh.faces())
-        .filter(|&f| mesh.boundary[f - mesh.internal_faces] == Boundary::Inlet)
-        .collect();
     // the flow the unscaled profile carries: Σ shape |S| (inward)
-    let carried: f64 = inlet
-        .iter()
+    let carried: f64 = mesh
+        .inlet_faces()
         .zip(shape)
-        .map(|(&f, s)| s * mesh.face_area_m2[f].length())
+        .map(|(f, s)| s * mesh.face_area_m2[f].length())
         .sum();
     let scale = flow_m3_s / carried.max(f64::MIN_POSITIVE);
-    inlet
-        .iter()
+    mesh.inlet_faces()
         .zip(shape)
-        .map(|(&f, s)| -mesh.face_area_m2[f].normalize_or_zero() * (s * scale))
+        .map(|(f, s)| -mesh.face_area_m2[f].normalize_or_zero() * (s * scale))
         .collect()
 }
 

@@ -33,9 +33,7 @@ const NONORTH_PASSES: usize = 4;
 /// the inlet's cells touch no wall (no section to solve on).
 pub(crate) fn developed_shape(mesh: &FvMesh) -> Option<Vec<f64>> {
     let ni = mesh.internal_faces;
-    let inlet: Vec<usize> = (ni..mesh.faces())
-        .filter(|&f| mesh.boundary[f - ni] == Boundary::Inlet)
-        .collect();
+    let inlet: Vec<usize> = mesh.inlet_faces().collect();
     // local numbers in the mesh's cell order, so that each section face's
     // owner still precedes its neighbour (the DIC factor wants it)
     let mut cells: Vec<usize> = inlet.iter().map(|&f| mesh.owner[f] as usize).collect();
@@ -178,9 +176,7 @@ mod tests {
 
     /// The flow a shape carries through the inlet, m³/s per (Pa/m ÷ Pa·s).
     fn carried(mesh: &FvMesh, shape: &[f64]) -> f64 {
-        let inlet = (mesh.internal_faces..mesh.faces())
-            .filter(|&f| mesh.boundary[f - mesh.internal_faces] == Boundary::Inlet);
-        inlet
+        mesh.inlet_faces()
             .zip(shape)
             .map(|(f, s)| s * mesh.face_area_m2[f].length())
             .sum()

@@ -189,6 +189,13 @@ impl FvMesh {
         self.owner.len()
     }
 
+    /// The inlet patch's faces, in order (the order inlet profiles are
+    /// given in).
+    pub fn inlet_faces(&self) -> impl Iterator<Item = usize> + '_ {
+        (self.internal_faces..self.faces())
+            .filter(|&f| self.boundary[f - self.internal_faces] == Boundary::Inlet)
+    }
+
     /// Checks: every cell closed (the sum of its outward face area vectors ~ 0 relative to its area), positive volumes, owner/neighbour ranges. Err describes the first fault.
     ///
     /// Also checked: the per-cell and per-face lists' lengths, the rings and

@@ -276,6 +276,9 @@ struct FlowDomain {
     urethra: std::ops::Range<usize>,
     fluid: Fluid,
     scheme: Scheme,
+    /// The developed laminar inlet profile for 1 m³/s (it scales with the
+    /// flow: solved once for every flow rate), m/s.
+    laminar_inlet_per_m3_s: Vec<glam::DVec3>,
 }
 
 impl FlowDomain {
@@ -300,6 +303,7 @@ impl FlowDomain {
         mesh.sanity_check()
             .map_err(|e| Error::Study(format!("flow mesh: {e}")))?;
         Ok(FlowDomain {
+            laminar_inlet_per_m3_s: developed_inlet(&mesh, &extended, 1.0),
             urethra: inlet_rings..inlet_rings + set.rings.len(),
             set,
             extended,
@@ -376,7 +380,10 @@ impl FlowDomain {
             inlet_velocity_m_s: if turbulent {
                 developed_turbulent_inlet(mesh, &self.extended, q_m3_s)
             } else {
-                developed_inlet(mesh, &self.extended, q_m3_s)
+                self.laminar_inlet_per_m3_s
+                    .iter()
+                    .map(|u| *u * q_m3_s)
+                    .collect()
             },
             scheme: self.scheme,
             relax_velocity: fc.relax_velocity,
