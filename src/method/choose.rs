@@ -138,6 +138,8 @@ pub struct Chooser {
     ring_shift: usize,
     /// Still looking for the end of the bladder's funnel.
     trimming: bool,
+    /// The tracking work of the candidates dropped so far.
+    other_work: TrackStats,
 }
 
 impl Chooser {
@@ -159,6 +161,7 @@ impl Chooser {
             any_lumen: false,
             ring_shift: 0,
             trimming: false,
+            other_work: TrackStats::default(),
         }
     }
 
@@ -183,16 +186,16 @@ impl Chooser {
         self.chosen_tracker().and_then(|t| t.why_ended())
     }
 
-    /// The chosen tracker's counters, plus every candidate's tracking work.
+    /// The chosen tracker's counters, plus every candidate's tracking work
+    /// (the dropped ones' and those still pending).
     pub fn stats(&self) -> TrackStats {
         let mut s = self.chosen_tracker().map(|t| t.stats).unwrap_or_default();
+        add_work(&mut s, &self.other_work);
         for (i, c) in self.candidates.iter().enumerate() {
             if Some(i) != self.chosen
                 && let Some(t) = &c.tracker
             {
-                s.snake_iterations += t.stats.snake_iterations;
-                s.gvf_boxes += t.stats.gvf_boxes;
-                s.gvf_voxels += t.stats.gvf_voxels;
+                add_work(&mut s, &t.stats);
             }
         }
         s
@@ -239,26 +242,19 @@ impl Chooser {
             if let Some(t) = c.tracker.as_mut() {
                 t.advance(win, now_ms, &mut c.held);
             }
-            self.judge(i, win);
+            self.judge(i);
             if self.chosen.is_some() {
                 break;
             }
         }
         if self.chosen.is_none() {
-            self.choose_framed(win);
+            self.choose_framed();
         }
         if self.chosen.is_none() && win.total().is_some_and(|n| self.next_slice >= n) {
-            self.choose_at_end(win);
+            self.choose_at_end();
         }
         if let Some(i) = self.chosen {
-            // the other candidates' work stops; the chosen one's held
-            // rings go out in order
-            for (j, c) in self.candidates.iter_mut().enumerate() {
-                if j != i {
-                    c.tracker = None;
-                    c.held.clear();
-                }
-            }
+            // the chosen one's held rings go out in order
             self.trimming = self.candidates[i].neck_mm.is_some();
             self.forward(i, out);
         }
@@ -292,6 +288,14 @@ impl Chooser {
             }
         }
     }
+}
+
+/// Adds `w`'s tracking work (snake iterations, GVF boxes and voxels) to
+/// `s`.
+fn add_work(s: &mut TrackStats, w: &TrackStats) {
+    s.snake_iterations += w.snake_iterations;
+    s.gvf_boxes += w.gvf_boxes;
+    s.gvf_voxels += w.gvf_voxels;
 }
 
 mod rules;

@@ -144,7 +144,7 @@ impl Chooser {
     }
 
     /// Rules 1–3 on candidate `i` after its tracker advanced.
-    pub(super) fn judge(&mut self, i: usize, _win: &SliceWindow) {
+    pub(super) fn judge(&mut self, i: usize) {
         let seed = self.seed_mm;
         let c = &mut self.candidates[i];
         let Some(t) = c.tracker.as_ref() else {
@@ -158,12 +158,11 @@ impl Chooser {
             c.info.width_mm = 2.0 * r;
         }
         if t.nodes().len() > 2 && r > MAX_URETHRA_RADIUS_MM {
-            c.info.standing = Standing::Dropped(format!(
+            let why = format!(
                 "its sections average {:.1} mm across: wider than a urethra",
                 2.0 * r
-            ));
-            c.tracker = None;
-            c.held.clear();
+            );
+            self.drop_candidate(i, why);
             return;
         }
         let rings = c
@@ -173,9 +172,7 @@ impl Chooser {
             .count();
         if t.is_done() && rings < 2 {
             let why = t.why_ended().unwrap_or("its tracking ended").to_string();
-            c.info.standing = Standing::Dropped(format!("no tube: {why}"));
-            c.tracker = None;
-            c.held.clear();
+            self.drop_candidate(i, format!("no tube: {why}"));
             return;
         }
         if let Some(seed) = seed {
@@ -187,11 +184,7 @@ impl Chooser {
             if near <= SEED_REACH_MM {
                 self.choose(i, format!("passes within {near:.1} mm of the seed"));
             } else if t.is_done() {
-                let c = &mut self.candidates[i];
-                c.info.standing =
-                    Standing::Dropped(format!("passes no nearer than {near:.1} mm to the seed"));
-                c.tracker = None;
-                c.held.clear();
+                self.drop_candidate(i, format!("passes no nearer than {near:.1} mm to the seed"));
             }
             return;
         }
@@ -201,7 +194,7 @@ impl Chooser {
     }
 
     /// Rule 4: a tube the study is framed on.
-    pub(super) fn choose_framed(&mut self, _win: &SliceWindow) {
+    pub(super) fn choose_framed(&mut self) {
         if self.seed_mm.is_some() {
             return;
         }
@@ -245,7 +238,7 @@ impl Chooser {
     }
 
     /// Rule 5, once every candidate's tracking has ended.
-    pub(super) fn choose_at_end(&mut self, _win: &SliceWindow) {
+    pub(super) fn choose_at_end(&mut self) {
         let pending: Vec<usize> = (0..self.candidates.len())
             .filter(|&i| self.candidates[i].info.standing == Standing::Pending)
             .collect();
@@ -298,15 +291,26 @@ impl Chooser {
         }
     }
 
+    /// Chooses candidate `i`; the others' tracking stops.
     fn choose(&mut self, i: usize, why: String) {
         self.candidates[i].info.standing = Standing::Chosen(why);
         self.chosen = Some(i);
-        for (j, c) in self.candidates.iter_mut().enumerate() {
-            if j != i && c.info.standing == Standing::Pending {
-                c.info.standing =
-                    Standing::Dropped(format!("not followed: candidate {i} was chosen"));
+        for j in 0..self.candidates.len() {
+            if j != i && self.candidates[j].info.standing == Standing::Pending {
+                self.drop_candidate(j, format!("not followed: candidate {i} was chosen"));
             }
         }
+    }
+
+    /// Drops candidate `i` (`why` it is not the urethra): its tracker's
+    /// work is kept for the counters, its held rings are let go.
+    fn drop_candidate(&mut self, i: usize, why: String) {
+        let c = &mut self.candidates[i];
+        c.info.standing = Standing::Dropped(why);
+        if let Some(t) = c.tracker.take() {
+            super::add_work(&mut self.other_work, &t.stats);
+        }
+        c.held.clear();
     }
 
     /// The error when no candidate could be chosen.

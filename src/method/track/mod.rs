@@ -226,7 +226,7 @@ impl Tracker {
     /// region's before the second node).
     pub fn width_radius_mm(&self) -> f64 {
         if self.nodes.len() > 1 {
-            self.sum_radius_mm / (self.nodes.len() - 1) as f64
+            self.mean_radius_mm()
         } else {
             self.node_radii.first().copied().unwrap_or(0.0)
         }

@@ -342,7 +342,7 @@ impl Tracker {
     }
 
     /// The mean section radius of the nodes placed after the first, mm.
-    fn mean_radius_mm(&self) -> f64 {
+    pub(super) fn mean_radius_mm(&self) -> f64 {
         self.sum_radius_mm / self.nodes.len().saturating_sub(1).max(1) as f64
     }
 
