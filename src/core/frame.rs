@@ -21,6 +21,12 @@ pub struct WorldFrame {
     pub origin_mm: DVec3,
 }
 
+impl Default for WorldFrame {
+    fn default() -> Self {
+        WorldFrame::voxel()
+    }
+}
+
 impl WorldFrame {
     /// The voxel frame itself (raw series).
     pub fn voxel() -> Self {
@@ -38,6 +44,12 @@ impl WorldFrame {
     /// A point of the voxel frame (mm) in this frame (mm).
     pub fn point(&self, p: DVec3) -> DVec3 {
         self.origin_mm + self.rotation * p
+    }
+
+    /// A point of this frame (mm) back in the voxel frame (mm): the map is
+    /// rigid, so the transpose inverts its rotation.
+    pub fn to_voxel(&self, p: DVec3) -> DVec3 {
+        self.rotation.transpose() * (p - self.origin_mm)
     }
 
     /// A direction (unit vector) of the voxel frame in this frame.
@@ -72,5 +84,8 @@ mod tests {
         assert!(!f.mirrors());
         assert!(WorldFrame::voxel().is_identity());
         assert_eq!(f.point(a), f.origin_mm + DVec3::new(-2.0, 1.0, 3.0));
+        // and back: (-2, 1, 3) from the origin is voxel-frame a
+        assert!((f.to_voxel(f.origin_mm + DVec3::new(-2.0, 1.0, 3.0)) - a).length() < 1e-12);
+        assert!((f.to_voxel(f.point(b)) - b).length() < 1e-12);
     }
 }

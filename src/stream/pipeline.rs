@@ -366,12 +366,6 @@ fn run_field(
     per_slice_ms
 }
 
-/// A point of the output frame `frame` in the voxel frame (the map is
-/// rigid: the transpose inverts its rotation).
-fn to_voxel_frame(frame: &crate::core::frame::WorldFrame, p: DVec3) -> DVec3 {
-    frame.rotation.transpose() * (p - frame.origin_mm)
-}
-
 /// The mesher stage: feeds the smoothed layers to the [`Mesher`] and sends
 /// on what it emits (and each slice's arrival, for the latency).
 fn run_mesher(
@@ -387,7 +381,7 @@ fn run_mesher(
     m.select(
         cfg.input
             .seed
-            .map(|s| to_voxel_frame(&info.frame, DVec3::from_array(s))),
+            .map(|s| info.frame.to_voxel(DVec3::from_array(s))),
         info.frame.clone(),
     );
     m.keep_rings(keep);

@@ -74,9 +74,9 @@ pub struct RingSummary {
     last_emit_ms: Vec<f64>,
     last_arc_mm: Option<(usize, f64)>,
     sz_mm: f64,
-    /// Back from the rings' frame to the voxel frame (the inverse rotation
-    /// and the origin), to find the slice a ring centre lies in.
-    to_voxel: (glam::DMat3, glam::DVec3),
+    /// The rings' frame: back from it to the voxel frame, to find the
+    /// slice a ring centre lies in.
+    frame: crate::core::frame::WorldFrame,
 }
 
 impl RingSummary {
@@ -84,7 +84,7 @@ impl RingSummary {
     pub fn new(sz_mm: f64, frame: &crate::core::frame::WorldFrame) -> Self {
         RingSummary {
             sz_mm,
-            to_voxel: (frame.rotation.transpose(), frame.origin_mm),
+            frame: frame.clone(),
             ..Default::default()
         }
     }
@@ -107,8 +107,7 @@ impl RingSummary {
                 left_out: Vec::new(),
             });
         }
-        let (inverse, origin) = self.to_voxel;
-        let voxel = inverse * (glam::DVec3::from_array(r.center) - origin);
+        let voxel = self.frame.to_voxel(glam::DVec3::from_array(r.center));
         let centre_slice = (voxel.z / self.sz_mm).round().max(0.0) as usize;
         let lag = r.finalized_by_slice.saturating_sub(centre_slice);
         self.lag_slices = self.lag_slices.max(lag);
