@@ -206,11 +206,11 @@ impl IgtlServer {
         let listener = TcpListener::bind(&address).map_err(|e| {
             Error::Config(format!("--igtl {spec}: cannot listen on {address}: {e}"))
         })?;
-        if address.starts_with("0.0.0.0") || address.starts_with("[::]") {
-            eprintln!(
-                "lumenmesh: warning: --igtl {address} listens on every interface; OpenIGTLink has no authentication"
-            );
-        }
+        crate::stream::metrics::warn_if_open(
+            "--igtl",
+            &address,
+            "OpenIGTLink has no authentication",
+        );
         let address = listener.local_addr().map_or(address, |a| a.to_string());
         listener
             .set_nonblocking(true)

@@ -55,7 +55,8 @@ pub(crate) struct IntakeStats {
 struct Arrivals {
     rx: crossbeam_channel::Receiver<(std::ffi::OsString, Instant)>,
     seen: std::collections::HashMap<std::ffi::OsString, Instant>,
-    _watcher: Option<notify::RecommendedWatcher>,
+    /// Kept alive while the events are wanted (`None`: polling).
+    watcher: Option<notify::RecommendedWatcher>,
 }
 
 impl Arrivals {
@@ -86,12 +87,12 @@ impl Arrivals {
         Arrivals {
             rx,
             seen: std::collections::HashMap::new(),
-            _watcher: watcher,
+            watcher,
         }
     }
 
     fn events(&self) -> bool {
-        self._watcher.is_some()
+        self.watcher.is_some()
     }
 
     /// Waits up to `timeout` for the next event (at once if one came).

@@ -192,6 +192,14 @@ pub fn listen_address(spec: &str) -> String {
     }
 }
 
+/// Warns once (on stderr) when `address` listens on every interface:
+/// `what` has no authentication.
+pub fn warn_if_open(flag: &str, address: &str, what: &str) {
+    if address.starts_with("0.0.0.0") || address.starts_with("[::]") {
+        eprintln!("lumenmesh: warning: {flag} {address} listens on every interface; {what}");
+    }
+}
+
 /// The running server: stops and joins when dropped.
 pub struct Server {
     stop: Arc<AtomicBool>,
@@ -217,11 +225,11 @@ pub fn serve(spec: &str, metrics: Arc<LiveMetrics>) -> Result<Server> {
     let address = listen_address(spec);
     let server = tiny_http::Server::http(&address)
         .map_err(|e| Error::Config(format!("--metrics {spec}: cannot listen on {address}: {e}")))?;
-    if address.starts_with("0.0.0.0") || address.starts_with("[::]") {
-        eprintln!(
-            "lumenmesh: warning: --metrics {address} listens on every interface, without authentication"
-        );
-    }
+    warn_if_open(
+        "--metrics",
+        &address,
+        "the metrics and the live page have no authentication",
+    );
     let address = server
         .server_addr()
         .to_ip()

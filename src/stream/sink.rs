@@ -44,6 +44,11 @@ const STATUS_SAMPLES: usize = 512;
 /// How often the live status line is redrawn at most, ms.
 const STATUS_PERIOD_MS: u64 = 250;
 
+/// How often the OpenIGTLink status text is refreshed at most, ms (the
+/// snapshots go out at most `viewer.max_hz` times a second; the last one
+/// carries the final text).
+const VIEWER_STATUS_PERIOD_MS: u64 = 100;
+
 /// What the sink needs besides its channel and the log.
 pub(crate) struct SinkSetup<'a> {
     /// Rings already in the log (`--resume`).
@@ -158,6 +163,7 @@ pub(crate) fn run_sink(
     // the slice whose rings are coming out, and its last ring's emission:
     // its latency is final once a later slice's ring comes (or at the end)
     let mut open_slice: Option<(usize, f64)> = None;
+    let mut viewer_due = Instant::now();
     for msg in rx {
         match msg {
             SinkMsg::Arrived { k, arrival_ms } => {
@@ -196,9 +202,15 @@ pub(crate) fn run_sink(
         if setup.status {
             line.show(&st);
         }
-        if let Some(igtl) = setup.igtl {
+        if let Some(igtl) = setup.igtl
+            && viewer_due.elapsed() >= Duration::from_millis(VIEWER_STATUS_PERIOD_MS)
+        {
+            viewer_due = Instant::now();
             igtl.set_status(line.text(&st));
         }
+    }
+    if let Some(igtl) = setup.igtl {
+        igtl.set_status(line.text(&st));
     }
     if let (Some(m), Some((j, e))) = (&m, open_slice)
         && let Some(a) = st.arrival_ms.get(j)
