@@ -493,9 +493,9 @@ fn simulate_cmd(
     args: &PhantomArgs,
 ) -> lumenmesh::Result<()> {
     let source = match (preset, from) {
-        (_, Some(dir)) => lumenmesh::phantom::simulate::Source::Series(
+        (_, Some(dir)) => lumenmesh::phantom::simulate::Source::Series(Box::new(
             lumenmesh::SeriesInfo::open(dir, &Config::default().input)?,
-        ),
+        )),
         (Some(p), None) => {
             let mut spec = spec_from(p, args);
             // For a phantom, --count is the length of the study.

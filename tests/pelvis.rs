@@ -94,6 +94,77 @@ fn the_urethra_is_found_below_the_bladder_among_bones() {
     }
 }
 
+/// A narrow bone through every slice, centred enough in the field of view
+/// to pass for a study framed on the urethra and no wider than one (a
+/// coccyx-like shaft: marrow 3 mm in radius): its marrow lies in the
+/// window, but its rim is cortex, brighter than the window, so it is
+/// dropped as bone from its first slice and the urethra below the bladder
+/// is still the one meshed. Every candidate reports its mean intensity
+/// and bright rim: the shaft's is its marrow's HU raised by the partial
+/// volume of its cortex (nearer the marrow than the window's top), the
+/// urethra's its contrast's lowered by that of soft tissue.
+#[test]
+fn a_narrow_centred_bone_is_told_from_the_urethra_by_its_cortex() {
+    let cfg = Config::default();
+    let extent = [153.0, 125.0, 100.0];
+    let mut spec = PhantomSpec::sized(Preset::Pelvis, [0.6, 0.6, 1.0], Dtype::I16, extent);
+    spec.seed = 5;
+    spec.noise_hu = 20.0;
+    let mut truth = TubeTruth::new(&spec);
+    let pelvis = truth.pelvis.as_mut().unwrap();
+    let neck = pelvis.bladder.neck_mm();
+    let shaft = lumenmesh::phantom::pelvis::Bone {
+        name: "narrow_shaft",
+        from_mm: [neck.x + 36.0, neck.y + 6.0, -5.0],
+        to_mm: [neck.x + 36.0, neck.y + 6.0, extent[2] + 5.0],
+        radius_mm: 4.5,
+        cortex_mm: 1.5,
+    };
+    pelvis.bones.push(shaft);
+    let study = phantom::study_of(&spec, &truth, &cfg.input);
+    let r = mesh_study(&study, &cfg).unwrap_or_else(|e| panic!("narrow shaft: {e}"));
+    let (_, why) = chosen(&r);
+    assert!(
+        why.contains("neck"),
+        "chosen because {why}: {:#?}",
+        r.selection
+    );
+    let at_shaft = r
+        .selection
+        .iter()
+        .find(|c| {
+            (c.start[0] - shaft.from_mm[0]).abs() < 2.0
+                && (c.start[1] - shaft.from_mm[1]).abs() < 2.0
+        })
+        .expect("the shaft is a candidate");
+    assert_eq!(at_shaft.start_slice, 0);
+    assert!(
+        matches!(&at_shaft.standing, lumenmesh::Standing::Dropped(w) if w.contains("rim")),
+        "{at_shaft:#?}"
+    );
+    let marrow = at_shaft.mean_intensity.expect("a mean intensity");
+    let marrow_hu = lumenmesh::phantom::pelvis::MARROW_HU;
+    let top = lumenmesh::phantom::PELVIS_WINDOW_HI_HU;
+    assert!(
+        marrow >= marrow_hu - 10.0 && marrow < 0.5 * (marrow_hu + top),
+        "marrow mean {marrow} HU"
+    );
+    let urethra = chosen(&r).0.mean_intensity.expect("a mean intensity");
+    let lumen = lumenmesh::phantom::LUMEN_HU;
+    assert!(
+        urethra <= lumen + 10.0 && urethra >= 0.8 * lumen,
+        "urethra mean {urethra} HU"
+    );
+    assert!(at_shaft.bright_rim.unwrap() > 0.9, "{at_shaft:#?}");
+    for c in &r.selection {
+        assert!(
+            c.mean_intensity.is_some() && c.bright_rim.is_some(),
+            "{c:#?}"
+        );
+    }
+    assert_accurate(&r, &truth, "narrow shaft");
+}
+
 /// With a seed anywhere along the urethra (here two thirds down it), that
 /// tube is meshed from its start; a seed on a femoral shaft, which is no
 /// tube of a urethra's width, stops the run with the candidates listed.

@@ -100,6 +100,50 @@ impl Threshold {
     }
 }
 
+/// Level of a value below the window.
+pub const LEVEL_BELOW: u8 = 0;
+/// Level of a value above the window (brighter than the lumen: bone
+/// cortex beside contrast).
+pub const LEVEL_ABOVE: u8 = 255;
+/// Above a one-sided threshold, levels span this many intensity units
+/// (and clamp there): bone cortex and dense contrast in HU.
+pub const ONE_SIDED_LEVEL_SPAN: f64 = 2000.0;
+
+impl Threshold {
+    /// The intensity units the levels `1..=254` span from `lo`.
+    fn level_span(&self) -> f64 {
+        if self.hi.is_finite() {
+            self.hi - self.lo
+        } else {
+            ONE_SIDED_LEVEL_SPAN
+        }
+    }
+
+    /// Where `value` lies against the window, in a byte: [`LEVEL_BELOW`],
+    /// [`LEVEL_ABOVE`], or `1..=254` across the window from `lo` to `hi`
+    /// (to `lo + ONE_SIDED_LEVEL_SPAN` for a one-sided threshold). What
+    /// the candidates' mean intensity and their bright rims are read
+    /// from; the membership alone cannot tell cortex from soft tissue.
+    pub fn level(&self, value: f64) -> u8 {
+        if value < self.lo {
+            LEVEL_BELOW
+        } else if value > self.hi {
+            LEVEL_ABOVE
+        } else {
+            let t = ((value - self.lo) / self.level_span()).min(1.0);
+            1 + (t * 253.0).round() as u8
+        }
+    }
+
+    /// The intensity a level `1..=254` stands for (the inverse of
+    /// [`Threshold::level`] to within a level's width); `None` outside
+    /// the window.
+    pub fn level_value(&self, level: u8) -> Option<f64> {
+        (level != LEVEL_BELOW && level != LEVEL_ABOVE)
+            .then(|| self.lo + (level - 1) as f64 / 253.0 * self.level_span())
+    }
+}
+
 impl std::str::FromStr for Threshold {
     type Err = String;
     /// `VALUE` or `LO:HI`.
@@ -129,6 +173,25 @@ impl std::fmt::Display for Threshold {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn levels_place_values_against_the_window_and_come_back() {
+        let w = Threshold::new(165.0, 800.0).unwrap();
+        assert_eq!(w.level(40.0), LEVEL_BELOW);
+        assert_eq!(w.level(1300.0), LEVEL_ABOVE);
+        assert_eq!(w.level(165.0), 1);
+        assert_eq!(w.level(800.0), 254);
+        let step = 635.0 / 253.0;
+        for v in [165.0, 220.0, 400.0, 799.0] {
+            let back = w.level_value(w.level(v)).unwrap();
+            assert!((back - v).abs() <= 0.5 * step + 1e-9, "{v} → {back}");
+        }
+        assert_eq!(w.level_value(LEVEL_ABOVE), None);
+        let one = Threshold::above(150.0);
+        assert_eq!(one.level(1e6), 254, "a one-sided threshold has no above");
+        let back = one.level_value(one.level(1150.0)).unwrap();
+        assert!((back - 1150.0).abs() <= 0.5 * ONE_SIDED_LEVEL_SPAN / 253.0 + 1e-9);
+    }
 
     #[test]
     fn thresholds_parse_from_a_number_or_a_window() {

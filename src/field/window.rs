@@ -20,6 +20,11 @@ pub struct SliceWindow {
     smoother: Option<Smoother>,
     /// Final smoothed slices, consecutive, oldest first, at most `capacity`.
     finals: VecDeque<Layer>,
+    /// Raw slices' levels against the intensity window
+    /// ([`crate::core::membership::Threshold::level`]), by slice, for as
+    /// long as someone hands them in: what a region's mean intensity and
+    /// bright rim are read from.
+    levels: VecDeque<(usize, Vec<u8>)>,
     capacity: usize,
     arrived: usize,
     finalized: usize,
@@ -56,6 +61,7 @@ impl SliceWindow {
             spacing_mm,
             smoother: None,
             finals: VecDeque::new(),
+            levels: VecDeque::new(),
             capacity: capacity.max(8),
             arrived: 0,
             finalized: 0,
@@ -74,6 +80,24 @@ impl SliceWindow {
             }
             self.finals.push_back(l);
         }
+    }
+
+    /// Slice `k`'s levels against the intensity window (`width × height`,
+    /// [`crate::core::membership::Threshold::level`]); the oldest go once
+    /// the window holds as many as it holds final slices and the slices
+    /// its smoothing still waits for.
+    pub fn accept_levels(&mut self, k: usize, levels: Vec<u8>) {
+        let keep = self.capacity + self.smoother.as_ref().map_or(8, |s| s.rz() + 1);
+        while self.levels.len() >= keep {
+            self.levels.pop_front();
+        }
+        self.levels.push_back((k, levels));
+    }
+
+    fn levels_of(&self, k: usize) -> Option<&[u8]> {
+        let first = self.levels.front()?.0;
+        let (kk, l) = self.levels.get(k.checked_sub(first)?)?;
+        (*kk == k).then_some(l.as_slice())
     }
 
     /// The acquisition ended with `total` slices; `layers` are the last ones.
@@ -177,6 +201,61 @@ pub struct Blob {
     pub sd_minor_mm: f64,
     /// The region's extreme points along `major`, mm.
     pub ends_mm: (DVec3, DVec3),
+    /// What the raw slice's levels say of it, where the window has them.
+    pub levels: Option<BlobLevels>,
+}
+
+/// A region's raw intensities against the window
+/// ([`crate::core::membership::Threshold::level`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct BlobLevels {
+    /// Sum and count of the levels of its pixels inside the window.
+    pub level_sum: f64,
+    pub in_window: usize,
+    /// Pixels just outside it (4-neighbours of the region, and the next
+    /// pixel beyond each), and how many of them lie above the window:
+    /// a region rimmed by brighter-than-lumen voxels is marrow in its
+    /// cortex, not contrast in soft tissue.
+    pub rim: usize,
+    pub rim_above: usize,
+}
+
+/// [`BlobLevels`] of the region `pixels` (indices into `w × h`) of a
+/// slice with these `levels`; `inside` says whether a pixel is in it.
+fn blob_levels(
+    pixels: &[usize],
+    levels: &[u8],
+    (w, h): (usize, usize),
+    inside: impl Fn(usize) -> bool,
+) -> BlobLevels {
+    use crate::core::membership::{LEVEL_ABOVE, LEVEL_BELOW};
+    let mut b = BlobLevels::default();
+    let mut rim_seen = std::collections::HashSet::new();
+    for &n in pixels {
+        let l = levels[n];
+        if l != LEVEL_BELOW && l != LEVEL_ABOVE {
+            b.level_sum += l as f64;
+            b.in_window += 1;
+        }
+        let (i, j) = ((n % w) as isize, (n / w) as isize);
+        for (di, dj) in [(-1, 0), (1, 0), (0, -1), (0, 1)] {
+            for step in 1..=2 {
+                let (a, c) = (i + di * step, j + dj * step);
+                if a < 0 || c < 0 || a >= w as isize || c >= h as isize {
+                    break;
+                }
+                let m = c as usize * w + a as usize;
+                if inside(m) {
+                    break;
+                }
+                if rim_seen.insert(m) {
+                    b.rim += 1;
+                    b.rim_above += (levels[m] == LEVEL_ABOVE) as usize;
+                }
+            }
+        }
+    }
+    b
 }
 
 impl SliceWindow {
@@ -203,9 +282,11 @@ impl SliceWindow {
             stack.clear();
             stack.push(start);
             let mut px: Vec<(f64, f64)> = Vec::new();
+            let mut members: Vec<usize> = Vec::new();
             while let Some(n) = stack.pop() {
                 let (i, j) = (n % w, n / w);
                 px.push((i as f64 * sp.x, j as f64 * sp.y));
+                members.push(n);
                 let nb = [
                     (i.wrapping_sub(1), j),
                     (i + 1, j),
@@ -257,6 +338,9 @@ impl SliceWindow {
                 sd_major_mm: l1.sqrt(),
                 sd_minor_mm: l2.sqrt(),
                 ends_mm: (c + major * lo, c + major * hi),
+                levels: self
+                    .levels_of(k)
+                    .map(|l| blob_levels(&members, l, (w, h), |m| r.get(m % w, m / w) >= iso)),
             });
         }
         out.sort_by(|a, b| b.area_mm2.total_cmp(&a.area_mm2));

@@ -38,6 +38,7 @@ pub const MASK_LABELS_MAX: usize = 16;
 /// value `v` has the window's membership ([`Threshold::membership`]: a
 /// ramp of `ramp_width` centred on each end, or `lo ≤ v ≤ hi` when
 /// `ramp_width` is 0).
+#[cfg(test)]
 pub fn decode_slice(
     bytes: &[u8],
     dtype: Dtype,
@@ -54,9 +55,13 @@ pub fn decode_slice(
 pub struct Decoder {
     dtype: Dtype,
     lut: Vec<u8>,
+    /// Each stored value's level against the window
+    /// ([`Threshold::level`]); none for masks.
+    level_lut: Option<Vec<u8>>,
 }
 
-/// The lumen membership of one value (see [`decode_slice`]).
+/// The lumen membership of one value (see [`Decoder`]: without a
+/// threshold any non-zero value is lumen, a mask).
 pub fn membership(v: f64, threshold: Option<Threshold>, ramp_width: f64) -> u8 {
     match threshold {
         None => {
@@ -72,28 +77,52 @@ pub fn membership(v: f64, threshold: Option<Threshold>, ramp_width: f64) -> u8 {
 
 impl Decoder {
     pub fn new(dtype: Dtype, threshold: Option<Threshold>, ramp_width: f64) -> Self {
-        let member = |v: f64| membership(v, threshold, ramp_width);
-        let lut = match dtype {
-            Dtype::U8 => (0..=255u32).map(|v| member(v as f64)).collect(),
-            Dtype::U16 => (0..=65535u32).map(|v| member(v as f64)).collect(),
+        let lut = Self::table(dtype, |v| membership(v, threshold, ramp_width));
+        let level_lut = threshold.map(|t| Self::table(dtype, |v| t.level(v)));
+        Decoder {
+            dtype,
+            lut,
+            level_lut,
+        }
+    }
+
+    /// `f` of every stored value, indexed by its raw bits.
+    fn table(dtype: Dtype, f: impl Fn(f64) -> u8) -> Vec<u8> {
+        match dtype {
+            Dtype::U8 => (0..=255u32).map(|v| f(v as f64)).collect(),
+            Dtype::U16 => (0..=65535u32).map(|v| f(v as f64)).collect(),
             // index by the raw bits: i16::from_le_bytes of the two bytes
-            Dtype::I16 => (0..=65535u32)
-                .map(|v| member(v as u16 as i16 as f64))
-                .collect(),
-        };
-        Decoder { dtype, lut }
+            Dtype::I16 => (0..=65535u32).map(|v| f(v as u16 as i16 as f64)).collect(),
+        }
     }
 
     pub fn decode(&self, bytes: &[u8], out: &mut [u8]) {
-        match self.dtype {
+        Self::look_up(self.dtype, &self.lut, bytes, out);
+    }
+
+    /// Writes each value's level against the window to `out`
+    /// ([`Threshold::level`]); `false` (and nothing written) for a mask,
+    /// which has no intensities.
+    pub fn decode_levels(&self, bytes: &[u8], out: &mut [u8]) -> bool {
+        match &self.level_lut {
+            Some(lut) => {
+                Self::look_up(self.dtype, lut, bytes, out);
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn look_up(dtype: Dtype, lut: &[u8], bytes: &[u8], out: &mut [u8]) {
+        match dtype {
             Dtype::U8 => {
                 for (o, &b) in out.iter_mut().zip(bytes) {
-                    *o = self.lut[b as usize];
+                    *o = lut[b as usize];
                 }
             }
             Dtype::U16 | Dtype::I16 => {
                 for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
-                    *o = self.lut[u16::from_le_bytes([c[0], c[1]]) as usize];
+                    *o = lut[u16::from_le_bytes([c[0], c[1]]) as usize];
                 }
             }
         }

@@ -396,7 +396,30 @@ impl SeriesInfo {
     /// # Errors
     /// The file is missing, unreadable, or not exactly one slice long.
     pub fn read_slice(&self, k: usize, out: &mut [u8]) -> Result<()> {
+        self.read_slice_levels(k, out, None)
+    }
+
+    /// [`SeriesInfo::read_slice`], and with `levels` (`width × height`
+    /// values) each value's level against the window too
+    /// ([`Threshold::level`]: below, across, above it); a series without
+    /// a threshold (a mask) has none, and `levels` is left alone.
+    ///
+    /// # Errors
+    /// As [`SeriesInfo::read_slice`].
+    pub fn read_slice_levels(
+        &self,
+        k: usize,
+        out: &mut [u8],
+        mut levels: Option<&mut [u8]>,
+    ) -> Result<()> {
         let (t, w) = (self.threshold, self.ramp_width);
+        let mut put_levels = |values: &mut dyn Iterator<Item = f64>| {
+            if let (Some(t), Some(l)) = (t, levels.as_deref_mut()) {
+                for (o, v) in l.iter_mut().zip(values) {
+                    *o = t.level(v);
+                }
+            }
+        };
         match &self.source {
             Source::Dicom(d) => {
                 let mut hu = Vec::new();
@@ -404,6 +427,7 @@ impl SeriesInfo {
                 for (o, &v) in out.iter_mut().zip(&hu) {
                     *o = membership(v as f64, t, w);
                 }
+                put_levels(&mut hu.iter().map(|&v| v as f64));
                 return Ok(());
             }
             Source::Nifti(v) => {
@@ -416,6 +440,7 @@ impl SeriesInfo {
                 for (o, &x) in out.iter_mut().zip(v.slice(k)) {
                     *o = membership(x as f64, t, w);
                 }
+                put_levels(&mut v.slice(k).iter().map(|&x| x as f64));
                 return Ok(());
             }
             Source::DicomLive(live) => {
@@ -432,6 +457,7 @@ impl SeriesInfo {
                 for (o, &v) in out.iter_mut().zip(&s.hu) {
                     *o = membership(v as f64, t, w);
                 }
+                put_levels(&mut s.hu.iter().map(|&v| v as f64));
                 return Ok(());
             }
             Source::Raw => {}
@@ -447,7 +473,11 @@ impl SeriesInfo {
         // see `pipeline::wait_until_whole`; one that sizes the file first
         // and fills it afterwards breaks the contract and is not detected.)
         let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(&path, e))?;
-        self.decode_slice_bytes(&path, &map, out)
+        self.decode_slice_bytes(&path, &map, out)?;
+        if let Some(l) = levels {
+            self.decoder.decode_levels(&map, l);
+        }
+        Ok(())
     }
 
     /// Decodes the bytes of one slice file (`path` names it in errors) into

@@ -14,11 +14,14 @@
 //!
 //! The rules, in order (also in the README and, per run, `report.json`'s
 //! `selection`):
-//! 1. **Width**: a candidate whose semi-minor axis at its start, or whose
-//!    mean section radius once tracked, passes [`MAX_URETHRA_RADIUS_MM`]
-//!    is dropped (femoral and sacral marrow, a bladder); one that closes
-//!    inside the volume before it is a tube (twice as long as wide) is
-//!    dropped.
+//! 1. **Width and rim**: a candidate whose semi-minor axis at its start,
+//!    or whose mean section radius once tracked, passes
+//!    [`MAX_URETHRA_RADIUS_MM`] is dropped (femoral and sacral marrow, a
+//!    bladder); so is one whose regions are rimmed by voxels brighter than
+//!    the window over more than [`BONE_RIM_FRACTION`] of their edge
+//!    (marrow inside its cortex: with a window `LO:HI` that stops below
+//!    cortex, whatever the bone's width); one that closes inside the
+//!    volume before it is a tube (twice as long as wide) is dropped.
 //! 2. **Seed** (`--seed`, `input.seed`): the candidate that passes within
 //!    [`SEED_REACH_MM`] of the seed is chosen, wherever along it the seed
 //!    lies; none other is.
@@ -39,7 +42,8 @@ use glam::DVec3;
 
 use crate::core::config::Config;
 use crate::core::frame::WorldFrame;
-use crate::field::window::{Blob, SliceWindow};
+use crate::core::membership::Threshold;
+use crate::field::window::{Blob, BlobLevels, SliceWindow};
 use crate::method::track::{Output, TrackStats, Tracker};
 
 /// The widest urethra section the rules accept (semi-minor axis, mm): a
@@ -49,6 +53,13 @@ pub const MAX_URETHRA_RADIUS_MM: f64 = 6.0;
 /// A structure at least this wide (semi-minor axis, mm) whose regions then
 /// fall to a quarter of their area is a bladder, and the fall its neck.
 pub const BLADDER_MIN_RADIUS_MM: f64 = 8.0;
+/// A structure whose regions' rims (the two pixels just outside them) lie
+/// above the intensity window over more than this fraction is bone marrow
+/// in its cortex: contrast in a urethra or bladder lies in soft tissue.
+pub const BONE_RIM_FRACTION: f64 = 0.5;
+/// The rim rule waits for this many pixels of rim, so that a speck is not
+/// judged.
+const BONE_RIM_MIN_PIXELS: usize = 12;
 /// How near the seed a candidate's centre line must pass, mm.
 pub const SEED_REACH_MM: f64 = 5.0;
 /// The span over which a neck's fall in area is looked for, mm.
@@ -85,6 +96,13 @@ pub struct CandidateInfo {
     /// Its distance from the field of view's centre at its start, as a
     /// fraction of the half-width (the inscribed ellipse is 1).
     pub off_centre: f64,
+    /// The mean intensity of its regions' voxels inside the window, in
+    /// the series' intensity units (HU for CT), over the slices followed
+    /// while choosing; `null` for a mask.
+    pub mean_intensity: Option<f64>,
+    /// The fraction of its regions' rims brighter than the window (bone
+    /// cortex); `null` for a mask.
+    pub bright_rim: Option<f64>,
     /// It leaves a bladder at this neck (mm, output frame).
     pub bladder_neck: Option<[f64; 3]>,
     /// Its first rings left out of the mesh as the bladder's funnel (wider
@@ -110,12 +128,14 @@ struct Followed {
     structure: usize,
 }
 
-/// A structure's recent region areas (slice, mm²) and its widest section.
+/// A structure's recent region areas (slice, mm²), its widest section
+/// and its regions' levels, summed.
 #[derive(Default, Clone)]
 struct Structure {
     areas: Vec<(usize, f64)>,
     widest_mm: f64,
     started_inside: bool,
+    levels: BlobLevels,
 }
 
 /// The candidates and the choice among them. Driven as a [`Tracker`] is.
@@ -124,6 +144,8 @@ pub struct Chooser {
     spacing_mm: DVec3,
     seed_mm: Option<DVec3>,
     frame: WorldFrame,
+    /// The intensity window the slices' levels are against (none: a mask).
+    window: Option<Threshold>,
     candidates: Vec<Candidate>,
     chosen: Option<usize>,
     followed: Vec<Followed>,
@@ -144,13 +166,21 @@ pub struct Chooser {
 
 impl Chooser {
     /// `seed_mm`: the seed in the voxel frame (mm); `frame`: the output
-    /// frame, for what the report and the errors say.
-    pub fn new(cfg: &Config, spacing_mm: DVec3, seed_mm: Option<DVec3>, frame: WorldFrame) -> Self {
+    /// frame, for what the report and the errors say; `window`: the
+    /// intensity window the slices' levels are against, if they have one.
+    pub fn new(
+        cfg: &Config,
+        spacing_mm: DVec3,
+        seed_mm: Option<DVec3>,
+        frame: WorldFrame,
+        window: Option<Threshold>,
+    ) -> Self {
         Chooser {
             cfg: cfg.clone(),
             spacing_mm,
             seed_mm,
             frame,
+            window,
             candidates: Vec::new(),
             chosen: None,
             followed: Vec::new(),
@@ -163,6 +193,12 @@ impl Chooser {
             trimming: false,
             other_work: TrackStats::default(),
         }
+    }
+
+    /// Whether the slices' levels against the window are still wanted: a
+    /// choice is pending and the study has intensities.
+    pub fn wants_levels(&self) -> bool {
+        self.chosen.is_none() && self.window.is_some()
     }
 
     /// Every candidate so far, for the report.

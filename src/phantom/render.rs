@@ -203,19 +203,28 @@ pub fn study_of(
     truth: &TubeTruth,
     input: &crate::core::config::InputConfig,
 ) -> crate::stream::mesher::Study {
-    let mut mask = ndarray::Array3::<u8>::zeros((spec.slices, spec.height, spec.width));
-    let (mut vals, mut bytes) = (Vec::new(), Vec::new());
+    let dims = (spec.slices, spec.height, spec.width);
+    let mut mask = ndarray::Array3::<u8>::zeros(dims);
     let thr = input.threshold.or(threshold(spec));
+    let mut levels = thr.map(|t| (ndarray::Array3::<u8>::zeros(dims), t));
+    let (mut vals, mut bytes) = (Vec::new(), Vec::new());
+    let decoder = crate::intake::decode::Decoder::new(spec.dtype, thr, input.ramp_width);
     for k in 0..spec.slices {
         render_slice(spec, truth, k, &mut vals);
         encode(spec, &vals, &mut bytes);
         let mut slice = mask.index_axis_mut(ndarray::Axis(0), k);
         if let Some(out) = slice.as_slice_mut() {
-            crate::intake::decode::decode_slice(&bytes, spec.dtype, thr, input.ramp_width, out);
+            decoder.decode(&bytes, out);
+        }
+        if let Some((l, _)) = levels.as_mut()
+            && let Some(out) = l.index_axis_mut(ndarray::Axis(0), k).as_slice_mut()
+        {
+            decoder.decode_levels(&bytes, out);
         }
     }
     crate::stream::mesher::Study {
         mask,
+        levels,
         spacing_mm: spec.spacing(),
         arrival_ms: vec![0.0; spec.slices],
     }

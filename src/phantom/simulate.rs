@@ -13,7 +13,7 @@ use crate::phantom::{self, PhantomSpec, TubeTruth};
 /// Where the slices come from.
 pub enum Source {
     Phantom(PhantomSpec),
-    Series(SeriesInfo),
+    Series(Box<SeriesInfo>),
 }
 
 /// The pace of the simulated acquisition.

@@ -120,6 +120,9 @@ impl Arrivals {
 pub(crate) struct SliceMsg {
     pub k: usize,
     pub membership: Vec<u8>,
+    /// Its levels against the intensity window, while the mesher asks for
+    /// them (it is still choosing the structure) and the series has one.
+    pub levels: Option<Vec<u8>>,
     pub arrival_ms: f64,
 }
 
@@ -236,8 +239,9 @@ pub(crate) fn wait_for_series(
 }
 
 /// The intake loop: sends slice 0, 1, … until the series is complete, the
-/// run is stopped or the mesher has gone; adds the time spent reading to
-/// `busy_ms`.
+/// run is stopped (`stop`) or the mesher has gone, each with its levels
+/// against the window while `levels_wanted` is set; adds the time spent
+/// reading to `busy_ms`.
 ///
 /// # Errors
 /// A batch folder that lacks a promised slice; a live slice that does not
@@ -246,7 +250,7 @@ pub(crate) fn run_intake(
     info: &SeriesInfo,
     cfg: &Config,
     mode: Mode,
-    stop: &AtomicBool,
+    (stop, levels_wanted): (&AtomicBool, &AtomicBool),
     clock: RunClock,
     tx: Sender<SliceMsg>,
     stats: &mut IntakeStats,
@@ -275,7 +279,9 @@ pub(crate) fn run_intake(
         };
         let ts = Instant::now();
         let mut membership = vec![0u8; info.width * info.height];
-        info.read_slice(k, &mut membership)?;
+        let mut levels = (info.threshold.is_some() && levels_wanted.load(Ordering::Relaxed))
+            .then(|| vec![0u8; membership.len()]);
+        info.read_slice_levels(k, &mut membership, levels.as_deref_mut())?;
         let (arrival_ms, writer_ms) = match visible {
             Some(v) => {
                 let visible_ms = (v.saturating_duration_since(clock.t0)).as_secs_f64() * 1e3;
@@ -289,6 +295,7 @@ pub(crate) fn run_intake(
         let msg = SliceMsg {
             k,
             membership,
+            levels,
             arrival_ms,
         };
         if tx.send(msg).is_err() {

@@ -11,6 +11,7 @@ use ndarray::Array3;
 use crate::core::config::Config;
 use crate::core::error::{Error, Result};
 use crate::core::frame::WorldFrame;
+use crate::core::membership::Threshold;
 use crate::field::{smoother::Layer, window::SliceWindow};
 use crate::mesh::quad::QuadMesh;
 use crate::method::choose::{CandidateInfo, Chooser};
@@ -23,6 +24,10 @@ use crate::method::track::{Output, TrackStats};
 #[derive(Debug, Clone)]
 pub struct Study {
     pub mask: Array3<u8>,
+    /// Each voxel's level against the intensity window
+    /// ([`crate::core::membership::Threshold::level`]), with the window;
+    /// none for a mask.
+    pub levels: Option<(Array3<u8>, Threshold)>,
     /// `(sx, sy, sz)` in mm.
     pub spacing_mm: DVec3,
     /// Milliseconds (since the run started) at which each slice arrived.
@@ -102,7 +107,7 @@ impl Mesher {
     fn with_window(window: SliceWindow, slice_len: usize, spacing_mm: DVec3, cfg: &Config) -> Self {
         Mesher {
             window,
-            tracker: Chooser::new(cfg, spacing_mm, None, WorldFrame::voxel()),
+            tracker: Chooser::new(cfg, spacing_mm, None, WorldFrame::voxel(), None),
             cfg: cfg.clone(),
             spacing_mm,
             rings: Vec::new(),
@@ -120,10 +125,18 @@ impl Mesher {
         }
     }
 
-    /// The seed (voxel frame, mm) that picks the structure to mesh, and the
-    /// output frame the candidates are reported in. Before any slice.
-    pub fn select(&mut self, seed_mm: Option<DVec3>, frame: WorldFrame) {
-        self.tracker = Chooser::new(&self.cfg, self.spacing_mm, seed_mm, frame);
+    /// The seed (voxel frame, mm) that picks the structure to mesh, the
+    /// output frame the candidates are reported in, and the intensity
+    /// window the slices' levels are against (see [`Mesher::push_slice`]).
+    /// Before any slice.
+    pub fn select(&mut self, seed_mm: Option<DVec3>, frame: WorldFrame, window: Option<Threshold>) {
+        self.tracker = Chooser::new(&self.cfg, self.spacing_mm, seed_mm, frame, window);
+    }
+
+    /// Whether the structure to mesh is still being chosen: until it is,
+    /// the slices' levels ([`Mesher::push_slice`]) are read; after, not.
+    pub fn wants_levels(&self) -> bool {
+        self.tracker.wants_levels()
     }
 
     /// Whether to keep every ring and the mesh in memory (default: yes).
@@ -149,11 +162,14 @@ impl Mesher {
         }
     }
 
-    /// Adds the next slice (membership, `width × height`) and appends to
-    /// `out` every ring or discard that it makes final.
+    /// Adds the next slice (membership, `width × height`, and where the
+    /// study has intensities its levels against the window, see
+    /// [`Mesher::select`]) and appends to `out` every ring or discard that
+    /// it makes final.
     pub fn push_slice(
         &mut self,
         membership: &[u8],
+        levels: Option<&[u8]>,
         now_ms: &dyn Fn() -> f64,
         out: &mut Vec<Output>,
     ) -> Result<()> {
@@ -166,6 +182,9 @@ impl Mesher {
             )));
         }
         let t0 = Instant::now();
+        if let Some(l) = levels.filter(|l| l.len() == self.slice_len && self.wants_levels()) {
+            self.window.accept_levels(self.window.arrived(), l.to_vec());
+        }
         self.window.push(membership);
         let t1 = Instant::now();
         self.tracker
@@ -188,16 +207,20 @@ impl Mesher {
         Self::with_window(window, width * height, spacing_mm, cfg)
     }
 
-    /// Slice `arrived − 1` has arrived, making `layers` final; appends to
-    /// `out` every ring or discard this makes final.
+    /// Slice `arrived − 1` has arrived (with its levels, where read),
+    /// making `layers` final; appends to `out` every ring or discard this
+    /// makes final.
     pub fn push_layers(
         &mut self,
         arrived: usize,
-        layers: Vec<Layer>,
+        (layers, levels): (Vec<Layer>, Option<Vec<u8>>),
         now_ms: &dyn Fn() -> f64,
         out: &mut Vec<Output>,
     ) {
         let t1 = Instant::now();
+        if let Some(l) = levels.filter(|l| l.len() == self.slice_len && self.wants_levels()) {
+            self.window.accept_levels(arrived - 1, l);
+        }
         self.window.accept(arrived, layers);
         self.tracker
             .advance(&self.window, now_ms, &mut self.scratch);
@@ -302,7 +325,11 @@ pub fn mesh_study(study: &Study, cfg: &Config) -> Result<MeshResult> {
     let [nx, ny, nz] = study.dims();
     let mut m = Mesher::new(nx, ny, study.spacing_mm, cfg);
     // a study in memory is in the voxel frame
-    m.select(cfg.input.seed.map(DVec3::from_array), WorldFrame::voxel());
+    m.select(
+        cfg.input.seed.map(DVec3::from_array),
+        WorldFrame::voxel(),
+        study.levels.as_ref().map(|l| l.1),
+    );
     let mut out = Vec::new();
     let clock = || 0.0;
     for k in 0..nz {
@@ -315,7 +342,16 @@ pub fn mesh_study(study: &Study, cfg: &Config) -> Result<MeshResult> {
                 &owned
             }
         };
-        m.push_slice(data, &clock, &mut out)?;
+        let levels = study
+            .levels
+            .as_ref()
+            .map(|(l, _)| l.index_axis(ndarray::Axis(0), k));
+        m.push_slice(
+            data,
+            levels.as_ref().and_then(|l| l.to_slice()),
+            &clock,
+            &mut out,
+        )?;
         out.clear();
     }
     m.finish(&clock, &mut out);

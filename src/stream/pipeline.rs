@@ -11,7 +11,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use crossbeam_channel::{Receiver, Sender, bounded};
@@ -41,6 +41,7 @@ enum FieldMsg {
         k: usize,
         arrival_ms: f64,
         layers: Vec<Layer>,
+        levels: Option<Vec<u8>>,
     },
     End {
         total: usize,
@@ -285,12 +286,17 @@ fn run_stages(
             },
         ),
     };
+    // set while the mesher still chooses the structure: intake reads the
+    // slices' levels against the window until then
+    let levels_wanted = AtomicBool::new(true);
+    let levels_wanted = &levels_wanted;
     std::thread::scope(|s| {
         let spawn = |name: &str| std::thread::Builder::new().name(name.into());
         let intake_h = spawn("intake").spawn_scoped(s, move || {
             let _span = tracing::info_span!("intake").entered();
             let mut stats = IntakeStats::default();
-            let r = run_intake(info, cfg, mode, stop, clock, slice_tx, &mut stats);
+            let flags = (stop, levels_wanted);
+            let r = run_intake(info, cfg, mode, flags, clock, slice_tx, &mut stats);
             (r, stats)
         });
         let live_field = live.clone();
@@ -298,7 +304,15 @@ fn run_stages(
             run_field(info, spacing, cfg, (slice_rx, field_tx), live_field)
         });
         let mesher_h = spawn("mesher").spawn_scoped(s, move || {
-            run_mesher(info, spacing, cfg, keep, clock, (field_rx, sink_tx), live)
+            let chans = (field_rx, sink_tx);
+            run_mesher(
+                info,
+                (spacing, cfg),
+                (keep, levels_wanted),
+                clock,
+                chans,
+                live,
+            )
         });
         let sink_h = spawn("sink").spawn_scoped(s, move || run_sink(sink_rx, log, setup));
         let failed = |e: &str| Error::Study(format!("the {e} thread failed"));
@@ -353,6 +367,7 @@ fn run_field(
             k: msg.k,
             arrival_ms: msg.arrival_ms,
             layers,
+            levels: msg.levels,
         };
         if tx.send(out).is_err() {
             break;
@@ -367,12 +382,12 @@ fn run_field(
 }
 
 /// The mesher stage: feeds the smoothed layers to the [`Mesher`] and sends
-/// on what it emits (and each slice's arrival, for the latency).
+/// on what it emits (and each slice's arrival, for the latency); clears
+/// `levels_wanted` once the structure is chosen.
 fn run_mesher(
     info: &SeriesInfo,
-    spacing: DVec3,
-    cfg: &Config,
-    keep: bool,
+    (spacing, cfg): (DVec3, &Config),
+    (keep, levels_wanted): (bool, &AtomicBool),
     clock: RunClock,
     (rx, tx): (Receiver<FieldMsg>, Sender<SinkMsg>),
     live: Option<Arc<LiveMetrics>>,
@@ -383,6 +398,7 @@ fn run_mesher(
             .seed
             .map(|s| info.frame.to_voxel(DVec3::from_array(s))),
         info.frame.clone(),
+        info.threshold,
     );
     m.keep_rings(keep);
     let now_ms = || clock.now_ms();
@@ -393,13 +409,15 @@ fn run_mesher(
                 k,
                 arrival_ms,
                 layers,
+                levels,
             } => {
                 let _span = tracing::debug_span!("track", k).entered();
                 if tx.send(SinkMsg::Arrived { k, arrival_ms }).is_err() {
                     break;
                 }
                 let ts = Instant::now();
-                m.push_layers(k + 1, layers, &now_ms, &mut out);
+                m.push_layers(k + 1, (layers, levels), &now_ms, &mut out);
+                levels_wanted.store(m.wants_levels(), Ordering::Relaxed);
                 if let Some(live) = &live {
                     live.busy(metrics::Stage::Tracking, ts.elapsed().as_secs_f64() * 1e3);
                 }

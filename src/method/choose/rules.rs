@@ -7,10 +7,11 @@ use std::f64::consts::PI;
 use glam::{DVec2, DVec3};
 
 use super::{
-    BLADDER_MIN_RADIUS_MM, Candidate, CandidateInfo, Chooser, FRAMED_FRACTION,
-    MAX_URETHRA_RADIUS_MM, NECK_AREA_FRACTION, NECK_SPAN_MM, SEED_REACH_MM, Standing, Structure,
+    BLADDER_MIN_RADIUS_MM, BONE_RIM_FRACTION, BONE_RIM_MIN_PIXELS, Candidate, CandidateInfo,
+    Chooser, FRAMED_FRACTION, MAX_URETHRA_RADIUS_MM, NECK_AREA_FRACTION, NECK_SPAN_MM,
+    SEED_REACH_MM, Standing, Structure,
 };
-use crate::field::window::{Blob, SliceWindow};
+use crate::field::window::{Blob, BlobLevels, SliceWindow};
 use crate::method::track::{Output, Tracker};
 
 /// A start this close to the centre (the inscribed ellipse is 1) is the
@@ -92,9 +93,41 @@ impl Chooser {
             st.areas.push((k, blob.area_mm2));
             st.widest_mm = st.widest_mm.max(semi_minor_mm(&blob));
             self.bladder_seen |= st.started_inside && st.widest_mm >= BLADDER_MIN_RADIUS_MM;
+            if let Some(l) = &blob.levels {
+                add_levels(&mut st.levels, l);
+                self.judge_levels(structure);
+            }
             next.push(super::Followed { blob, structure });
         }
         self.followed = next;
+    }
+
+    /// Candidate `i`'s mean intensity and bright rim from its structure's
+    /// levels so far; the rim rule (1) on a pending candidate.
+    fn judge_levels(&mut self, i: usize) {
+        let (Some(window), l) = (self.window, self.structures[i].levels) else {
+            return;
+        };
+        let info = &mut self.candidates[i].info;
+        if l.in_window > 0 {
+            let mean_level = (l.level_sum / l.in_window as f64).round() as u8;
+            info.mean_intensity = window.level_value(mean_level.clamp(1, 254));
+        }
+        if l.rim == 0 {
+            return;
+        }
+        let bright = l.rim_above as f64 / l.rim as f64;
+        info.bright_rim = Some(bright);
+        if info.standing == Standing::Pending
+            && l.rim >= BONE_RIM_MIN_PIXELS
+            && bright > BONE_RIM_FRACTION
+        {
+            let why = format!(
+                "{:.0} % of its rim is brighter than the window: bone marrow in its cortex",
+                100.0 * bright
+            );
+            self.drop_candidate(i, why);
+        }
     }
 
     /// A new structure from region `blob` of slice `k` (leaving a bladder
@@ -110,6 +143,7 @@ impl Chooser {
             areas: Vec::new(),
             widest_mm: 0.0,
             started_inside: k > 0 && neck_mm.is_none(),
+            levels: BlobLevels::default(),
         });
         let half_width = semi_minor_mm(blob);
         let index = self.candidates.len();
@@ -133,6 +167,8 @@ impl Chooser {
                 last_slice: k,
                 width_mm: 2.0 * half_width,
                 off_centre: off_centre(win, blob.centroid_mm),
+                mean_intensity: None,
+                bright_rim: None,
                 bladder_neck: neck_mm.map(|n| self.frame.point(n).to_array()),
                 funnel_rings_left_out: 0,
                 standing,
@@ -341,14 +377,25 @@ impl Chooser {
                 Standing::Dropped(w) => format!("dropped: {w}"),
                 Standing::Chosen(w) => format!("chosen: {w}"),
             };
+            let mean = i
+                .mean_intensity
+                .map_or(String::new(), |m| format!(", mean intensity {m:.0}"));
             text.push_str(&format!(
-                " [{}] at ({:.1}, {:.1}, {:.1}) mm, slices {}–{}, {:.1} mm wide, {:.2} off centre, {standing};",
+                " [{}] at ({:.1}, {:.1}, {:.1}) mm, slices {}–{}, {:.1} mm wide, {:.2} off centre{mean}, {standing};",
                 i.index, i.start[0], i.start[1], i.start[2], i.start_slice, i.last_slice, i.width_mm, i.off_centre
             ));
         }
         text.push_str(" pass --seed X,Y,Z (mm, the output frame) on the urethra");
         text
     }
+}
+
+/// Adds a region's levels to its structure's.
+fn add_levels(sum: &mut BlobLevels, l: &BlobLevels) {
+    sum.level_sum += l.level_sum;
+    sum.in_window += l.in_window;
+    sum.rim += l.rim;
+    sum.rim_above += l.rim_above;
 }
 
 /// A tube: tracked twice as far as it is wide.
