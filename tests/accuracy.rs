@@ -710,3 +710,39 @@ fn tubes_entering_at_an_angle_give_an_orthogonal_hex_mesh() {
         }
     }
 }
+
+/// The rings one slice makes final together are contoured on two workers
+/// (`stream.ring_workers` 2, the default) or on one: the curved tube, whose
+/// end turns to lie along the slices, finalises many rings with its last
+/// slices, and both give the same rings, vertex by vertex, bit for bit.
+#[test]
+fn two_ring_workers_give_the_rings_of_one() {
+    let spec = PhantomSpec::new(Preset::Curved);
+    let mut one = Config::default();
+    one.stream.ring_workers = 1;
+    let two = Config::default();
+    assert_eq!(two.stream.ring_workers, 2);
+    let (study, _) = lumenmesh::phantom::study(&spec, &one.input);
+    let a = lumenmesh::mesh_study(&study, &one).expect("one worker");
+    let b = lumenmesh::mesh_study(&study, &two).expect("two workers");
+    let mut per_slice = std::collections::BTreeMap::new();
+    for r in &b.rings {
+        *per_slice.entry(r.finalized_by_slice).or_insert(0usize) += 1;
+    }
+    let burst = per_slice.values().copied().max().unwrap_or(0);
+    assert!(
+        burst >= 3,
+        "the largest burst is {burst} rings: {per_slice:?}"
+    );
+    assert_eq!(a.rings.len(), b.rings.len());
+    assert_eq!(a.discarded, b.discarded);
+    for (x, y) in a.rings.iter().zip(&b.rings) {
+        assert_eq!(x.nodes, y.nodes, "ring {}", x.index);
+        assert_eq!(
+            x.area_mm2.to_bits(),
+            y.area_mm2.to_bits(),
+            "ring {}",
+            x.index
+        );
+    }
+}

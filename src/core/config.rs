@@ -70,6 +70,11 @@ pub struct StreamConfig {
     pub start_timeout_ms: u64,
     /// `watch`: how often the folder is looked at for a new slice, ms.
     pub poll_ms: u64,
+    /// Workers that make the contours of rings one slice made final
+    /// together (a bend lying along the slices finalises many at once):
+    /// 2 spreads such a burst over both cores, 1 makes them all on the
+    /// mesher's thread. The rings are the same either way.
+    pub ring_workers: usize,
 }
 
 impl Default for StreamConfig {
@@ -80,6 +85,7 @@ impl Default for StreamConfig {
             slice_timeout_ms: 10_000,
             start_timeout_ms: 600_000,
             poll_ms: 1,
+            ring_workers: 2,
         }
     }
 }
@@ -663,6 +669,10 @@ impl Config {
         check(
             (1..=4096).contains(&self.stream.channel_capacity),
             "stream.channel_capacity must be in 1..=4096",
+        )?;
+        check(
+            (1..=2).contains(&self.stream.ring_workers),
+            "stream.ring_workers must be 1 or 2",
         )?;
         check(
             self.stream.slice_timeout_ms > 0,

@@ -71,10 +71,7 @@ impl Tracker {
     /// (where the lumen leaves the volume): such nodes steer no earlier
     /// ring's tangent. (Where it enters, the first whole node keeps them: a
     /// window on its far side alone tilts its ring more than they do.)
-    /// Forgets the uncentred nodes too far behind to matter any more.
-    pub(super) fn before_uncentred(&mut self, index: usize, window_end: usize) -> usize {
-        let half_width = self.cfg.snake.tangent_half_width;
-        self.uncentred.retain(|&cut| cut + half_width >= index);
+    pub(super) fn before_uncentred(&self, index: usize, window_end: usize) -> usize {
         match self
             .uncentred
             .iter()
@@ -83,6 +80,13 @@ impl Tracker {
             Some(&cut) => cut - 1,
             None => window_end,
         }
+    }
+
+    /// Forgets the uncentred nodes too far behind ring `index` to matter
+    /// any more.
+    pub(super) fn forget_uncentred(&mut self, index: usize) {
+        let half_width = self.cfg.snake.tangent_half_width;
+        self.uncentred.retain(|&cut| cut + half_width >= index);
     }
 
     /// Where the sections start or stop being whole (the volume's edge

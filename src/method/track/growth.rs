@@ -1,18 +1,18 @@
 //! The snake's growth, node by node: predicting the next node, settling it
 //! by the GVF snake, centring it on its section, finding the lumen again
-//! across a gap, and making the rings of the placed nodes.
+//! across a gap, and accepting the rings of the placed nodes' contours
+//! (`emit` makes them).
 
 use glam::DVec3;
 
 use crate::core::geometry::Plane;
-use crate::core::geometry::any_perpendicular;
 use crate::field::volume::{LumenField, NotReady};
 use crate::field::window::SliceWindow;
 use crate::method::gvf;
 use crate::method::ring::{self, Ring};
 use crate::method::sectioner::{Discard, PlaneContour, SectionFault};
 use crate::method::snake::{self, Settling};
-use crate::method::track::{Gap, LastNode, Output, State, Tracker};
+use crate::method::track::{Gap, Output, State, Tracker};
 
 /// Sections in a row discarded after which the tracking has lost the lumen.
 const LOST_AFTER_DISCARDS: usize = 12;
@@ -266,7 +266,7 @@ impl Tracker {
 
     /// The direction node `index` was placed along (one of the last nodes;
     /// an older one's is no longer kept, and the chord to it stands in).
-    fn placed_tangent(&self, index: usize) -> DVec3 {
+    pub(super) fn placed_tangent(&self, index: usize) -> DVec3 {
         match index.checked_sub(self.tangent_base) {
             Some(kept) => self.placed_tangents[kept],
             None => {
@@ -290,7 +290,7 @@ impl Tracker {
     }
 
     /// The first node of the stretch (between gaps) that node `index` is on.
-    fn segment_start(&self, index: usize) -> usize {
+    pub(super) fn segment_start(&self, index: usize) -> usize {
         self.segment_starts
             .iter()
             .rev()
@@ -300,7 +300,7 @@ impl Tracker {
     }
 
     /// The last node of the stretch that node `index` is on (so far).
-    fn segment_end(&self, index: usize) -> usize {
+    pub(super) fn segment_end(&self, index: usize) -> usize {
         self.segment_starts
             .iter()
             .find(|&&start| start > index)
@@ -438,113 +438,12 @@ impl Tracker {
 
     /// Counts a discarded section; too many in a row means the lumen is lost
     /// (no ring can follow), and the tracking ends there.
-    fn note_discard(&mut self) {
+    pub(super) fn note_discard(&mut self) {
         self.discards_in_row += 1;
         if self.discards_in_row >= LOST_AFTER_DISCARDS && self.state == State::Tracking {
             self.end(format!(
                 "lost the lumen: {LOST_AFTER_DISCARDS} sections in a row discarded"
             ));
-        }
-    }
-
-    /// Makes the rings of every node whose neighbours
-    /// `snake.tangent_half_width` ahead exist (of every node, once the
-    /// tracking has ended). Returns whether it made any.
-    pub(super) fn emit_rings(
-        &mut self,
-        win: &SliceWindow,
-        now_ms: &dyn Fn() -> f64,
-        out: &mut Vec<Output>,
-    ) -> bool {
-        let half_width = self.cfg.snake.tangent_half_width;
-        let ended = self.state == State::Ended;
-        let mut any = false;
-        while self.next_ring < self.nodes.len()
-            && (ended || self.next_ring + half_width < self.nodes.len())
-        {
-            if self.emit_ring(win, now_ms, out).is_err() {
-                return any;
-            }
-            any = true;
-        }
-        any
-    }
-
-    /// Makes the ring of node `next_ring` (or its discard), and before it
-    /// the extra ring at the volume's edge where one goes. `Err`: a slice
-    /// it needs is not final; nothing changed.
-    fn emit_ring(
-        &mut self,
-        win: &SliceWindow,
-        now_ms: &dyn Fn() -> f64,
-        out: &mut Vec<Output>,
-    ) -> Result<(), NotReady> {
-        let index = self.next_ring;
-        let tangent = self.ring_tangent(index);
-        let node = self.nodes[index];
-        let e1 = match self.ring_frame {
-            None => any_perpendicular(tangent),
-            Some((prev_e1, prev_tangent, prev_node)) => {
-                snake::reflect_frame(prev_node, prev_tangent, prev_e1, node, tangent)
-            }
-        };
-        let plane = Plane {
-            origin: node,
-            normal: tangent,
-            e1,
-            e2: tangent.cross(e1),
-        };
-        let contour = match self.sectioner.contour(win, &plane) {
-            Err(SectionFault::NotReady) => return Err(NotReady),
-            other => other,
-        };
-        let step_mm = if index > 0 {
-            (node - self.nodes[index - 1]).length()
-        } else {
-            0.0
-        };
-        self.ring_at_last_whole_section(win, &contour, (node, tangent), now_ms, out)?;
-        if index > 0 {
-            self.ring_arc_mm += step_mm;
-        }
-        self.ring_frame = Some((e1, tangent, node));
-        self.next_ring += 1;
-        let truncated = matches!(contour, Err(SectionFault::Truncated));
-        let accepted = match contour {
-            Ok(contour) => self.accept_contour(win, plane, contour, self.ring_arc_mm, now_ms, out),
-            Err(fault) => {
-                out.push(Output::Discard(Discard {
-                    center: node,
-                    reason: fault.reason(),
-                }));
-                self.note_discard();
-                false
-            }
-        };
-        self.last_tried = Some(LastNode {
-            position: node,
-            tangent,
-            e1,
-            truncated,
-            accepted,
-        });
-        Ok(())
-    }
-
-    /// The centred tangent of ring `index`: over the nodes within
-    /// `snake.tangent_half_width` of it on its stretch, but for those the
-    /// volume's edge cut ahead of it; the placement direction where that
-    /// leaves no other node.
-    fn ring_tangent(&mut self, index: usize) -> DVec3 {
-        let half_width = self.cfg.snake.tangent_half_width;
-        let first = index
-            .saturating_sub(half_width)
-            .max(self.segment_start(index));
-        let last = self.before_uncentred(index, (index + half_width).min(self.segment_end(index)));
-        if last > first {
-            snake::tangents(&self.nodes[first..=last], half_width)[index - first]
-        } else {
-            self.placed_tangent(index)
         }
     }
 

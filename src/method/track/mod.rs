@@ -18,8 +18,9 @@
 //!
 //! The files: `start` finds where the lumen starts and judges whether it
 //! is the tube or a blob, `growth` places the nodes (and finds the lumen
-//! again across gaps) and makes the rings, `edges` handles the volume's
-//! edges and the end of the tracking.
+//! again across gaps) and accepts the rings, `emit` makes the rings of
+//! the ready nodes (on two workers in a burst), `edges` handles the
+//! volume's edges and the end of the tracking.
 
 use glam::DVec3;
 
@@ -30,6 +31,7 @@ use crate::method::ring::Ring;
 use crate::method::sectioner::{Discard, Sectioner};
 
 mod edges;
+mod emit;
 mod growth;
 mod start;
 #[cfg(test)]
@@ -87,6 +89,8 @@ pub struct Tracker {
     cfg: Config,
     state: State,
     sectioner: Sectioner,
+    /// The second ring worker's own sectioner (made at the first burst).
+    helper_sectioner: Option<Sectioner>,
     /// Placed centerline nodes and their tangent estimate at placement.
     nodes: Vec<DVec3>,
     /// (The tangents of the last few hundred nodes only, from node
@@ -171,6 +175,7 @@ impl Tracker {
             cfg: cfg.clone(),
             state: State::Searching { next_slice: 0 },
             sectioner: Sectioner::new(cfg, spacing_mm),
+            helper_sectioner: None,
             nodes: Vec::new(),
             placed_tangents: std::collections::VecDeque::new(),
             tangent_base: 0,

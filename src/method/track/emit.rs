@@ -1,0 +1,212 @@
+//! Making the rings of the placed nodes: each ready node's plane (centred
+//! tangent, rotation-minimising frame) in order, their contours — on two
+//! workers when a slice makes several rings final at once, for the
+//! sections are independent — and then, in order again, the checks and
+//! the alignment that each ring takes from the one before it.
+//!
+//! The contours depend only on the slice window and the plane, so the
+//! rings are the same whether one worker or two made them: the live mesh
+//! stays the batch mesh vertex by vertex.
+
+use glam::DVec3;
+
+use crate::core::geometry::{Plane, any_perpendicular};
+use crate::field::volume::NotReady;
+use crate::field::window::SliceWindow;
+use crate::method::sectioner::{Discard, PlaneContour, SectionFault, Sectioner};
+use crate::method::snake;
+use crate::method::track::{LastNode, Output, State, Tracker};
+
+/// A ready node's ring to be: its index, node, tangent and plane.
+struct Planned {
+    index: usize,
+    node: DVec3,
+    tangent: DVec3,
+    plane: Plane,
+}
+
+type Contour = Result<PlaneContour, SectionFault>;
+
+impl Tracker {
+    /// Makes the rings of every node whose neighbours
+    /// `snake.tangent_half_width` ahead exist (of every node, once the
+    /// tracking has ended). Returns whether it made any.
+    pub(super) fn emit_rings(
+        &mut self,
+        win: &SliceWindow,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+    ) -> bool {
+        let half_width = self.cfg.snake.tangent_half_width;
+        let ready_end = if self.state == State::Ended {
+            self.nodes.len()
+        } else {
+            self.nodes.len().saturating_sub(half_width)
+        };
+        if self.next_ring >= ready_end {
+            return false;
+        }
+        let planned = self.plan_rings(ready_end);
+        let contours = self.contours_of(win, &planned);
+        let mut any = false;
+        for (p, contour) in planned.into_iter().zip(contours) {
+            if self.emit_ring(win, p, contour, now_ms, out).is_err() {
+                break;
+            }
+            any = true;
+        }
+        any
+    }
+
+    /// The planes of the rings `next_ring..end`, each frame turned on from
+    /// the one before (as [`Tracker::emit_ring`] will keep them).
+    fn plan_rings(&self, end: usize) -> Vec<Planned> {
+        let mut frame = self.ring_frame;
+        (self.next_ring..end)
+            .map(|index| {
+                let tangent = self.ring_tangent(index);
+                let node = self.nodes[index];
+                let e1 = match frame {
+                    None => any_perpendicular(tangent),
+                    Some((prev_e1, prev_tangent, prev_node)) => {
+                        snake::reflect_frame(prev_node, prev_tangent, prev_e1, node, tangent)
+                    }
+                };
+                frame = Some((e1, tangent, node));
+                Planned {
+                    index,
+                    node,
+                    tangent,
+                    plane: Plane {
+                        origin: node,
+                        normal: tangent,
+                        e1,
+                        e2: tangent.cross(e1),
+                    },
+                }
+            })
+            .collect()
+    }
+
+    /// The contours of the planned planes, in order: on this thread alone,
+    /// or, for several with `stream.ring_workers` 2, every other one on a
+    /// second worker with its own sectioner.
+    fn contours_of(&mut self, win: &SliceWindow, planned: &[Planned]) -> Vec<Contour> {
+        if planned.len() < 2 || self.cfg.stream.ring_workers < 2 {
+            return planned
+                .iter()
+                .map(|p| self.sectioner.contour(win, &p.plane))
+                .collect();
+        }
+        let (cfg, spacing) = (&self.cfg, self.spacing_mm);
+        let helper = self
+            .helper_sectioner
+            .get_or_insert_with(|| Sectioner::new(cfg, spacing));
+        let main = &mut self.sectioner;
+        let (even, odd) = std::thread::scope(|s| {
+            let odd = s.spawn(|| {
+                let _span = tracing::debug_span!("rings_worker").entered();
+                planned
+                    .iter()
+                    .skip(1)
+                    .step_by(2)
+                    .map(|p| helper.contour(win, &p.plane))
+                    .collect::<Vec<_>>()
+            });
+            let even: Vec<Contour> = planned
+                .iter()
+                .step_by(2)
+                .map(|p| main.contour(win, &p.plane))
+                .collect();
+            (even, odd.join())
+        });
+        let odd = match odd {
+            Ok(odd) => odd,
+            // the worker panicked: make its share here instead
+            Err(_) => planned
+                .iter()
+                .skip(1)
+                .step_by(2)
+                .map(|p| self.sectioner.contour(win, &p.plane))
+                .collect(),
+        };
+        let mut merged = Vec::with_capacity(planned.len());
+        let mut odd = odd.into_iter();
+        for e in even {
+            merged.push(e);
+            merged.extend(odd.next());
+        }
+        merged
+    }
+
+    /// Makes the ring of planned node `p` from its `contour` (or its
+    /// discard), and before it the extra ring at the volume's edge where
+    /// one goes. `Err`: a slice it needs is not final; nothing changed.
+    fn emit_ring(
+        &mut self,
+        win: &SliceWindow,
+        p: Planned,
+        contour: Contour,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+    ) -> Result<(), NotReady> {
+        if matches!(contour, Err(SectionFault::NotReady)) {
+            return Err(NotReady);
+        }
+        let Planned {
+            index,
+            node,
+            tangent,
+            plane,
+        } = p;
+        let step_mm = if index > 0 {
+            (node - self.nodes[index - 1]).length()
+        } else {
+            0.0
+        };
+        self.ring_at_last_whole_section(win, &contour, (node, tangent), now_ms, out)?;
+        if index > 0 {
+            self.ring_arc_mm += step_mm;
+        }
+        self.forget_uncentred(index);
+        self.ring_frame = Some((plane.e1, tangent, node));
+        self.next_ring += 1;
+        let truncated = matches!(contour, Err(SectionFault::Truncated));
+        let accepted = match contour {
+            Ok(contour) => self.accept_contour(win, plane, contour, self.ring_arc_mm, now_ms, out),
+            Err(fault) => {
+                out.push(Output::Discard(Discard {
+                    center: node,
+                    reason: fault.reason(),
+                }));
+                self.note_discard();
+                false
+            }
+        };
+        self.last_tried = Some(LastNode {
+            position: node,
+            tangent,
+            e1: plane.e1,
+            truncated,
+            accepted,
+        });
+        Ok(())
+    }
+
+    /// The centred tangent of ring `index`: over the nodes within
+    /// `snake.tangent_half_width` of it on its stretch, but for those the
+    /// volume's edge cut ahead of it; the placement direction where that
+    /// leaves no other node.
+    fn ring_tangent(&self, index: usize) -> DVec3 {
+        let half_width = self.cfg.snake.tangent_half_width;
+        let first = index
+            .saturating_sub(half_width)
+            .max(self.segment_start(index));
+        let last = self.before_uncentred(index, (index + half_width).min(self.segment_end(index)));
+        if last > first {
+            snake::tangents(&self.nodes[first..=last], half_width)[index - first]
+        } else {
+            self.placed_tangent(index)
+        }
+    }
+}
