@@ -14,9 +14,9 @@ Only the Python standard library; builds the release binary first.
 import argparse
 import bisect
 import json
+import os
 import socket
 import urllib.request
-import os
 import re
 import shutil
 import subprocess
@@ -28,7 +28,8 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-BIN = ROOT / "target" / "release" / "lumenmesh"
+# the binary cargo builds (CARGO_TARGET_DIR, where set, moves it)
+BIN = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "lumenmesh"
 # How often the watch process's VmRSS is sampled, s.
 RSS_SAMPLE_S = 0.1
 
