@@ -10,7 +10,7 @@ use glam::DVec3;
 use crate::core::error::Result;
 use crate::core::files::write_atomic;
 use crate::mesh::quad::{quad, quads};
-use crate::mesh::ringlog::{RingEntry, RingLine, log_rings, log_rings_of};
+use crate::mesh::ringlog::{RingEntry, RingLine, log_entries, log_rings_of};
 
 /// Writes `mesh.vtk` (legacy VTK POLYDATA, quads, mm) and `mesh.stl`
 /// (binary, two triangles per quad, normals outward) from the ring log, one
@@ -84,9 +84,9 @@ pub fn write_mesh_from_log(
 /// streamed (memory independent of the study's length).
 pub fn write_centerline_vtk(path: &Path, log: &Path, count: usize) -> Result<()> {
     let each = |w: &mut dyn Write, f: &dyn Fn(&RingEntry) -> String| -> std::io::Result<()> {
-        for r in log_rings(log, count).map_err(std::io::Error::other)? {
+        for r in log_entries(log, count).map_err(std::io::Error::other)? {
             let r = r.map_err(std::io::Error::other)?;
-            writeln!(w, "{}", f(&r.ring))?;
+            writeln!(w, "{}", f(&r))?;
         }
         Ok(())
     };

@@ -97,6 +97,20 @@ pub fn encode_line(line: &RingLine) -> String {
 
 /// Checks and parses one ring-log line (without its newline).
 pub fn decode_line(line: &str) -> std::result::Result<RingLine, String> {
+    let body = checked_body(line)?;
+    serde_json::from_str(&body).map_err(|e| format!("bad ring: {e}"))
+}
+
+/// As [`decode_line`], the ring's figures only: its nodes are checked by
+/// the CRC but skipped, not parsed (most of a line's parsing time is its
+/// nodes' coordinates).
+pub fn decode_entry(line: &str) -> std::result::Result<RingEntry, String> {
+    let body = checked_body(line)?;
+    serde_json::from_str(&body).map_err(|e| format!("bad ring: {e}"))
+}
+
+/// The line's JSON without its `"crc32"` field, once the CRC matches.
+fn checked_body(line: &str) -> std::result::Result<String, String> {
     let at = line
         .rfind(CRC_FIELD)
         .ok_or("no crc32 field (torn, damaged, or not a lumenmesh ring log)")?;
@@ -113,7 +127,7 @@ pub fn decode_line(line: &str) -> std::result::Result<RingLine, String> {
             "crc32 mismatch (line says {want:08x}, content gives {got:08x})"
         ));
     }
-    serde_json::from_str(&body).map_err(|e| format!("bad ring: {e}"))
+    Ok(body)
 }
 
 /// A CRC-32 of a ring's node coordinates (their exact bits): what a resumed
@@ -136,6 +150,21 @@ pub fn log_rings(log: &Path, count: usize) -> Result<impl Iterator<Item = Result
         .map(move |line| {
             let line = line.map_err(|e| Error::io(log, e))?;
             decode_line(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))
+        }))
+}
+
+/// As [`log_rings`], the rings' figures without their nodes (each line
+/// still checked whole).
+pub fn log_entries(
+    log: &Path,
+    count: usize,
+) -> Result<impl Iterator<Item = Result<RingEntry>> + '_> {
+    let f = File::open(log).map_err(|e| Error::io(log, e))?;
+    Ok(std::io::BufRead::lines(std::io::BufReader::new(f))
+        .take(count)
+        .map(move |line| {
+            let line = line.map_err(|e| Error::io(log, e))?;
+            decode_entry(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))
         }))
 }
 
@@ -253,6 +282,12 @@ pub(crate) mod tests {
             crc32fast::hash(body.as_bytes())
         )));
         let back = decode_line(&line).expect("whole line");
+        let entry = decode_entry(&line).expect("whole line");
+        assert_eq!(
+            serde_json::to_string(&entry).unwrap(),
+            serde_json::to_string(&back.ring).unwrap(),
+            "the figures alone are those of the whole line"
+        );
         let want: Vec<[f64; 3]> = r.nodes.iter().map(|p| p.to_array()).collect();
         assert_eq!(
             back.nodes, want,
@@ -265,9 +300,11 @@ pub(crate) mod tests {
         // every truncation is refused
         for cut in 1..line.len() {
             assert!(decode_line(&line[..cut]).is_err(), "cut at {cut} accepted");
+            assert!(decode_entry(&line[..cut]).is_err(), "cut at {cut} accepted");
         }
         // a changed digit is refused
         let bad = line.replacen("28.27", "28.28", 1);
         assert!(decode_line(&bad).unwrap_err().contains("crc32 mismatch"));
+        assert!(decode_entry(&bad).unwrap_err().contains("crc32 mismatch"));
     }
 }

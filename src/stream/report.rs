@@ -48,8 +48,10 @@ impl Serialize for LogRings {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         use serde::ser::{Error, SerializeSeq};
         let mut seq = s.serialize_seq(Some(self.count))?;
-        for r in crate::mesh::ringlog::log_rings(&self.log, self.count).map_err(S::Error::custom)? {
-            seq.serialize_element(&r.map_err(S::Error::custom)?.ring)?;
+        for r in
+            crate::mesh::ringlog::log_entries(&self.log, self.count).map_err(S::Error::custom)?
+        {
+            seq.serialize_element(&r.map_err(S::Error::custom)?)?;
         }
         seq.end()
     }
