@@ -19,7 +19,10 @@
 //! For closing ends the bounds apply to the tube proper: the mesh's clean
 //! part (`hex::domain::clean_ends`, as the CFD domain and the minimum take
 //! it) against the true tube from one diameter beyond where its cap
-//! reaches 80 % of its area.
+//! reaches 80 % of its area. For open ends they apply to the whole surface
+//! mesh (`mesh.vtk`) against the tube where its sections fit in the
+//! volume, as the core bounds are read on every preset; the CFD domain's
+//! trimming of tilted end rings there is checked by the hex figures.
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -235,12 +238,16 @@ fn random_tubes_mesh_within_the_bounds_and_export_a_clean_hex_domain() {
             nodes_per_ring: cfg.ring.nodes_per_ring,
             rings: r.rings.iter().map(RingLine::new).collect(),
         };
-        // the mesh's clean part, as the CFD domain and the minimum take it
-        // (closing caps and end rings the volume's edge cut left out)
+        // a closed tube: the mesh's clean part, as the CFD domain and the
+        // minimum take it (closing caps left out), against the tube proper;
+        // an open one: the whole surface mesh, as mesh.vtk holds it (the
+        // core bounds' reading), up to where the volume's edge cuts it
         let (a, b, _) = clean_ends(&set);
         let mut clean = r.clone();
-        clean.rings = r.rings[a..b].to_vec();
-        clean.mesh = QuadMesh::from_rings(&clean.rings);
+        if c.closed {
+            clean.rings = r.rings[a..b].to_vec();
+            clean.mesh = QuadMesh::from_rings(&clean.rings);
+        }
         let acc = evaluate(&clean, &c.truth);
         if std::env::var_os("RANDOM_TUBES_DEBUG").is_some() {
             for d in &r.discarded {
