@@ -12,9 +12,11 @@
 //! from `RANDOM_TUBES_BASE` (default 1); `RANDOM_TUBES_KNOWN=1` adds the
 //! seeds of `tests/random_tube_known_failures.txt`, which fail today.
 //! Each case prints its seed and its figures (`RANDOM_TUBES_DEBUG=1`: and
-//! its discarded sections); `RANDOM_TUBES=200 RANDOM_TUBES_BASE=1000
-//! cargo test --release --test random_tubes -- --nocapture` is the long
-//! search (200 cases, about 80 s: 15 fail, listed in the known failures).
+//! its discarded sections, and per ring where it sits on the true tube,
+//! its area error and its hex band's volume error); `RANDOM_TUBES=200
+//! RANDOM_TUBES_BASE=1000 cargo test --release --test random_tubes --
+//! --nocapture` is the long search (200 cases, about 80 s: 15 fail,
+//! listed in the known failures).
 //!
 //! For closing ends the bounds apply to the tube proper: the mesh's clean
 //! part (`hex::domain::clean_ends`, as the CFD domain and the minimum take
@@ -24,10 +26,13 @@
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use glam::{DQuat, DVec3};
-use lumenmesh::hex::domain::{MAX_NON_ORTHOGONALITY_DEG, MAX_SKEWNESS, build_domain, clean_ends};
+use lumenmesh::hex::HexMesh;
+use lumenmesh::hex::domain::{
+    DomainTrim, MAX_NON_ORTHOGONALITY_DEG, MAX_SKEWNESS, build_domain, clean_ends,
+};
 use lumenmesh::phantom::evaluate::{BOUNDS, evaluate};
 use lumenmesh::phantom::{PhantomSpec, Preset, TubeTruth, study_of};
-use lumenmesh::{Config, Dtype, QuadMesh, RingLine, RingSet, mesh_study};
+use lumenmesh::{Config, Dtype, MeshResult, QuadMesh, RingLine, RingSet, mesh_study};
 
 /// SplitMix64, seeded per case.
 struct Rng(u64);
@@ -217,6 +222,76 @@ fn lumen_volume_mm3(truth: &TubeTruth, from: DVec3, to: DVec3) -> f64 {
         .sum()
 }
 
+/// `RANDOM_TUBES_DEBUG`: the discarded sections, the clean part `a..b`,
+/// the domain's reasons and its rings ([`print_rings`]).
+fn print_debug(
+    c: &Case,
+    r: &MeshResult,
+    set: &RingSet,
+    (a, b): (usize, usize),
+    hex: Option<&(HexMesh, DomainTrim)>,
+) {
+    for d in &r.discarded {
+        println!("discard at {:?}: {}", d.center, d.reason);
+    }
+    println!(
+        "clean {a}..{b} of {}, truth s {:?}, first ring {:?}, last {:?}",
+        r.rings.len(),
+        c.truth.sectionable_s_mm,
+        r.rings.first().map(|x| x.center),
+        r.rings.last().map(|x| x.center)
+    );
+    if let Some((h, trim)) = hex {
+        println!("domain: {:?}", trim.reasons);
+        print_rings(&c.truth, set, h, trim);
+    }
+}
+
+/// Per ring of the log, where it sits on the true
+/// tube (arc length, distance to the nearer end of the path: a closing
+/// tube's tip), its area against the truth, its plane's tilt from the true
+/// normal plane, and for the domain's bands (`*`) the hex volume between it
+/// and the next ring against the truth.
+fn print_rings(truth: &TubeTruth, set: &RingSet, hex: &HexMesh, trim: &DomainTrim) {
+    let len = truth.samples.last().map_or(0.0, |t| t.s_mm);
+    let cells = hex.cells_per_section;
+    for (r, line) in set.rings.iter().enumerate() {
+        let ring = &line.ring;
+        let c = DVec3::from_array(ring.center);
+        let i = truth.nearest_index(c);
+        let t = truth.samples[i];
+        let tilt = DVec3::from_array(ring.normal)
+            .dot(t.tangent)
+            .abs()
+            .min(1.0)
+            .acos();
+        let true_mm2 = truth.area_at(i);
+        let band = if (trim.first_ring..trim.last_ring).contains(&r) {
+            let k = (r - trim.first_ring) * cells;
+            let v: f64 = (k..k + cells).map(|q| hex.cell_volume_mm3(q)).sum();
+            let next = DVec3::from_array(set.rings[r + 1].ring.center);
+            let want = lumen_volume_mm3(truth, c, next);
+            format!(", band {:+.2} %", 100.0 * (v - want) / want)
+        } else {
+            String::new()
+        };
+        println!(
+            "ring {r:3}{} s {:6.2} mm ({:5.2} from an end): area {:6.2} mm², true {:6.2} ({:+.2} %), tilt {:4.1}°{band}",
+            if r >= trim.first_ring && r <= trim.last_ring {
+                "*"
+            } else {
+                " "
+            },
+            t.s_mm,
+            t.s_mm.min(len - t.s_mm),
+            ring.area_mm2,
+            true_mm2,
+            100.0 * (ring.area_mm2 - true_mm2) / true_mm2,
+            tilt.to_degrees(),
+        );
+    }
+}
+
 #[test]
 fn random_tubes_mesh_within_the_bounds_and_export_a_clean_hex_domain() {
     let cfg = Config::default();
@@ -242,24 +317,15 @@ fn random_tubes_mesh_within_the_bounds_and_export_a_clean_hex_domain() {
         clean.rings = r.rings[a..b].to_vec();
         clean.mesh = QuadMesh::from_rings(&clean.rings);
         let acc = evaluate(&clean, &c.truth);
-        if std::env::var_os("RANDOM_TUBES_DEBUG").is_some() {
-            for d in &r.discarded {
-                println!("discard at {:?}: {}", d.center, d.reason);
-            }
-            println!(
-                "clean {a}..{b} of {}, truth s {:?}, first ring {:?}, last {:?}",
-                r.rings.len(),
-                c.truth.sectionable_s_mm,
-                r.rings.first().map(|x| x.center),
-                r.rings.last().map(|x| x.center)
-            );
-        }
         let missed: Vec<&str> = BOUNDS
             .iter()
             .filter(|b| !b.met_by(&acc))
             .map(|b| b.name)
             .collect();
         let hex = build_domain(&set, &cfg.hex);
+        if std::env::var_os("RANDOM_TUBES_DEBUG").is_some() {
+            print_debug(&c, &r, &set, (a, b), hex.as_ref().ok());
+        }
         let line = match &hex {
             Ok((h, trim)) => {
                 let q = h.quality();
