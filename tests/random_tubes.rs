@@ -311,8 +311,9 @@ fn random_tubes_mesh_within_the_bounds_and_export_a_clean_hex_domain() {
             rings: r.rings.iter().map(RingLine::new).collect(),
         };
         // the mesh's clean part, as the CFD domain and the minimum take it
-        // (closing caps and end rings the volume's edge cut left out)
-        let (a, b, _) = clean_ends(&set);
+        // (closing caps with their domes and end rings the volume's edge cut
+        // left out)
+        let (a, b, _) = clean_ends(&set, cfg.field.sigma_mm);
         let mut clean = r.clone();
         clean.rings = r.rings[a..b].to_vec();
         clean.mesh = QuadMesh::from_rings(&clean.rings);
@@ -322,7 +323,7 @@ fn random_tubes_mesh_within_the_bounds_and_export_a_clean_hex_domain() {
             .filter(|b| !b.met_by(&acc))
             .map(|b| b.name)
             .collect();
-        let hex = build_domain(&set, &cfg.hex);
+        let hex = build_domain(&set, &cfg.hex, cfg.field.sigma_mm);
         if std::env::var_os("RANDOM_TUBES_DEBUG").is_some() {
             print_debug(&c, &r, &set, (a, b), hex.as_ref().ok());
         }

@@ -157,7 +157,8 @@ pub fn write_all(
         let t = std::time::Instant::now();
         let path = out_dir.join(e.file_name());
         if e.needs_hex() && hex.is_none() {
-            let (h, trim) = crate::mesh::hex::domain::build_domain(&set, &cfg.hex)?;
+            let (h, trim) =
+                crate::mesh::hex::domain::build_domain(&set, &cfg.hex, cfg.field.sigma_mm)?;
             tracing::info!(
                 "hex mesh built in {:.0} ms",
                 t.elapsed().as_secs_f64() * 1e3

@@ -285,9 +285,10 @@ impl FlowDomain {
     fn new(out_dir: &Path, cfg: &Config) -> Result<Self> {
         let fc = &cfg.flow;
         // the CFD domain's clean ends (no ring cut by the volume's edge, no
-        // closing cap, no end ring tilted across its neighbour)
+        // closing cap nor its dome, no end ring tilted across its neighbour)
         let all = read_rings(out_dir, cfg.ring.nodes_per_ring)?;
-        let (first, last, left_out) = crate::mesh::hex::domain::clean_ends(&all);
+        let (first, last, left_out) =
+            crate::mesh::hex::domain::clean_ends(&all, cfg.field.sigma_mm);
         for why in &left_out {
             eprintln!("lumenmesh: flow domain: {why}: left out");
         }

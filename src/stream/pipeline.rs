@@ -532,7 +532,7 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
             cfg.ring.nodes_per_ring,
         )
         .ok()
-        .and_then(|set| report::MinimumArea::of_clean(&set))
+        .and_then(|set| report::MinimumArea::of_clean(&set, cfg.field.sigma_mm))
         .or(st.summary.minimum_area.take()),
         centerline_length_mm: crate::method::snake::length(&result.centerline),
         ended: result.ended.clone(),

@@ -187,17 +187,19 @@ pub struct MinimumArea {
     pub arc_length_mm: f64,
     pub area_mm2: f64,
     pub equivalent_diameter_mm: f64,
-    /// End rings not considered (cut by the volume's edge, closing caps,
-    /// tilted across their neighbour: `mesh::hex::domain::clean_ends`),
+    /// End rings not considered (cut by the volume's edge, closing caps and
+    /// the rings within their reach, tilted across their neighbour:
+    /// `mesh::hex::domain::clean_ends`),
     /// one line per reason; the bladder's funnel is never in the log.
     pub left_out: Vec<String>,
 }
 
 impl MinimumArea {
     /// The narrowest ring of a ring set's clean part (its end rings that
-    /// are no clean section left out, and said).
-    pub fn of_clean(set: &crate::mesh::ringlog::RingSet) -> Option<MinimumArea> {
-        let (a, b, left_out) = crate::mesh::hex::domain::clean_ends(set);
+    /// are no clean section left out, and said; `sigma_mm`: the smoothing
+    /// σ the rings were made with, as `clean_ends` takes it).
+    pub fn of_clean(set: &crate::mesh::ringlog::RingSet, sigma_mm: f64) -> Option<MinimumArea> {
+        let (a, b, left_out) = crate::mesh::hex::domain::clean_ends(set, sigma_mm);
         set.rings[a..b]
             .iter()
             .map(|l| &l.ring)

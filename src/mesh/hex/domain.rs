@@ -1,14 +1,24 @@
 //! The CFD domain: which rings of the ring log the hex mesh spans. Its ends
 //! must be clean sections: not a ring the volume's edge cut, not a closing
-//! cap (the lumen ends inside the volume: the last rings shrink), not a
-//! ring tilted so far from its neighbour that their planes cross inside
-//! the tube (where a tube leaves the volume through its side). Those end
-//! rings are left out; then, while the mesh built on the rest has an
-//! inverted cell, or a face past [`MAX_NON_ORTHOGONALITY_DEG`] or
-//! [`MAX_SKEWNESS`], within the end quarters, the rings up to it are left
-//! out too and the mesh is built again. What was left out, and why, is
-//! returned for the report; an export never fails on a study that meshed
-//! unless its middle cannot be meshed.
+//! cap (the lumen ends inside the volume: the last rings shrink) nor a
+//! ring of its dome, whose section the smoothing shrinks, not a ring
+//! tilted so far from its neighbour that their planes cross inside the
+//! tube (where a tube leaves the volume through its side). Those end rings
+//! are left out; then, while the mesh built on the rest has an inverted
+//! cell, or a face past [`MAX_NON_ORTHOGONALITY_DEG`] or [`MAX_SKEWNESS`],
+//! within the end quarters, the rings up to it are left out too and the
+//! mesh is built again. What was left out, and why, is returned for the
+//! report; an export never fails on a study that meshed unless its middle
+//! cannot be meshed.
+//!
+//! A closing cap's dome reaches past its last small ring: the wall there
+//! curves along the tube (κ), and the smoothing `G_σ` moves such a wall
+//! inward by σ²κ/2, which the contour's correction (of the curvature in
+//! the section's plane) does not undo. Its sections are a few per cent
+//! small although they hold most of the tube's area: after a cap, the
+//! rings whose sections this shrinks by more than [`CURVED_WALL_SHRINK`]
+//! of their area (κ from their and their neighbours' radii) are left out
+//! too.
 
 use glam::DVec3;
 use serde::Serialize;
@@ -23,6 +33,12 @@ use crate::mesh::ringlog::RingSet;
 pub const CAP_AREA_FRACTION: f64 = 0.6;
 /// The rings an end ring's area is compared with.
 const CAP_REFERENCE_RINGS: usize = 6;
+/// After a closing cap, a ring whose wall curves along the tube so that
+/// the smoothing shrinks its section by more than this fraction of its
+/// area (σ²κ/r) is the cap's dome. (On the random tubes' closing ends the
+/// rings estimated under 1 % are as accurate as the tube's middle; those
+/// over 1.5 %, 2.6–3.8 % smaller.)
+pub const CURVED_WALL_SHRINK: f64 = 0.01;
 /// Consecutive end rings whose planes' angle θ has `tan θ` past this
 /// fraction of (ring spacing / ring radius) cross, or nearly, inside the
 /// tube.
@@ -48,9 +64,11 @@ pub struct DomainTrim {
 }
 
 /// The end rings that are not clean sections (cut by the volume's edge,
-/// closing caps, planes crossing the next ring's): the range of rings
-/// kept, `first..last` (exclusive), and why the others were left out.
-pub fn clean_ends(set: &RingSet) -> (usize, usize, Vec<String>) {
+/// closing caps and their domes' curved walls, planes crossing the next
+/// ring's): the range of rings kept, `first..last` (exclusive), and why the
+/// others were left out. `sigma_mm` is the smoothing σ the rings were made
+/// with (`field.sigma_mm`), which shrinks the sections of a curved wall.
+pub fn clean_ends(set: &RingSet, sigma_mm: f64) -> (usize, usize, Vec<String>) {
     let n = set.rings.len();
     let (mut a, mut b) = (0, n);
     let mut why = Vec::new();
@@ -71,31 +89,13 @@ pub fn clean_ends(set: &RingSet) -> (usize, usize, Vec<String>) {
     let k = count(&mut back, &|r| cut(n - 1 - r));
     b -= back;
     push_reason(&mut why, k, "end", "cut by the volume's edge");
-    // closing caps
-    let area = |r: usize| set.rings[r].ring.area_mm2;
-    let median_of = |rs: Vec<usize>| {
-        let mut v: Vec<f64> = rs.into_iter().map(area).collect();
-        v.sort_by(|x, y| x.total_cmp(y));
-        v.get(v.len() / 2).copied().unwrap_or(0.0)
-    };
-    let mut k = 0;
-    while k < limit && a + CAP_REFERENCE_RINGS < b {
-        let reference = median_of((a + 1..=a + CAP_REFERENCE_RINGS).collect());
-        if area(a) >= CAP_AREA_FRACTION * reference {
-            break;
-        }
-        (a, k) = (a + 1, k + 1);
-    }
-    push_reason(&mut why, k, "start", "a closing cap (the lumen ends there)");
-    let mut k = 0;
-    while k < limit && b > a + CAP_REFERENCE_RINGS + 1 {
-        let reference = median_of((b - 1 - CAP_REFERENCE_RINGS..b - 1).collect());
-        if area(b - 1) >= CAP_AREA_FRACTION * reference {
-            break;
-        }
-        (b, k) = (b - 1, k + 1);
-    }
-    push_reason(&mut why, k, "end", "a closing cap (the lumen ends there)");
+    // closing caps and their domes
+    let (cap, dome) = closing_cap(set, &|k| a + k, b - a, limit, sigma_mm);
+    a += cap + dome;
+    push_cap_reasons(&mut why, (cap, dome), "start");
+    let (cap, dome) = closing_cap(set, &|k| b - 1 - k, b - a, limit, sigma_mm);
+    b -= cap + dome;
+    push_cap_reasons(&mut why, (cap, dome), "end");
     // planes crossing inside the tube
     let crossing = |r: usize, s: usize| {
         let (p, q) = (&set.rings[r].ring, &set.rings[s].ring);
@@ -129,6 +129,80 @@ pub fn clean_ends(set: &RingSet) -> (usize, usize, Vec<String>) {
     (a, b, why)
 }
 
+/// A closing cap at one end: `ring(k)` is the `k`-th of the `avail` rings
+/// kept so far, counted from that end inward. Returns the cap's rings (end
+/// rings under [`CAP_AREA_FRACTION`] of the median area of the
+/// [`CAP_REFERENCE_RINGS`] after them), then, if there is a cap, its
+/// dome's: the rings after it while the smoothing shrinks their section by
+/// more than [`CURVED_WALL_SHRINK`] ([`wall_shrink`]). Each count stays
+/// under `limit`, and two rings at least are kept.
+fn closing_cap(
+    set: &RingSet,
+    ring: &dyn Fn(usize) -> usize,
+    avail: usize,
+    limit: usize,
+    sigma_mm: f64,
+) -> (usize, usize) {
+    let area = |k: usize| set.rings[ring(k)].ring.area_mm2;
+    let reference = |k: usize| {
+        let mut v: Vec<f64> = (k + 1..=k + CAP_REFERENCE_RINGS).map(area).collect();
+        v.sort_by(|x, y| x.total_cmp(y));
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let mut cap = 0;
+    while cap < limit
+        && cap + CAP_REFERENCE_RINGS < avail
+        && area(cap) < CAP_AREA_FRACTION * reference(cap)
+    {
+        cap += 1;
+    }
+    if cap == 0 {
+        return (0, 0);
+    }
+    let mut k = cap;
+    while k - cap < limit
+        && k + 3 <= avail
+        && wall_shrink(set, [ring(k - 1), ring(k), ring(k + 1)], sigma_mm) > CURVED_WALL_SHRINK
+    {
+        k += 1;
+    }
+    (cap, k - cap)
+}
+
+/// The fraction of its area by which the smoothing `G_σ` shrinks the
+/// section of the middle one of three consecutive rings where the wall
+/// curves along the tube: σ²κ/r (an inward shift σ²κ/2 all round a section
+/// of radius r), κ the curvature of the profile of the rings' equivalent
+/// radii along their centres, positive for a convex wall (a dome).
+/// Infinite for a degenerate ring.
+fn wall_shrink(set: &RingSet, rings: [usize; 3], sigma_mm: f64) -> f64 {
+    let radius = |k: usize| (set.rings[rings[k]].ring.area_mm2 / std::f64::consts::PI).sqrt();
+    let centre = |k: usize| DVec3::from_array(set.rings[rings[k]].ring.center);
+    let (d0, d1) = (
+        (centre(1) - centre(0)).length(),
+        (centre(2) - centre(1)).length(),
+    );
+    let r = radius(1);
+    if !(r > 0.0 && d0 > 0.0 && d1 > 0.0) {
+        return f64::INFINITY;
+    }
+    let (slope0, slope1) = ((r - radius(0)) / d0, (radius(2) - r) / d1);
+    let second = 2.0 * (slope1 - slope0) / (d0 + d1);
+    let slope = 0.5 * (slope0 + slope1);
+    let curvature = -second / (1.0 + slope * slope).powf(1.5);
+    sigma_mm * sigma_mm * curvature / r
+}
+
+fn push_cap_reasons(why: &mut Vec<String>, (cap, dome): (usize, usize), end: &str) {
+    push_reason(why, cap, end, "a closing cap (the lumen ends there)");
+    push_reason(
+        why,
+        dome,
+        end,
+        "a closing cap's dome (its wall curves along the tube: the smoothing shrinks the section)",
+    );
+}
+
 fn push_reason(why: &mut Vec<String>, k: usize, end: &str, what: &str) {
     if k > 0 {
         why.push(format!("{k} ring(s) at the {end}: {what}"));
@@ -136,14 +210,18 @@ fn push_reason(why: &mut Vec<String>, k: usize, end: &str, what: &str) {
 }
 
 /// The hex mesh of the CFD domain of `set` (see the module's text) and
-/// what was left out.
+/// what was left out; `sigma_mm` as for [`clean_ends`].
 ///
 /// # Errors
 /// Fewer than two clean rings; a bad cell outside the end quarters (the
 /// middle of the tube cannot be meshed: consecutive rings cross there);
 /// the hex builder's own errors.
-pub fn build_domain(set: &RingSet, cfg: &HexConfig) -> Result<(HexMesh, DomainTrim)> {
-    let (mut a, mut b, mut reasons) = clean_ends(set);
+pub fn build_domain(
+    set: &RingSet,
+    cfg: &HexConfig,
+    sigma_mm: f64,
+) -> Result<(HexMesh, DomainTrim)> {
+    let (mut a, mut b, mut reasons) = clean_ends(set, sigma_mm);
     for _ in 0..=MAX_REBUILDS {
         if b < a + 2 {
             return Err(Error::Study(format!(
@@ -201,45 +279,58 @@ mod tests {
     use super::*;
     use crate::mesh::hex::tests::ring_set;
 
-    /// A tube along z of radius 3 mm whose lumen closes over its first
-    /// three rings (radii 0.8, 1.6, 2.4 mm) and whose last ring is tilted
-    /// 40° (the volume's side), 1 mm apart.
-    fn closing_and_tilted() -> RingSet {
+    fn smoothstep(x: f64) -> f64 {
+        let x = x.clamp(0.0, 1.0);
+        x * x * (3.0 - 2.0 * x)
+    }
+
+    /// Rings 1 mm apart along z of radius `radius(z)`, the last one tilted
+    /// `tilt_deg` (the volume's side).
+    fn tube(radius: &dyn Fn(f64) -> f64, tilt_deg: f64) -> RingSet {
         let sections: Vec<_> = (0..30)
             .map(|r| {
-                let radius = match r {
-                    0 => 0.8,
-                    1 => 1.6,
-                    2 => 2.4,
-                    _ => 3.0,
-                };
+                let z = r as f64;
                 let t = if r == 29 {
-                    let a = 40f64.to_radians();
+                    let a = tilt_deg.to_radians();
                     DVec3::new(a.sin(), 0.0, a.cos())
                 } else {
                     DVec3::Z
                 };
                 let u = DVec3::Y.cross(t).normalize();
-                (DVec3::new(0.0, 0.0, r as f64), t, u, radius, radius)
+                (DVec3::new(0.0, 0.0, z), t, u, radius(z), radius(z))
             })
             .collect();
-        let mut set = ring_set(32, &sections);
-        for (line, &(_, _, _, a, b)) in set.rings.iter_mut().zip(&sections) {
-            line.ring.area_mm2 = std::f64::consts::PI * a * b;
-        }
-        set
+        ring_set(32, &sections)
+    }
+
+    /// A tube of radius 3 mm whose lumen closes over its first 4.5 mm (the
+    /// random tubes' cap: the area a smoothstep of the distance from the
+    /// tip, 0.5 mm before ring 0) and whose last ring is tilted 40°.
+    fn closing_and_tilted() -> RingSet {
+        tube(&|z| 3.0 * smoothstep((z + 0.5) / 4.0).sqrt(), 40.0)
     }
 
     #[test]
-    fn closing_caps_and_tilted_ends_are_left_out_and_said() {
+    fn closing_caps_their_domes_and_tilted_ends_are_left_out_and_said() {
         let set = closing_and_tilted();
-        let (a, b, why) = clean_ends(&set);
-        assert_eq!((a, b), (2, 29), "{why:?}");
-        assert!(why.iter().any(|w| w.contains("closing cap")), "{why:?}");
-        assert!(why.iter().any(|w| w.contains("tilted")), "{why:?}");
-        let (hex, trim) = build_domain(&set, &HexConfig::default()).unwrap();
-        assert_eq!((trim.first_ring, trim.last_ring), (2, 28));
-        assert_eq!((trim.left_out_start, trim.left_out_end), (2, 1));
+        // rings 0 and 1 (4 % and 32 % of the tube's area) are the cap;
+        // rings 2 and 3 (68 %, 96 %) its dome, the smoothing (σ 0.6 mm)
+        // shrinking them by 3 % and 4 %; ring 29 is tilted across ring 28
+        let (a, b, why) = clean_ends(&set, 0.6);
+        assert_eq!((a, b), (4, 29), "{why:?}");
+        let said = |start: &str| why.iter().any(|w| w.starts_with(start));
+        assert!(
+            said("2 ring(s) at the start: a closing cap (the"),
+            "{why:?}"
+        );
+        assert!(
+            said("2 ring(s) at the start: a closing cap's dome"),
+            "{why:?}"
+        );
+        assert!(said("1 ring(s) at the end: tilted"), "{why:?}");
+        let (hex, trim) = build_domain(&set, &HexConfig::default(), 0.6).unwrap();
+        assert_eq!((trim.first_ring, trim.last_ring), (4, 28));
+        assert_eq!((trim.left_out_start, trim.left_out_end), (4, 1));
         let q = hex.quality();
         assert!(
             q.max_non_orthogonality_deg <= MAX_NON_ORTHOGONALITY_DEG,
@@ -258,9 +349,36 @@ mod tests {
     }
 
     #[test]
+    fn a_domes_rings_shrink_with_the_smoothing() {
+        let set = closing_and_tilted();
+        // σ 0.3 mm shrinks ring 2 by 0.8 %: a clean section
+        assert_eq!(clean_ends(&set, 0.3).0, 2);
+        assert_eq!(clean_ends(&set, 0.0).0, 2);
+        // the same dome seen from the other end
+        let back = RingSet {
+            nodes_per_ring: set.nodes_per_ring,
+            rings: set.rings[..29].iter().rev().cloned().collect(),
+        };
+        let (a, b, why) = clean_ends(&back, 0.6);
+        assert_eq!((a, b), (0, 25), "{why:?}");
+    }
+
+    #[test]
+    fn a_narrowing_at_an_end_is_no_dome() {
+        // the tube narrows to half its radius at ring 0 over 8 mm (where it
+        // leaves the volume): its first five rings, under 0.6 of the next
+        // rings' area, pass for a cap, but the wall after them curves too
+        // gently for a dome (σ 0.6 mm shrinks ring 5 by 0.5 %)
+        let set = tube(&|z| 3.0 * (1.0 - 0.5 * (1.0 - smoothstep(z / 8.0))), 0.0);
+        let (a, b, why) = clean_ends(&set, 0.6);
+        assert_eq!((a, b), (5, 30), "{why:?}");
+        assert!(!why.iter().any(|w| w.contains("dome")), "{why:?}");
+    }
+
+    #[test]
     fn a_clean_tube_keeps_every_ring() {
         let set = crate::mesh::hex::tests::cylinder(32, 20, 3.0, 19.0);
-        let (hex, trim) = build_domain(&set, &HexConfig::default()).unwrap();
+        let (hex, trim) = build_domain(&set, &HexConfig::default(), 0.5).unwrap();
         assert_eq!(
             (trim.left_out_start, trim.left_out_end),
             (0, 0),
