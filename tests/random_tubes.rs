@@ -15,7 +15,7 @@
 //! its discarded sections, and per ring where it sits on the true tube,
 //! its area error and its hex band's volume error); `RANDOM_TUBES=200
 //! RANDOM_TUBES_BASE=1000 cargo test --release --test random_tubes --
-//! --nocapture` is the long search (200 cases, about 80 s: 15 fail,
+//! --nocapture` is the long search (200 cases, about 80 s: 11 fail,
 //! listed in the known failures).
 //!
 //! For closing ends the bounds apply to the tube proper: the mesh's clean
