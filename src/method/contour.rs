@@ -78,8 +78,20 @@ pub fn alpha_shape_boundary(
     if points.len() < 3 {
         return Err(ContourError::TooFewPoints);
     }
-    // dynamic allocation: once per section (the triangulation)
-    let pts: Vec<Point2<f64>> = points.iter().map(|p| Point2::new(p[0], p[1])).collect();
+    // dynamic allocation: once per section (the triangulation). Each point
+    // moved by a fixed sub-nanometre offset of its own: the section's grid
+    // pixels are co-circular four by four, where Delaunay's in-circle test
+    // would fall back to exact arithmetic for every square; nudged, the
+    // fast floating-point test decides, and no triangle's circumradius
+    // changes by more than the nudge.
+    let pts: Vec<Point2<f64>> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let (dx, dy) = nudge_mm(i);
+            Point2::new(p[0] + dx, p[1] + dy)
+        })
+        .collect();
     let tri = DelaunayTriangulation::<Point2<f64>>::bulk_load(pts)
         .map_err(|e| ContourError::Triangulation(format!("{e:?}")))?;
     let alpha_2 = alpha_mm * alpha_mm;
@@ -137,6 +149,22 @@ pub fn alpha_shape_boundary(
         }
     }
     best.map(|b| b.1).ok_or(ContourError::NoBoundary)
+}
+
+/// The largest nudge of a point before triangulation, mm.
+const NUDGE_MM: f64 = 1e-9;
+
+/// Point `i`'s fixed nudge (each axis within ±[`NUDGE_MM`]): a hash of its
+/// index, so the same points give the same triangulation every time.
+fn nudge_mm(i: usize) -> (f64, f64) {
+    let mut z = (i as u64)
+        .wrapping_add(1)
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    let unit = |bits: u64| (bits & 0xFFFF_FFFF) as f64 / u32::MAX as f64 * 2.0 - 1.0;
+    (NUDGE_MM * unit(z), NUDGE_MM * unit(z >> 32))
 }
 
 /// Resamples a closed polygon to `n` nodes equally spaced in arc length,
