@@ -419,7 +419,7 @@ def main():
     if args.max_pace:
         sc = tomllib.loads((ROOT / "hil" / "scenarios" / "throughput_300.toml").read_text())
         best = None
-        for rate in [300, 400, 500, 600, 800, 1000, 1200]:
+        for rate in [300, 400, 500, 600, 800, 1000, 1200, 1500, 2000]:
             s = run_scenario(sc, out_root, rate=float(rate))
             ok = not check(sc, s, done)
             print(f"pace {rate}/s: p99 {s['latency_ms']['p99']:.1f} ms, throughput {s['throughput_slices_per_s']:.0f}/s, {'holds' if ok else 'falls behind'}", file=sys.stderr)
