@@ -72,6 +72,13 @@ fn the_urethra_is_found_below_the_bladder_among_bones() {
         let r = r.unwrap_or_else(|e| panic!("{what}: {e}"));
         let (c, why) = chosen(&r);
         assert!(why.contains("neck"), "{what}: chosen because {why}");
+        // its extent in slices runs to where its tracking ended
+        let last_z = r.rings.last().expect("rings").center.z;
+        assert!(
+            c.last_slice as f64 >= last_z / spacing[2] - 1.0,
+            "{what}: last slice {} but rings reach z {last_z:.1} mm",
+            c.last_slice
+        );
         let neck_true = truth.pelvis.as_ref().unwrap().bladder.neck_mm();
         let neck = DVec3::from_array(c.bladder_neck.expect("a neck"));
         assert!(

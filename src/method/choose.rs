@@ -262,6 +262,9 @@ impl Chooser {
             let c = &mut self.candidates[i];
             if let Some(t) = c.tracker.as_mut() {
                 t.advance(win, now_ms, &mut c.held);
+                if let Some(last) = t.nodes().last() {
+                    c.info.last_slice = (last.z / self.spacing_mm.z).round().max(0.0) as usize;
+                }
             }
             self.forward(i, out);
             return;
