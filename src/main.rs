@@ -228,7 +228,8 @@ enum Cmd {
         #[arg(long, value_name = "MODEL")]
         model: Option<FlowModel>,
         /// TOML config overriding config/default.toml's values ([flow],
-        /// [hex]).
+        /// [hex]; and [field] sigma_mm as the mesh run had it, which sets
+        /// the closing caps' domes the domain leaves out).
         #[arg(long)]
         config: Option<PathBuf>,
     },

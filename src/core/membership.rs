@@ -1,6 +1,9 @@
-//! Lumen membership, the one value every slice is decoded to: a byte per
+//! Lumen membership, the value every slice is decoded to: a byte per
 //! voxel, 0 wholly outside the lumen, [`FULL`] wholly inside, partial
 //! volume between (intensity series keep it through the threshold's ramp).
+//! While the structure to mesh is being chosen, intensity series are also
+//! decoded to levels against the window ([`Threshold::level`]): below,
+//! across or above it, which membership alone cannot tell apart.
 
 /// Membership of a voxel wholly inside the lumen.
 pub const FULL: u8 = 255;

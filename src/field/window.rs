@@ -83,15 +83,25 @@ impl SliceWindow {
     }
 
     /// Slice `k`'s levels against the intensity window (`width × height`,
-    /// [`crate::core::membership::Threshold::level`]); the oldest go once
-    /// the window holds as many as it holds final slices and the slices
-    /// its smoothing still waits for.
+    /// [`crate::core::membership::Threshold::level`]), kept until that
+    /// slice is final and a later slice's levels come (the chooser reads a
+    /// slice's regions as soon as it is final).
     pub fn accept_levels(&mut self, k: usize, levels: Vec<u8>) {
-        let keep = self.capacity + self.smoother.as_ref().map_or(8, |s| s.rz() + 1);
-        while self.levels.len() >= keep {
+        // a slice's levels are read once, when it becomes final: those of
+        // the slices final before this call have been
+        while self
+            .levels
+            .front()
+            .is_some_and(|(kk, _)| *kk < self.finalized)
+        {
             self.levels.pop_front();
         }
         self.levels.push_back((k, levels));
+    }
+
+    /// Lets go of every slice's levels (nobody reads them any more).
+    pub fn clear_levels(&mut self) {
+        self.levels = VecDeque::new();
     }
 
     fn levels_of(&self, k: usize) -> Option<&[u8]> {
@@ -220,15 +230,30 @@ pub struct BlobLevels {
     pub rim_above: usize,
 }
 
-/// [`BlobLevels`] of the region `pixels` (indices into `w × h`) of a
-/// slice with these `levels`; `inside` says whether a pixel is in it.
+/// How far past a region's edge its rim rays look for what encloses it,
+/// mm: past the smoothing's band (the smoothed region's edge may lie a
+/// pixel or two inside the raw one) and a partial-volume voxel.
+pub const RIM_REACH_MM: f64 = 2.0;
+
+/// [`BlobLevels`] of the region `pixels` (indices into `w × h`, pixels
+/// `spacing_mm` apart) of a slice with these `levels`; `inside` says
+/// whether a pixel is in it. From each edge pixel a ray goes out along each
+/// axis where the next pixel is outside the region (one ray per such
+/// pixel); up to [`RIM_REACH_MM`] it passes over voxels inside the window
+/// (marrow or contrast left out by the smoothing, partial volume) and
+/// ends on the first voxel outside it: above the window (cortex) or below
+/// (soft tissue). A ray that meets neither within its reach is counted
+/// as not above.
 fn blob_levels(
     pixels: &[usize],
     levels: &[u8],
     (w, h): (usize, usize),
+    spacing_mm: (f64, f64),
     inside: impl Fn(usize) -> bool,
 ) -> BlobLevels {
     use crate::core::membership::{LEVEL_ABOVE, LEVEL_BELOW};
+    let reach = |px_mm: f64| (RIM_REACH_MM / px_mm.max(1e-6)).ceil().max(2.0) as isize;
+    let (reach_x, reach_y) = (reach(spacing_mm.0), reach(spacing_mm.1));
     let mut b = BlobLevels::default();
     let mut rim_seen = std::collections::HashSet::new();
     for &n in pixels {
@@ -239,20 +264,23 @@ fn blob_levels(
         }
         let (i, j) = ((n % w) as isize, (n / w) as isize);
         for (di, dj) in [(-1, 0), (1, 0), (0, -1), (0, 1)] {
-            for step in 1..=2 {
+            let at = |step: isize| {
                 let (a, c) = (i + di * step, j + dj * step);
-                if a < 0 || c < 0 || a >= w as isize || c >= h as isize {
-                    break;
-                }
-                let m = c as usize * w + a as usize;
-                if inside(m) {
-                    break;
-                }
-                if rim_seen.insert(m) {
-                    b.rim += 1;
-                    b.rim_above += (levels[m] == LEVEL_ABOVE) as usize;
-                }
+                (a >= 0 && c >= 0 && a < w as isize && c < h as isize)
+                    .then(|| c as usize * w + a as usize)
+            };
+            let Some(first) = at(1) else { continue };
+            if inside(first) || !rim_seen.insert(first) {
+                continue;
             }
+            b.rim += 1;
+            let reach = if di != 0 { reach_x } else { reach_y };
+            let ends_above = (1..=reach)
+                .map_while(at)
+                .map(|m| levels[m])
+                .find(|&l| l == LEVEL_ABOVE || l == LEVEL_BELOW)
+                == Some(LEVEL_ABOVE);
+            b.rim_above += ends_above as usize;
         }
     }
     b
@@ -338,9 +366,10 @@ impl SliceWindow {
                 sd_major_mm: l1.sqrt(),
                 sd_minor_mm: l2.sqrt(),
                 ends_mm: (c + major * lo, c + major * hi),
-                levels: self
-                    .levels_of(k)
-                    .map(|l| blob_levels(&members, l, (w, h), |m| r.get(m % w, m / w) >= iso)),
+                levels: self.levels_of(k).map(|l| {
+                    let px = (sp.x, sp.y);
+                    blob_levels(&members, l, (w, h), px, |m| r.get(m % w, m / w) >= iso)
+                }),
             });
         }
         out.sort_by(|a, b| b.area_mm2.total_cmp(&a.area_mm2));

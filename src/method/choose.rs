@@ -20,7 +20,8 @@
 //!    bladder); so is one whose regions are rimmed by voxels brighter than
 //!    the window over more than [`BONE_RIM_FRACTION`] of their edge
 //!    (marrow inside its cortex: with a window `LO:HI` that stops below
-//!    cortex, whatever the bone's width); one that closes inside the
+//!    cortex, whatever the bone's width; not with a seed, which may lie on
+//!    a urethra rimmed by a stent or calcifications); one that closes inside the
 //!    volume before it is a tube (twice as long as wide) is dropped.
 //! 2. **Seed** (`--seed`, `input.seed`): the candidate that passes within
 //!    [`SEED_REACH_MM`] of the seed is chosen, wherever along it the seed
@@ -53,7 +54,8 @@ pub const MAX_URETHRA_RADIUS_MM: f64 = 6.0;
 /// A structure at least this wide (semi-minor axis, mm) whose regions then
 /// fall to a quarter of their area is a bladder, and the fall its neck.
 pub const BLADDER_MIN_RADIUS_MM: f64 = 8.0;
-/// A structure whose regions' rims (the two pixels just outside them) lie
+/// A structure whose regions' rims (rays out from their edges to the first
+/// voxel outside the window, [`crate::field::window::RIM_REACH_MM`]) lie
 /// above the intensity window over more than this fraction is bone marrow
 /// in its cortex: contrast in a urethra or bladder lies in soft tissue.
 pub const BONE_RIM_FRACTION: f64 = 0.5;

@@ -189,6 +189,9 @@ impl Mesher {
         let t1 = Instant::now();
         self.tracker
             .advance(&self.window, now_ms, &mut self.scratch);
+        if !self.wants_levels() {
+            self.window.clear_levels();
+        }
         let (dw, dt) = (
             (t1 - t0).as_secs_f64() * 1e3,
             t1.elapsed().as_secs_f64() * 1e3,
@@ -224,6 +227,9 @@ impl Mesher {
         self.window.accept(arrived, layers);
         self.tracker
             .advance(&self.window, now_ms, &mut self.scratch);
+        if !self.wants_levels() {
+            self.window.clear_levels();
+        }
         let dt = t1.elapsed().as_secs_f64() * 1e3;
         self.times.track_ms += dt;
         self.times.per_slice_ms.push((0.0, dt as f32));

@@ -190,7 +190,7 @@ pub struct MinimumArea {
     pub area_mm2: f64,
     pub equivalent_diameter_mm: f64,
     /// End rings not considered (cut by the volume's edge, closing caps and
-    /// the rings within their reach, tilted across their neighbour:
+    /// their domes' curved walls, tilted across their neighbour:
     /// `mesh::hex::domain::clean_ends`),
     /// one line per reason; the bladder's funnel is never in the log.
     pub left_out: Vec<String>,

@@ -108,7 +108,12 @@ impl Chooser {
         let (Some(window), l) = (self.window, self.structures[i].levels) else {
             return;
         };
+        let seeded = self.seed_mm.is_some();
         let info = &mut self.candidates[i].info;
+        if matches!(info.standing, Standing::Dropped(_)) && info.bright_rim.is_some() {
+            // its figures stay those it was dropped on
+            return;
+        }
         if l.in_window > 0 {
             let mean_level = (l.level_sum / l.in_window as f64).round() as u8;
             info.mean_intensity = window.level_value(mean_level.clamp(1, 254));
@@ -118,7 +123,10 @@ impl Chooser {
         }
         let bright = l.rim_above as f64 / l.rim as f64;
         info.bright_rim = Some(bright);
+        // with a seed the user has said which structure it is: a urethra
+        // rimmed by something bright (a stent, calcifications) stays
         if info.standing == Standing::Pending
+            && !seeded
             && l.rim >= BONE_RIM_MIN_PIXELS
             && bright > BONE_RIM_FRACTION
         {

@@ -122,13 +122,17 @@ impl Tracker {
         });
         let odd = match odd {
             Ok(odd) => odd,
-            // the worker panicked: make its share here instead
-            Err(_) => planned
-                .iter()
-                .skip(1)
-                .step_by(2)
-                .map(|p| self.sectioner.contour(win, &p.plane))
-                .collect(),
+            // the worker panicked: make its share here instead, and a
+            // fresh sectioner for the next burst
+            Err(_) => {
+                self.helper_sectioner = None;
+                planned
+                    .iter()
+                    .skip(1)
+                    .step_by(2)
+                    .map(|p| self.sectioner.contour(win, &p.plane))
+                    .collect()
+            }
         };
         let mut merged = Vec::with_capacity(planned.len());
         let mut odd = odd.into_iter();
