@@ -28,8 +28,10 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-# the binary cargo builds (CARGO_TARGET_DIR, where set, moves it)
-BIN = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "lumenmesh"
+# the binary: $LUMENMESH (not built: another build to compare with), else
+# the one cargo builds (CARGO_TARGET_DIR, where set, moves it)
+BIN = Path(os.environ.get("LUMENMESH") or
+           Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "lumenmesh")
 # How often the watch process's VmRSS is sampled, s.
 RSS_SAMPLE_S = 0.1
 
@@ -395,7 +397,8 @@ def main():
     ap.add_argument("--out", default=str(ROOT / "hil" / "out"))
     ap.add_argument("--max-pace", action="store_true", help="search the highest pace at which throughput_300 holds")
     args = ap.parse_args()
-    subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
+    if not os.environ.get("LUMENMESH"):
+        subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
     files = [Path(p) for p in args.scenarios] or sorted((ROOT / "hil" / "scenarios").glob("*.toml"))
     scenarios = [tomllib.loads(f.read_text()) for f in files]
     # memory baselines (what an rss_within_of names) first
