@@ -135,6 +135,14 @@ pub struct FieldConfig {
     /// Extra margin of the GVF box, in mm, beyond what it always holds: the
     /// lumen's radius (× 1.2), the edge map's support (2σ) and one voxel.
     pub margin_mm: f64,
+    /// Set by the run, never read from a file: the slices are intensities
+    /// decoded through a threshold's ramp, so a wall voxel holds the lumen's
+    /// share of its volume — the voxel itself blurs the wall, as a box of
+    /// its size (variance h²/12 along each axis). The contour's smoothing
+    /// correction then takes σ² + (h_x² + h_y²)/24 for σ²; a mask, sampled
+    /// at the voxel centres, has no such blur.
+    #[serde(skip)]
+    pub partial_volume: bool,
 }
 
 /// Gradient vector flow (Xu & Prince).
@@ -199,7 +207,9 @@ pub struct ContourConfig {
     pub alpha_px: f64,
     /// Level of the smoothed lumen field taken as the wall (0..1).
     pub iso_level: f64,
-    /// Correct the inward shift σ²κ/2 that the smoothing causes.
+    /// Correct the inward shift σ²κ/2 that the smoothing causes (for
+    /// intensity series with the voxel's box blur in σ², see
+    /// [`FieldConfig::partial_volume`]).
     pub curvature_correction: bool,
 }
 
@@ -228,6 +238,7 @@ impl Default for FieldConfig {
     fn default() -> Self {
         FieldConfig {
             sigma_mm: 0.5,
+            partial_volume: false,
             margin_mm: 0.0,
         }
     }

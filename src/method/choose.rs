@@ -177,8 +177,11 @@ impl Chooser {
         frame: WorldFrame,
         window: Option<Threshold>,
     ) -> Self {
+        let mut cfg = cfg.clone();
+        // intensities through a ramp: the wall voxels hold partial volume
+        cfg.field.partial_volume = window.is_some() && cfg.input.ramp_width > 0.0;
         Chooser {
-            cfg: cfg.clone(),
+            cfg,
             spacing_mm,
             seed_mm,
             frame,

@@ -71,6 +71,19 @@ pub struct Sectioner {
     nodes_per_ring: usize,
 }
 
+/// The σ the contour's smoothing correction takes (mm): the smoothing's,
+/// and for intensity series the voxel's own box blur in the slice plane
+/// too ([`crate::core::config::FieldConfig::partial_volume`]).
+pub fn correction_sigma_mm(cfg: &Config, spacing_mm: DVec3) -> f64 {
+    let sigma = cfg.field.sigma_mm;
+    if cfg.field.partial_volume && sigma > 0.0 {
+        let box_var = (spacing_mm.x * spacing_mm.x + spacing_mm.y * spacing_mm.y) / 24.0;
+        (sigma * sigma + box_var).sqrt()
+    } else {
+        sigma
+    }
+}
+
 impl Sectioner {
     pub fn new(cfg: &Config, spacing_mm: DVec3) -> Self {
         let finest = spacing_mm.min_element();
@@ -85,7 +98,7 @@ impl Sectioner {
             points: Vec::new(),
             iso: cfg.contour.iso_level,
             alpha_mm: cfg.contour.alpha_px * px,
-            sigma_mm: cfg.field.sigma_mm,
+            sigma_mm: correction_sigma_mm(cfg, spacing_mm),
             correct: cfg.contour.curvature_correction,
             nodes_per_ring: cfg.ring.nodes_per_ring,
         }
