@@ -18,7 +18,10 @@ mkdir -p "$out"
 browser=$(command -v chromium || command -v chromium-browser || true)
 [ -n "$browser" ] || { echo "check_chromium: no chromium (apt-get install -y chromium)" >&2; exit 2; }
 port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-slices=150
+# 24 s of acquisition at 25 slices/s: two cold Chromium starts (screenshot,
+# then the DOM) must both fall inside it, and a cold start on a fresh CI
+# machine took over 6 s (150 slices ended before the DOM was read)
+slices=600
 "$bin" phantom urethra --out "$out/src" --width 96 --height 96 --slices $slices >/dev/null 2>&1
 rm -rf "$out/live" "$out/run"
 "$bin" watch "$out/live" --out "$out/run" --metrics "$port" 2>"$out/watch.log" &
