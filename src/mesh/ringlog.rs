@@ -144,13 +144,7 @@ pub fn nodes_crc(nodes: impl IntoIterator<Item = [f64; 3]>) -> u32 {
 
 /// The first `count` rings of a ring log, one line at a time, each checked.
 pub fn log_rings(log: &Path, count: usize) -> Result<impl Iterator<Item = Result<RingLine>> + '_> {
-    let f = File::open(log).map_err(|e| Error::io(log, e))?;
-    Ok(std::io::BufRead::lines(std::io::BufReader::new(f))
-        .take(count)
-        .map(move |line| {
-            let line = line.map_err(|e| Error::io(log, e))?;
-            decode_line(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))
-        }))
+    log_lines(log, count, decode_line)
 }
 
 /// As [`log_rings`], the rings' figures without their nodes (each line
@@ -159,12 +153,22 @@ pub fn log_entries(
     log: &Path,
     count: usize,
 ) -> Result<impl Iterator<Item = Result<RingEntry>> + '_> {
+    log_lines(log, count, decode_entry)
+}
+
+/// The first `count` lines of a ring log, each checked and decoded by
+/// `decode` ([`decode_line`] or [`decode_entry`]).
+fn log_lines<T: 'static>(
+    log: &Path,
+    count: usize,
+    decode: fn(&str) -> std::result::Result<T, String>,
+) -> Result<impl Iterator<Item = Result<T>> + '_> {
     let f = File::open(log).map_err(|e| Error::io(log, e))?;
     Ok(std::io::BufRead::lines(std::io::BufReader::new(f))
         .take(count)
         .map(move |line| {
             let line = line.map_err(|e| Error::io(log, e))?;
-            decode_entry(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))
+            decode(&line).map_err(|e| Error::bad_file(log, format!("bad ring line: {e}")))
         }))
 }
 
