@@ -93,10 +93,7 @@ impl Tracker {
     /// second worker with its own sectioner.
     fn contours_of(&mut self, win: &SliceWindow, planned: &[Planned]) -> Vec<Contour> {
         if planned.len() < 2 || self.cfg.stream.ring_workers < 2 {
-            return planned
-                .iter()
-                .map(|p| self.sectioner.contour(win, &p.plane))
-                .collect();
+            return contours(&mut self.sectioner, win, planned, 0, 1);
         }
         let (cfg, spacing) = (&self.cfg, self.spacing_mm);
         let helper = self
@@ -106,34 +103,16 @@ impl Tracker {
         let (even, odd) = std::thread::scope(|s| {
             let odd = s.spawn(|| {
                 let _span = tracing::debug_span!("rings_worker").entered();
-                planned
-                    .iter()
-                    .skip(1)
-                    .step_by(2)
-                    .map(|p| helper.contour(win, &p.plane))
-                    .collect::<Vec<_>>()
+                contours(helper, win, planned, 1, 2)
             });
-            let even: Vec<Contour> = planned
-                .iter()
-                .step_by(2)
-                .map(|p| main.contour(win, &p.plane))
-                .collect();
-            (even, odd.join())
+            (contours(main, win, planned, 0, 2), odd.join())
         });
-        let odd = match odd {
-            Ok(odd) => odd,
+        let odd = odd.unwrap_or_else(|_| {
             // the worker panicked: make its share here instead, and a
             // fresh sectioner for the next burst
-            Err(_) => {
-                self.helper_sectioner = None;
-                planned
-                    .iter()
-                    .skip(1)
-                    .step_by(2)
-                    .map(|p| self.sectioner.contour(win, &p.plane))
-                    .collect()
-            }
-        };
+            self.helper_sectioner = None;
+            contours(&mut self.sectioner, win, planned, 1, 2)
+        });
         let mut merged = Vec::with_capacity(planned.len());
         let mut odd = odd.into_iter();
         for e in even {
@@ -213,4 +192,21 @@ impl Tracker {
             self.placed_tangent(index)
         }
     }
+}
+
+/// The contours of `planned[first]`, `planned[first + step]`, … by one
+/// sectioner, in order.
+fn contours(
+    sectioner: &mut Sectioner,
+    win: &SliceWindow,
+    planned: &[Planned],
+    first: usize,
+    step: usize,
+) -> Vec<Contour> {
+    planned
+        .iter()
+        .skip(first)
+        .step_by(step)
+        .map(|p| sectioner.contour(win, &p.plane))
+        .collect()
 }
