@@ -144,6 +144,23 @@ impl Mesher {
         self.keep = keep;
     }
 
+    /// Hands slice `k`'s levels to the window while the choice wants them.
+    fn take_levels(&mut self, k: usize, levels: Option<Vec<u8>>) {
+        if let Some(l) = levels.filter(|l| l.len() == self.slice_len && self.wants_levels()) {
+            self.window.accept_levels(k, l);
+        }
+    }
+
+    /// Advances the tracking; once the choice is made, the window lets go
+    /// of the levels it held for it.
+    fn advance(&mut self, now_ms: &dyn Fn() -> f64) {
+        self.tracker
+            .advance(&self.window, now_ms, &mut self.scratch);
+        if !self.wants_levels() {
+            self.window.clear_levels();
+        }
+    }
+
     fn collect(&mut self, out: &mut Vec<Output>) {
         for o in self.scratch.drain(..) {
             match &o {
@@ -182,16 +199,11 @@ impl Mesher {
             )));
         }
         let t0 = Instant::now();
-        if let Some(l) = levels.filter(|l| l.len() == self.slice_len && self.wants_levels()) {
-            self.window.accept_levels(self.window.arrived(), l.to_vec());
-        }
+        let levels = levels.filter(|_| self.wants_levels()).map(<[u8]>::to_vec);
+        self.take_levels(self.window.arrived(), levels);
         self.window.push(membership);
         let t1 = Instant::now();
-        self.tracker
-            .advance(&self.window, now_ms, &mut self.scratch);
-        if !self.wants_levels() {
-            self.window.clear_levels();
-        }
+        self.advance(now_ms);
         let (dw, dt) = (
             (t1 - t0).as_secs_f64() * 1e3,
             t1.elapsed().as_secs_f64() * 1e3,
@@ -221,15 +233,9 @@ impl Mesher {
         out: &mut Vec<Output>,
     ) {
         let t1 = Instant::now();
-        if let Some(l) = levels.filter(|l| l.len() == self.slice_len && self.wants_levels()) {
-            self.window.accept_levels(arrived - 1, l);
-        }
+        self.take_levels(arrived - 1, levels);
         self.window.accept(arrived, layers);
-        self.tracker
-            .advance(&self.window, now_ms, &mut self.scratch);
-        if !self.wants_levels() {
-            self.window.clear_levels();
-        }
+        self.advance(now_ms);
         let dt = t1.elapsed().as_secs_f64() * 1e3;
         self.times.track_ms += dt;
         self.times.per_slice_ms.push((0.0, dt as f32));
@@ -246,8 +252,7 @@ impl Mesher {
     ) {
         let t1 = Instant::now();
         self.window.accept_end(total, layers);
-        self.tracker
-            .advance(&self.window, now_ms, &mut self.scratch);
+        self.advance(now_ms);
         self.times.track_ms += t1.elapsed().as_secs_f64() * 1e3;
         self.collect(out);
     }
@@ -265,8 +270,7 @@ impl Mesher {
         let t0 = Instant::now();
         self.window.finish();
         let t1 = Instant::now();
-        self.tracker
-            .advance(&self.window, now_ms, &mut self.scratch);
+        self.advance(now_ms);
         self.times.window_ms += (t1 - t0).as_secs_f64() * 1e3;
         self.times.track_ms += t1.elapsed().as_secs_f64() * 1e3;
         self.collect(out);
