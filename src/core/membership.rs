@@ -138,12 +138,14 @@ impl Threshold {
         }
     }
 
-    /// The intensity a level `1..=254` stands for (the inverse of
-    /// [`Threshold::level`] to within a level's width); `None` outside
-    /// the window.
-    pub fn level_value(&self, level: u8) -> Option<f64> {
-        (level != LEVEL_BELOW && level != LEVEL_ABOVE)
-            .then(|| self.lo + (level - 1) as f64 / 253.0 * self.level_span())
+    /// The intensity a level in `1..=254` stands for (the inverse of
+    /// [`Threshold::level`] to within a level's width), fractional levels
+    /// too (a mean of levels is the level of the mean intensity); `None`
+    /// outside the window's levels.
+    pub fn level_value(&self, level: f64) -> Option<f64> {
+        (1.0..=254.0)
+            .contains(&level)
+            .then(|| self.lo + (level - 1.0) / 253.0 * self.level_span())
     }
 }
 
@@ -186,13 +188,17 @@ mod tests {
         assert_eq!(w.level(800.0), 254);
         let step = 635.0 / 253.0;
         for v in [165.0, 220.0, 400.0, 799.0] {
-            let back = w.level_value(w.level(v)).unwrap();
+            let back = w.level_value(w.level(v) as f64).unwrap();
             assert!((back - v).abs() <= 0.5 * step + 1e-9, "{v} → {back}");
         }
-        assert_eq!(w.level_value(LEVEL_ABOVE), None);
+        assert_eq!(w.level_value(LEVEL_ABOVE as f64), None);
+        assert_eq!(w.level_value(LEVEL_BELOW as f64), None);
+        // a mean of two levels is the mean of their intensities
+        let (a, b) = (w.level_value(10.0).unwrap(), w.level_value(11.0).unwrap());
+        assert!((w.level_value(10.5).unwrap() - 0.5 * (a + b)).abs() < 1e-9);
         let one = Threshold::above(150.0);
         assert_eq!(one.level(1e6), 254, "a one-sided threshold has no above");
-        let back = one.level_value(one.level(1150.0)).unwrap();
+        let back = one.level_value(one.level(1150.0) as f64).unwrap();
         assert!((back - 1150.0).abs() <= 0.5 * ONE_SIDED_LEVEL_SPAN / 253.0 + 1e-9);
     }
 

@@ -115,8 +115,7 @@ impl Chooser {
             return;
         }
         if l.in_window > 0 {
-            let mean_level = (l.level_sum / l.in_window as f64).round() as u8;
-            info.mean_intensity = window.level_value(mean_level.clamp(1, 254));
+            info.mean_intensity = window.level_value(l.level_sum / l.in_window as f64);
         }
         if l.rim == 0 {
             return;
