@@ -189,7 +189,8 @@ def main():
     if not shutil.which("taskset"):
         sys.exit("vs_kimimaro: taskset not found (util-linux)")
     py = venv_python(ROOT / "hil" / "out")
-    subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
+    if not os.environ.get("LUMENMESH"):
+        subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
     bin_ = binary()
     out = args.out.resolve()
     series = out / "series"
