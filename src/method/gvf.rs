@@ -54,8 +54,48 @@ fn idx(d: [usize; 3], i: usize, j: usize, k: usize) -> usize {
     (k * d[1] + j) * d[0] + i
 }
 
-/// Central-difference gradient (per mm) of a flat field with clamped borders.
+/// Central-difference gradient (per mm) of a flat field with clamped borders
+/// (one-sided differences there). Row by row: the interior of a row is one
+/// vectorisable run; [`gradient_reference`] is the per-voxel form a test
+/// holds it equal to.
 fn gradient(f: &[f32], d: [usize; 3], h: DVec3) -> [Vec<f32>; 3] {
+    let n = f.len();
+    let nx = d[0];
+    let mut g = [vec![0f32; n], vec![0f32; n], vec![0f32; n]];
+    let inv = |span: usize, h: f64| (1.0 / ((span.max(1) as f64) * h)) as f32;
+    let [gx, gy, gz] = &mut g;
+    for k in 0..d[2] {
+        let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
+        let iz = inv(kp - km, h.z);
+        for j in 0..d[1] {
+            let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
+            let iy = inv(jp - jm, h.y);
+            let r = idx(d, 0, j, k);
+            let row = &f[r..r + nx];
+            let (ym, yp) = (&f[idx(d, 0, jm, k)..][..nx], &f[idx(d, 0, jp, k)..][..nx]);
+            let (zm, zp) = (&f[idx(d, 0, j, km)..][..nx], &f[idx(d, 0, j, kp)..][..nx]);
+            let (ox, oy, oz) = (&mut gx[r..r + nx], &mut gy[r..r + nx], &mut gz[r..r + nx]);
+            for i in 0..nx {
+                oy[i] = (yp[i] - ym[i]) * iy;
+                oz[i] = (zp[i] - zm[i]) * iz;
+            }
+            if nx == 1 {
+                continue;
+            }
+            let (ie, ic) = (inv(1, h.x), inv(2, h.x));
+            ox[0] = (row[1] - row[0]) * ie;
+            ox[nx - 1] = (row[nx - 1] - row[nx - 2]) * ie;
+            for i in 1..nx - 1 {
+                ox[i] = (row[i + 1] - row[i - 1]) * ic;
+            }
+        }
+    }
+    g
+}
+
+/// The plain per-voxel form of [`gradient`], kept as its reference.
+#[cfg(test)]
+fn gradient_reference(f: &[f32], d: [usize; 3], h: DVec3) -> [Vec<f32>; 3] {
     let n = f.len();
     let mut g = [vec![0f32; n], vec![0f32; n], vec![0f32; n]];
     for k in 0..d[2] {
@@ -65,12 +105,10 @@ fn gradient(f: &[f32], d: [usize; 3], h: DVec3) -> [Vec<f32>; 3] {
                 let (im, ip) = (i.saturating_sub(1), (i + 1).min(d[0] - 1));
                 let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
                 let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
-                let dx = ((ip - im).max(1) as f64) * h.x;
-                let dy = ((jp - jm).max(1) as f64) * h.y;
-                let dz = ((kp - km).max(1) as f64) * h.z;
-                g[0][c] = ((f[idx(d, ip, j, k)] - f[idx(d, im, j, k)]) as f64 / dx) as f32;
-                g[1][c] = ((f[idx(d, i, jp, k)] - f[idx(d, i, jm, k)]) as f64 / dy) as f32;
-                g[2][c] = ((f[idx(d, i, j, kp)] - f[idx(d, i, j, km)]) as f64 / dz) as f32;
+                let inv = |span: usize, h: f64| (1.0 / ((span.max(1) as f64) * h)) as f32;
+                g[0][c] = (f[idx(d, ip, j, k)] - f[idx(d, im, j, k)]) * inv(ip - im, h.x);
+                g[1][c] = (f[idx(d, i, jp, k)] - f[idx(d, i, jm, k)]) * inv(jp - jm, h.y);
+                g[2][c] = (f[idx(d, i, j, kp)] - f[idx(d, i, j, km)]) * inv(kp - km, h.z);
             }
         }
     }
@@ -90,42 +128,158 @@ struct StepCoefficients {
     dt: f32,
 }
 
+/// One voxel of [`step`]: `uc` with its six neighbours, `g` and `b`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn cell(
+    c: StepCoefficients,
+    uc: f32,
+    xm: f32,
+    xp: f32,
+    ym: f32,
+    yp: f32,
+    zm: f32,
+    zp: f32,
+    g: f32,
+    b: f32,
+) -> f32 {
+    let lap =
+        c.cx * (xm + xp - 2.0 * uc) + c.cy * (ym + yp - 2.0 * uc) + c.cz * (zm + zp - 2.0 * uc);
+    uc + c.mu_dt * lap - c.dt * b * (uc - g)
+}
+
 /// One explicit step for one component, `out = u + μΔt ∇²u − Δt b (u − g)`,
-/// with mirrored (Neumann) borders. Rows are processed as slices so the
-/// inner loop has no index clamping and vectorises; [`step_reference`] is
-/// the plain version a test holds it equal to.
+/// with mirrored (Neumann) borders. The interior of each z-plane is one
+/// flat run (all six neighbours in bounds, so it vectorises), its rows'
+/// first and last voxels are then redone with their mirrored x-neighbour,
+/// and the border rows go row by row; [`step_reference`] is the plain
+/// version a test holds it equal to.
 fn step(u: &[f32], g: &[f32], b: &[f32], d: [usize; 3], c: StepCoefficients, out: &mut [f32]) {
-    let nx = d[0];
-    for k in 0..d[2] {
-        let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
-        for j in 0..d[1] {
-            let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
-            let r = idx(d, 0, j, k);
-            let row = &u[r..r + nx];
-            let ym = &u[idx(d, 0, jm, k)..][..nx];
-            let yp = &u[idx(d, 0, jp, k)..][..nx];
-            let zm = &u[idx(d, 0, j, km)..][..nx];
-            let zp = &u[idx(d, 0, j, kp)..][..nx];
-            let gr = &g[r..r + nx];
-            let br = &b[r..r + nx];
-            let o = &mut out[r..r + nx];
-            let cell = |i: usize, left: f32, right: f32| {
-                let uc = row[i];
-                let lap = c.cx * (left + right - 2.0 * uc)
-                    + c.cy * (ym[i] + yp[i] - 2.0 * uc)
-                    + c.cz * (zm[i] + zp[i] - 2.0 * uc);
-                uc + c.mu_dt * lap - c.dt * br[i] * (uc - gr[i])
-            };
-            if nx == 1 {
-                o[0] = cell(0, row[0], row[0]);
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above), the only thing
+        // `step_avx2` requires beyond what `step_portable` does.
+        return unsafe { step_avx2(u, g, b, d, c, out) };
+    }
+    step_portable(u, g, b, d, c, out)
+}
+
+/// [`step_portable`] compiled for AVX2: the same operations in the same
+/// order (no fused multiply-add), eight lanes wide, so bit for bit the
+/// same result.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn step_avx2(
+    u: &[f32],
+    g: &[f32],
+    b: &[f32],
+    d: [usize; 3],
+    c: StepCoefficients,
+    out: &mut [f32],
+) {
+    step_portable(u, g, b, d, c, out)
+}
+
+#[inline(always)]
+fn step_portable(
+    u: &[f32],
+    g: &[f32],
+    b: &[f32],
+    d: [usize; 3],
+    c: StepCoefficients,
+    out: &mut [f32],
+) {
+    let (nx, ny, nz) = (d[0], d[1], d[2]);
+    let flat = nx >= 2 && ny >= 3 && nz >= 3;
+    for k in 0..nz {
+        for j in 0..ny {
+            if flat && k > 0 && k + 1 < nz && j > 0 && j + 1 < ny {
                 continue;
             }
-            o[0] = cell(0, row[0], row[1]);
-            o[nx - 1] = cell(nx - 1, row[nx - 2], row[nx - 1]);
-            for i in 1..nx - 1 {
-                o[i] = cell(i, row[i - 1], row[i + 1]);
+            step_row(u, g, b, d, c, j, k, out);
+        }
+    }
+    if !flat {
+        return;
+    }
+    let plane = nx * ny;
+    for k in 1..nz - 1 {
+        let (start, end) = (idx(d, 0, 1, k), idx(d, 0, ny - 1, k));
+        let n = end - start;
+        let uc = &u[start..end];
+        let (xm, xp) = (&u[start - 1..][..n], &u[start + 1..][..n]);
+        let (ym, yp) = (&u[start - nx..][..n], &u[start + nx..][..n]);
+        let (zm, zp) = (&u[start - plane..][..n], &u[start + plane..][..n]);
+        let (gr, br) = (&g[start..end], &b[start..end]);
+        let o = &mut out[start..end];
+        for i in 0..n {
+            o[i] = cell(
+                c, uc[i], xm[i], xp[i], ym[i], yp[i], zm[i], zp[i], gr[i], br[i],
+            );
+        }
+        for j in 1..ny - 1 {
+            for (i, l, r) in [(0, 0, 1), (nx - 1, nx - 2, nx - 1)] {
+                let n = idx(d, i, j, k);
+                out[n] = cell(
+                    c,
+                    u[n],
+                    u[idx(d, l, j, k)],
+                    u[idx(d, r, j, k)],
+                    u[idx(d, i, j - 1, k)],
+                    u[idx(d, i, j + 1, k)],
+                    u[idx(d, i, j, k - 1)],
+                    u[idx(d, i, j, k + 1)],
+                    g[n],
+                    b[n],
+                );
             }
         }
+    }
+}
+
+/// [`step`] for the row `j` of plane `k`, neighbours clamped.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn step_row(
+    u: &[f32],
+    g: &[f32],
+    b: &[f32],
+    d: [usize; 3],
+    c: StepCoefficients,
+    j: usize,
+    k: usize,
+    out: &mut [f32],
+) {
+    let nx = d[0];
+    let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
+    let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
+    let r = idx(d, 0, j, k);
+    let row = &u[r..r + nx];
+    let ym = &u[idx(d, 0, jm, k)..][..nx];
+    let yp = &u[idx(d, 0, jp, k)..][..nx];
+    let zm = &u[idx(d, 0, j, km)..][..nx];
+    let zp = &u[idx(d, 0, j, kp)..][..nx];
+    let gr = &g[r..r + nx];
+    let br = &b[r..r + nx];
+    let o = &mut out[r..r + nx];
+    // a macro, not a closure: a closure would not be compiled for AVX2
+    // with the function around it, and not inlined into it
+    macro_rules! at {
+        ($i:expr, $l:expr, $r:expr) => {{
+            let i = $i;
+            cell(
+                c, row[i], row[$l], row[$r], ym[i], yp[i], zm[i], zp[i], gr[i], br[i],
+            )
+        }};
+    }
+    if nx == 1 {
+        o[0] = at!(0, 0, 0);
+        return;
+    }
+    o[0] = at!(0, 0, 1);
+    o[nx - 1] = at!(nx - 1, nx - 2, nx - 1);
+    for i in 1..nx - 1 {
+        o[i] = at!(i, i - 1, i + 1);
     }
 }
 
@@ -177,31 +331,31 @@ fn edge_map(s: &[f32], d: [usize; 3], h: DVec3, sigma_mm: Option<f64>) -> Vec<f3
 }
 
 /// Copies the field `warm` (over another box of the same study) into `cur`
-/// where the two boxes overlap.
+/// where the two boxes overlap, a row's overlap at a time.
 fn warm_start(cur: &mut [Vec<f32>; 3], lumen: &Field3, warm: &GvfField) {
     let d = lumen.dims();
     let wd = warm.u.dims();
     let (wo, o) = (warm.u.origin, lumen.origin);
-    for k in 0..d[2] {
-        let gk = (o[2] + k) as i64 - wo[2] as i64;
-        if gk < 0 || gk >= wd[2] as i64 {
-            continue;
-        }
-        for j in 0..d[1] {
-            let gj = (o[1] + j) as i64 - wo[1] as i64;
-            if gj < 0 || gj >= wd[1] as i64 {
-                continue;
-            }
-            for i in 0..d[0] {
-                let gi = (o[0] + i) as i64 - wo[0] as i64;
-                if gi < 0 || gi >= wd[0] as i64 {
-                    continue;
-                }
-                let (gi, gj, gk) = (gi as usize, gj as usize, gk as usize);
-                let c = idx(d, i, j, k);
-                cur[0][c] = warm.u.data[[gk, gj, gi]];
-                cur[1][c] = warm.v.data[[gk, gj, gi]];
-                cur[2][c] = warm.w.data[[gk, gj, gi]];
+    // the overlap along each axis, in this box's indices
+    let span = |a: usize| {
+        let lo = wo[a].max(o[a]);
+        let hi = (wo[a] + wd[a]).min(o[a] + d[a]);
+        (lo < hi).then(|| (lo - o[a], hi - o[a]))
+    };
+    let (Some((i0, i1)), Some((j0, j1)), Some((k0, k1))) = (span(0), span(1), span(2)) else {
+        return;
+    };
+    let sources = [&warm.u.data, &warm.v.data, &warm.w.data];
+    for (dst, src) in cur.iter_mut().zip(sources) {
+        let Some(src) = src.as_slice() else {
+            continue; // a GVF component is always in standard layout
+        };
+        for k in k0..k1 {
+            for j in j0..j1 {
+                let (gi, gj, gk) = (o[0] + i0 - wo[0], o[1] + j - wo[1], o[2] + k - wo[2]);
+                let from = (gk * wd[1] + gj) * wd[0] + gi;
+                let to = idx(d, i0, j, k);
+                dst[to..to + (i1 - i0)].copy_from_slice(&src[from..from + (i1 - i0)]);
             }
         }
     }
@@ -226,8 +380,15 @@ pub fn compute_from(
 ) -> GvfField {
     let d = lumen.dims();
     let h = lumen.spacing_mm;
-    let s: Vec<f32> = lumen.data.iter().copied().collect();
-    let f = edge_map(&s, d, h, sigma_mm);
+    let copied: Vec<f32>;
+    let s = match lumen.data.as_slice() {
+        Some(s) => s,
+        None => {
+            copied = lumen.data.iter().copied().collect();
+            &copied
+        }
+    };
+    let f = edge_map(s, d, h, sigma_mm);
     let gf = gradient(&f, d, h);
     let b: Vec<f32> = (0..f.len())
         .map(|c| gf[0][c] * gf[0][c] + gf[1][c] * gf[1][c] + gf[2][c] * gf[2][c])
@@ -270,8 +431,9 @@ pub fn compute_from(
         .iter()
         .zip(&cur[1])
         .zip(&cur[2])
-        .map(|((a, b), c)| ((*a as f64).powi(2) + (*b as f64).powi(2) + (*c as f64).powi(2)).sqrt())
-        .fold(0f64, f64::max);
+        .map(|((a, b), c)| (*a as f64).powi(2) + (*b as f64).powi(2) + (*c as f64).powi(2))
+        .fold(0f64, f64::max)
+        .sqrt();
     let shape = (d[2], d[1], d[0]);
     let [cu, cv, cw] = cur;
     let wrap = |data: Vec<f32>| Field3 {
@@ -298,7 +460,14 @@ mod tests {
     /// inside the lumen, and vanish on the axis.
     #[test]
     fn fast_step_equals_reference() {
-        for d in [[7usize, 5, 4], [1, 3, 2], [2, 1, 1]] {
+        for d in [
+            [7usize, 5, 4],
+            [1, 3, 2],
+            [2, 1, 1],
+            [2, 3, 3],
+            [3, 4, 5],
+            [21, 19, 13],
+        ] {
             let n = d[0] * d[1] * d[2];
             let f = |s: usize| {
                 (0..n)
@@ -317,6 +486,20 @@ mod tests {
             step(&u, &g, &b, d, c, &mut fast);
             step_reference(&u, &g, &b, d, c, &mut slow);
             assert_eq!(fast, slow, "dims {d:?}");
+        }
+    }
+
+    #[test]
+    fn fast_gradient_equals_reference() {
+        let h = DVec3::new(0.6, 0.55, 1.25);
+        for d in [[7usize, 5, 4], [1, 3, 2], [2, 1, 1], [21, 19, 13]] {
+            let n = d[0] * d[1] * d[2];
+            let f: Vec<f32> = (0..n).map(|i| ((i * 37) % 101) as f32 / 50.0).collect();
+            assert_eq!(
+                gradient(&f, d, h),
+                gradient_reference(&f, d, h),
+                "dims {d:?}"
+            );
         }
     }
 
