@@ -52,6 +52,34 @@ impl Tiles {
         }
     }
 
+    /// The values at `(i[0..4], j)`, as [`Tiles::get`] reads them, with one
+    /// tile look-up when the four lie in one tile (the common case of the
+    /// cubic sampling's rows).
+    #[inline]
+    pub(crate) fn get4(&self, i: [usize; 4], j: usize) -> [f32; 4] {
+        let (ti, tj) = (i[0] / TILE, j / TILE);
+        if ti != i[3] / TILE || ti >= self.nx || tj >= self.ny {
+            return [
+                self.get(i[0], j),
+                self.get(i[1], j),
+                self.get(i[2], j),
+                self.get(i[3], j),
+            ];
+        }
+        match self.slot[tj * self.nx + ti] {
+            0 => [0.0; 4],
+            s => {
+                let row = &self.data[(s as usize - 1) * TILE_PX + (j % TILE) * TILE..][..TILE];
+                [
+                    row[i[0] % TILE],
+                    row[i[1] % TILE],
+                    row[i[2] % TILE],
+                    row[i[3] % TILE],
+                ]
+            }
+        }
+    }
+
     pub(crate) fn tile(&self, t: usize) -> Option<&[f32]> {
         match self.slot.get(t).copied().unwrap_or(0) {
             0 => None,
@@ -150,12 +178,20 @@ impl Smoother {
         let mut out = Tiles::empty(w, h);
         let (nx, ny) = (out.nx, out.ny);
         let mut occupied = vec![false; nx * ny];
+        // a tile's largest membership, a row at a time: whole tiles as
+        // arrays (whose max vectorises), then the row's ragged end
+        let lumen_in = |chunk: &[u8]| chunk.iter().fold(0u8, |a, &m| a.max(m)) >= HALF;
         for j in 0..h {
             let row = &membership[j * w..(j + 1) * w];
-            for (ti, chunk) in row.chunks(TILE).enumerate() {
-                if !occupied[(j / TILE) * nx + ti] && chunk.iter().any(|&m| m >= HALF) {
-                    occupied[(j / TILE) * nx + ti] = true;
-                }
+            let tiles = &mut occupied[(j / TILE) * nx..][..nx];
+            let mut whole = row.chunks_exact(TILE);
+            for (t, chunk) in tiles.iter_mut().zip(&mut whole) {
+                let chunk: &[u8; TILE] = chunk.try_into().expect("chunks_exact");
+                *t = *t || lumen_in(chunk);
+            }
+            let rest = whole.remainder();
+            if !rest.is_empty() {
+                tiles[nx - 1] = tiles[nx - 1] || lumen_in(rest);
             }
         }
         let scale = 1.0 / FULL as f32;
@@ -165,17 +201,22 @@ impl Smoother {
         let rows = TILE + 2 * ry;
         let mut tmp = std::mem::take(&mut self.line);
         tmp.resize(rows * TILE + TILE + 2 * rx, 0.0);
-        let near = |ti: usize, tj: usize| {
-            (tj.saturating_sub(1)..=(tj + 1).min(ny - 1)).any(|b| {
-                (ti.saturating_sub(1)..=(ti + 1).min(nx - 1)).any(|a| occupied[b * nx + a])
-            })
-        };
-        let active = (0..nx * ny).filter(|t| near(t % nx, t / nx)).count();
+        // the occupied tiles and their eight neighbours
+        let mut near = vec![false; nx * ny];
+        for (t, _) in occupied.iter().enumerate().filter(|(_, o)| **o) {
+            let (ti, tj) = (t % nx, t / nx);
+            for b in tj.saturating_sub(1)..=(tj + 1).min(ny - 1) {
+                for a in ti.saturating_sub(1)..=(ti + 1).min(nx - 1) {
+                    near[b * nx + a] = true;
+                }
+            }
+        }
+        let active = near.iter().filter(|n| **n).count();
         // dynamic allocation: once per slice, exactly the tiles needed
         out.data.reserve_exact(active * TILE_PX);
         for tj in 0..ny {
             for ti in 0..nx {
-                if !near(ti, tj) {
+                if !near[tj * nx + ti] {
                     continue;
                 }
                 let (x0, y0) = (ti * TILE, tj * TILE);
@@ -237,12 +278,13 @@ impl Smoother {
         let rz = self.rz() as isize;
         let (first, total) = (self.first.as_ref(), self.total);
         let pending = self.pending.as_slices();
-        let get = |k: isize| Self::pending_rect(pending, first, total, k);
+        // the z-support's slices, one look-up each
+        let support: Vec<Option<&Tiles>> = (-rz..=rz)
+            .map(|dz| Self::pending_rect(pending, first, total, k as isize + dz))
+            .collect();
         let mut out = Tiles::empty(self.width, self.height);
         let n = out.slot.len();
-        let any = |t: usize| {
-            (-rz..=rz).any(|dz| get(k as isize + dz).is_some_and(|l| l.tile(t).is_some()))
-        };
+        let any = |t: usize| support.iter().flatten().any(|l| l.tile(t).is_some());
         // dynamic allocation: once per slice, exactly the tiles needed
         out.data
             .reserve_exact((0..n).filter(|&t| any(t)).count() * TILE_PX);
@@ -251,8 +293,8 @@ impl Smoother {
                 continue;
             }
             let tile = out.add(t);
-            for (dz, wt) in (-rz..=rz).zip(self.kz.iter()) {
-                if let Some(src) = get(k as isize + dz).and_then(|l| l.tile(t)) {
+            for (layer, wt) in support.iter().zip(self.kz.iter()) {
+                if let Some(src) = layer.and_then(|l| l.tile(t)) {
                     for (a, v) in tile.iter_mut().zip(src) {
                         *a += wt * v;
                     }

@@ -421,24 +421,64 @@ impl LumenField for SliceWindow {
             crate::field::volume::catmull_rom(frac[2]),
         );
         let clampi = |i: i64, n: usize| i.clamp(0, n as i64 - 1) as usize;
+        let taps = |a: usize| {
+            let at = |d: i64| clampi(base[a] + d, dims[a]);
+            [at(-1), at(0), at(1), at(2)]
+        };
+        let (ti, tj) = (taps(0), taps(1));
         let mut acc = 0.0;
-        for (dk, wk) in wz.iter().enumerate() {
-            let k = clampi(base[2] + dk as i64 - 1, dims[2]);
+        for (k, wk) in taps(2).into_iter().zip(wz) {
             let Some(layer) = self.layer(k) else {
                 // dropped from the window: no data there any more
                 return Ok(f64::NAN);
             };
-            for (dj, wj) in wy.iter().enumerate() {
-                let j = clampi(base[1] + dj as i64 - 1, dims[1]);
+            for (j, wj) in tj.into_iter().zip(wy) {
+                let row = layer.get4(ti, j);
                 let mut line = 0.0;
-                for (di, wi) in wx.iter().enumerate() {
-                    let i = clampi(base[0] + di as i64 - 1, dims[0]);
-                    line += wi * layer.get(i, j) as f64;
+                for (v, wi) in row.into_iter().zip(wx) {
+                    line += wi * v as f64;
                 }
                 acc += wk * wj * line;
             }
         }
         Ok(acc)
+    }
+}
+
+impl SliceWindow {
+    /// The plain form of [`LumenField::value`]'s tricubic sum, voxel by
+    /// voxel, kept as its reference.
+    #[cfg(test)]
+    fn value_reference(&self, p_mm: DVec3) -> f64 {
+        let v = p_mm / self.spacing_mm;
+        let dims = [
+            self.width,
+            self.height,
+            self.total.unwrap_or(usize::MAX / 2),
+        ];
+        let (mut base, mut frac) = ([0i64; 3], [0f64; 3]);
+        for a in 0..3 {
+            let local = v[a].clamp(-0.5, (dims[a] - 1) as f64 + 0.5);
+            base[a] = local.floor() as i64;
+            frac[a] = local - local.floor();
+        }
+        let w = frac.map(crate::field::volume::catmull_rom);
+        let clampi = |i: i64, n: usize| i.clamp(0, n as i64 - 1) as usize;
+        let mut acc = 0.0;
+        for (dk, wk) in w[2].iter().enumerate() {
+            let layer = self
+                .layer(clampi(base[2] + dk as i64 - 1, dims[2]))
+                .unwrap();
+            for (dj, wj) in w[1].iter().enumerate() {
+                let j = clampi(base[1] + dj as i64 - 1, dims[1]);
+                let mut line = 0.0;
+                for (di, wi) in w[0].iter().enumerate() {
+                    line += wi * layer.get(clampi(base[0] + di as i64 - 1, dims[0]), j) as f64;
+                }
+                acc += wk * wj * line;
+            }
+        }
+        acc
     }
 }
 
@@ -500,5 +540,16 @@ mod tests {
             f64::NEG_INFINITY
         );
         assert!(w2.value(DVec3::new(5.0, 5.0, -sp.z)).unwrap().is_nan());
+        // the row-wise sampling equals the voxel-by-voxel one everywhere,
+        // across tile borders and at the image's edges
+        for n in 0..4000 {
+            let t = |m: usize, span: f64| ((n * m) % 997) as f64 / 997.0 * span - 0.5;
+            let p = DVec3::new(t(31, nx as f64), t(57, ny as f64), t(83, nz as f64)) * sp;
+            assert_eq!(
+                w.value(p).unwrap().to_bits(),
+                w.value_reference(p).to_bits(),
+                "{p}"
+            );
+        }
     }
 }
