@@ -114,17 +114,22 @@ impl Decoder {
     }
 
     fn look_up(dtype: Dtype, lut: &[u8], bytes: &[u8], out: &mut [u8]) {
-        match dtype {
-            Dtype::U8 => {
+        // As arrays, the tables' sizes are known, and so is every index
+        // (a byte, two bytes) within them: the loops carry no bounds check.
+        match (dtype, lut.try_into(), lut.try_into()) {
+            (Dtype::U8, Ok(lut), _) => {
+                let lut: &[u8; 256] = lut;
                 for (o, &b) in out.iter_mut().zip(bytes) {
                     *o = lut[b as usize];
                 }
             }
-            Dtype::U16 | Dtype::I16 => {
+            (Dtype::U16 | Dtype::I16, _, Ok(lut)) => {
+                let lut: &[u8; 65536] = lut;
                 for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
                     *o = lut[u16::from_le_bytes([c[0], c[1]]) as usize];
                 }
             }
+            _ => unreachable!("Decoder::table makes 256 or 65,536 entries"),
         }
     }
 }

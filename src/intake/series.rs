@@ -5,7 +5,7 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use memmap2::Mmap;
+use memmap2::MmapOptions;
 use serde::Deserialize;
 
 use crate::core::config::InputConfig;
@@ -402,7 +402,8 @@ impl SeriesInfo {
     /// [`SeriesInfo::read_slice`], and with `levels` (`width × height`
     /// values) each value's level against the window too
     /// ([`Threshold::level`]: below, across, above it); a series without
-    /// a threshold (a mask) has none, and `levels` is left alone.
+    /// a threshold (a mask) has none, and `levels` is left alone. Every
+    /// value of `out` is written, so a buffer can be reused unzeroed.
     ///
     /// # Errors
     /// As [`SeriesInfo::read_slice`].
@@ -412,6 +413,12 @@ impl SeriesInfo {
         out: &mut [u8],
         mut levels: Option<&mut [u8]>,
     ) -> Result<()> {
+        // every value of `out` is written (intake reuses its buffers): the
+        // raw decode writes all of a slice checked to be whole; the others
+        // start from zero
+        if !matches!(self.source, Source::Raw) {
+            out.fill(0);
+        }
         let (t, w) = (self.threshold, self.ramp_width);
         let mut put_levels = |values: &mut dyn Iterator<Item = f64>| {
             if let (Some(t), Some(l)) = (t, levels.as_deref_mut()) {
@@ -472,7 +479,10 @@ impl SeriesInfo {
         // that writes in place is waited for until the file has its size,
         // see `pipeline::wait_until_whole`; one that sizes the file first
         // and fills it afterwards breaks the contract and is not detected.)
-        let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(&path, e))?;
+        // `populate`: the whole (small) file is mapped in one call instead of
+        // a page fault per 4 KiB page as the decoder reads it.
+        let map =
+            unsafe { MmapOptions::new().populate().map(&file) }.map_err(|e| Error::io(&path, e))?;
         self.decode_slice_bytes(&path, &map, out)?;
         if let Some(l) = levels {
             self.decoder.decode_levels(&map, l);

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime};
 
-use crossbeam_channel::Sender;
+use crossbeam_channel::{Receiver, Sender};
 
 use crate::core::config::Config;
 use crate::core::error::{Error, Result};
@@ -240,8 +240,9 @@ pub(crate) fn wait_for_series(
 
 /// The intake loop: sends slice 0, 1, … until the series is complete, the
 /// run is stopped (`stop`) or the mesher has gone, each with its levels
-/// against the window while `levels_wanted` is set; adds the time spent
-/// reading to `busy_ms`.
+/// against the window while `levels_wanted` is set, decoding into the
+/// buffers the field stage hands back (`spare`) where there are any; adds
+/// the time spent reading to `busy_ms`.
 ///
 /// # Errors
 /// A batch folder that lacks a promised slice; a live slice that does not
@@ -252,7 +253,7 @@ pub(crate) fn run_intake(
     mode: Mode,
     (stop, levels_wanted): (&AtomicBool, &AtomicBool),
     clock: RunClock,
-    tx: Sender<SliceMsg>,
+    (tx, spare): (Sender<SliceMsg>, Receiver<Vec<u8>>),
     stats: &mut IntakeStats,
 ) -> Result<IntakeEnd> {
     let expected = match mode {
@@ -278,7 +279,13 @@ pub(crate) fn run_intake(
             _ => (info.slice_path(k), None),
         };
         let ts = Instant::now();
-        let mut membership = vec![0u8; info.width * info.height];
+        let slice_len = info.width * info.height;
+        // every byte is written by the read (SeriesInfo::read_slice_levels)
+        let mut membership = spare
+            .try_recv()
+            .ok()
+            .filter(|b| b.len() == slice_len)
+            .unwrap_or_else(|| vec![0u8; slice_len]);
         let mut levels = (info.threshold.is_some() && levels_wanted.load(Ordering::Relaxed))
             .then(|| vec![0u8; membership.len()]);
         info.read_slice_levels(k, &mut membership, levels.as_deref_mut())?;

@@ -268,6 +268,9 @@ fn run_stages(
     let (slice_tx, slice_rx) = bounded::<SliceMsg>(cap);
     let (field_tx, field_rx) = bounded::<FieldMsg>(cap);
     let (sink_tx, sink_rx) = bounded::<SinkMsg>(cap * 8);
+    // slice buffers the field stage is done with, back to intake: a fresh
+    // 0.25 MiB buffer per slice costs a page fault per 4 KiB on first write
+    let (spare_tx, spare_rx) = bounded::<Vec<u8>>(cap + 2);
     let (mode, stop, keep) = (opts.mode, &*opts.stop, opts.keep_result);
     let setup = SinkSetup {
         recovered,
@@ -296,12 +299,19 @@ fn run_stages(
             let _span = tracing::info_span!("intake").entered();
             let mut stats = IntakeStats::default();
             let flags = (stop, levels_wanted);
-            let r = run_intake(info, cfg, mode, flags, clock, slice_tx, &mut stats);
+            let chans = (slice_tx, spare_rx);
+            let r = run_intake(info, cfg, mode, flags, clock, chans, &mut stats);
             (r, stats)
         });
         let live_field = live.clone();
         let field_h = spawn("field").spawn_scoped(s, move || {
-            run_field(info, spacing, cfg, (slice_rx, field_tx), live_field)
+            run_field(
+                info,
+                spacing,
+                cfg,
+                (slice_rx, field_tx, spare_tx),
+                live_field,
+            )
         });
         let mesher_h = spawn("mesher").spawn_scoped(s, move || {
             let chans = (field_rx, sink_tx);
@@ -343,13 +353,14 @@ fn run_stages(
     })
 }
 
-/// The field stage: smooths each slice as it arrives and sends on the
-/// layers it makes final; returns its time per slice, ms.
+/// The field stage: smooths each slice as it arrives, sends on the layers
+/// it makes final and hands the slice's buffer back to intake (`spare`);
+/// returns its time per slice, ms.
 fn run_field(
     info: &SeriesInfo,
     spacing: DVec3,
     cfg: &Config,
-    (rx, tx): (Receiver<SliceMsg>, Sender<FieldMsg>),
+    (rx, tx, spare): (Receiver<SliceMsg>, Sender<FieldMsg>, Sender<Vec<u8>>),
     live: Option<Arc<LiveMetrics>>,
 ) -> Vec<f32> {
     let mut sm = Smoother::new(info.width, info.height, spacing, cfg.field.sigma_mm);
@@ -358,6 +369,8 @@ fn run_field(
         let _span = tracing::debug_span!("smooth", k = msg.k).entered();
         let ts = Instant::now();
         let layers = sm.push(&msg.membership);
+        // never waits: with intake's spares full (or intake gone) it is dropped
+        let _ = spare.try_send(msg.membership);
         let ms = ts.elapsed().as_secs_f64() * 1e3;
         per_slice_ms.push(ms as f32);
         if let Some(m) = &live {
