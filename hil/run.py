@@ -344,6 +344,8 @@ def run_scenario(sc, out_root, rate=None, keep=False):
     (dest / "latency.json").write_text(json.dumps({"summary": summary, "slice_latency_ms": lat,
                                                    "slice_arrival_ms": arrivals,
                                                    "rss_mib": [[round(t, 3), r] for t, r in rss]}, indent=1))
+    # watch's own report beside the summary: per-slice stage times, rings
+    shutil.copy(out / "report.json", dest / "report.json")
     pts = [(k, v) for k, v in enumerate(lat) if v is not None]
     stages = rep.get("slice_stage_ms", [])
     smooth = [(k, v[0]) for k, v in enumerate(stages)]
