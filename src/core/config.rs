@@ -175,8 +175,10 @@ pub struct SnakeConfig {
     /// Largest move of a node in one iteration, as a fraction of the finest
     /// voxel spacing.
     pub step_fraction: f64,
-    /// Passes that move each new node to the centroid of its cross-section
-    /// (sub-voxel centering beyond the paper); at least one is made.
+    /// Largest number of passes that move each new node to the centroid of its
+    /// cross-section (sub-voxel centering beyond the paper); at least one is
+    /// made, and a pass that moves the node by less than a section pixel is
+    /// the last (a further one would only re-sample the same plane).
     pub refine_passes: u32,
     /// Half-width, in nodes, of the centred difference that gives tangents.
     pub tangent_half_width: usize,

@@ -104,6 +104,11 @@ impl Sectioner {
         }
     }
 
+    /// The section grid's pixel size, mm.
+    pub fn pixel_mm(&self) -> f64 {
+        self.sampler.pixel_mm()
+    }
+
     fn region<F: LumenField + ?Sized>(
         &mut self,
         field: &F,

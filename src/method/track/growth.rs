@@ -215,6 +215,12 @@ impl Tracker {
     /// Moves `node` onto the centroid of its section normal to `tangent`,
     /// `snake.refine_passes` times (at least once), stopping at the first
     /// section without one; `radius_mm` stands until a pass centres it.
+    /// A pass that moves the node by less than a section pixel ends the
+    /// passes: the next one would cut the same plane (the node moves
+    /// within it) on a grid shifted by less than a pixel, and only
+    /// re-draw the grid's own jitter of the centroid (0.01–0.05 mm on the
+    /// urethra phantom, where the second and third passes moved the node
+    /// by a median 0.016 and 0.011 mm).
     fn centre_on_sections(
         &mut self,
         win: &SliceWindow,
@@ -232,8 +238,13 @@ impl Tracker {
             let plane = Plane::normal_to(centred.node, tangent);
             match self.sectioner.centroid(win, &plane, min_cut_area_mm2) {
                 Ok((centroid, width_mm)) => {
-                    centred.node = plane.to_world(centroid[0], centroid[1]);
+                    let moved_to = plane.to_world(centroid[0], centroid[1]);
+                    let moved_mm = (moved_to - centred.node).length();
+                    centred.node = moved_to;
                     centred.radius_mm = 0.5 * width_mm;
+                    if moved_mm < self.sectioner.pixel_mm() {
+                        break;
+                    }
                 }
                 Err(fault) => {
                     centred.fault = Some((pass, fault));
