@@ -180,6 +180,8 @@ unsafe fn step_avx2(
     step_portable(u, g, b, d, c, out)
 }
 
+/// The body of [`step`], inlined into each of its compilations (for the
+/// baseline CPU and for AVX2).
 #[inline(always)]
 fn step_portable(
     u: &[f32],
