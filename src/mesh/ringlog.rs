@@ -97,14 +97,19 @@ pub fn encode_line(line: &RingLine) -> String {
 
 /// Checks and parses one ring-log line (without its newline).
 pub fn decode_line(line: &str) -> std::result::Result<RingLine, String> {
-    let body = checked_body(line)?;
-    serde_json::from_str(&body).map_err(|e| format!("bad ring: {e}"))
+    decode_as(line)
 }
 
 /// As [`decode_line`], the ring's figures only: its nodes are checked by
 /// the CRC but skipped, not parsed (most of a line's parsing time is its
 /// nodes' coordinates).
 pub fn decode_entry(line: &str) -> std::result::Result<RingEntry, String> {
+    decode_as(line)
+}
+
+/// The line, its CRC checked, parsed as `T` (the whole line, or the
+/// fields `T` has).
+fn decode_as<T: serde::de::DeserializeOwned>(line: &str) -> std::result::Result<T, String> {
     let body = checked_body(line)?;
     serde_json::from_str(&body).map_err(|e| format!("bad ring: {e}"))
 }
