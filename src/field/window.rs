@@ -222,12 +222,22 @@ pub struct BlobLevels {
     /// Sum and count of the levels of its pixels inside the window.
     pub level_sum: f64,
     pub in_window: usize,
-    /// Pixels just outside it (4-neighbours of the region, and the next
-    /// pixel beyond each), and how many of them lie above the window:
-    /// a region rimmed by brighter-than-lumen voxels is marrow in its
-    /// cortex, not contrast in soft tissue.
+    /// Its rim: the pixels just outside it (4-neighbours of its edge
+    /// pixels), and how many of them start a ray that ends above the
+    /// window ([`blob_levels`]): a region rimmed by brighter-than-lumen
+    /// voxels is marrow in its cortex, not contrast in soft tissue.
     pub rim: usize,
     pub rim_above: usize,
+}
+
+impl std::ops::AddAssign for BlobLevels {
+    /// The levels of two regions together (a structure's over its slices).
+    fn add_assign(&mut self, l: BlobLevels) {
+        self.level_sum += l.level_sum;
+        self.in_window += l.in_window;
+        self.rim += l.rim;
+        self.rim_above += l.rim_above;
+    }
 }
 
 /// How far past a region's edge its rim rays look for what encloses it,

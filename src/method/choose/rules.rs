@@ -93,8 +93,8 @@ impl Chooser {
             st.areas.push((k, blob.area_mm2));
             st.widest_mm = st.widest_mm.max(semi_minor_mm(&blob));
             self.bladder_seen |= st.started_inside && st.widest_mm >= BLADDER_MIN_RADIUS_MM;
-            if let Some(l) = &blob.levels {
-                add_levels(&mut st.levels, l);
+            if let Some(l) = blob.levels {
+                st.levels += l;
                 self.judge_levels(structure);
             }
             next.push(super::Followed { blob, structure });
@@ -395,14 +395,6 @@ impl Chooser {
         text.push_str(" pass --seed X,Y,Z (mm, the output frame) on the urethra");
         text
     }
-}
-
-/// Adds a region's levels to its structure's.
-fn add_levels(sum: &mut BlobLevels, l: &BlobLevels) {
-    sum.level_sum += l.level_sum;
-    sum.in_window += l.in_window;
-    sum.rim += l.rim;
-    sum.rim_above += l.rim_above;
 }
 
 /// A tube: tracked twice as far as it is wide.
