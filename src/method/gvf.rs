@@ -154,14 +154,25 @@ fn cell(
 /// first and last voxels are then redone with their mirrored x-neighbour,
 /// and the border rows go row by row; [`step_reference`] is the plain
 /// version a test holds it equal to.
-fn step(u: &[f32], g: &[f32], b: &[f32], d: [usize; 3], c: StepCoefficients, out: &mut [f32]) {
+fn step(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above), the only thing
         // `step_avx2` requires beyond what `step_portable` does.
-        return unsafe { step_avx2(u, g, b, d, c, out) };
+        return unsafe { step_avx2(s, c, out) };
     }
-    step_portable(u, g, b, d, c, out)
+    step_portable(s, c, out)
+}
+
+/// What one step of one component reads: the component `u`, its target
+/// `g` (that component of ∇f) and the weight `b` (|∇f|²), over a box of
+/// dimensions `d`.
+#[derive(Clone, Copy)]
+struct StepInput<'a> {
+    u: &'a [f32],
+    g: &'a [f32],
+    b: &'a [f32],
+    d: [usize; 3],
 }
 
 /// [`step_portable`] compiled for AVX2: the same operations in the same
@@ -169,28 +180,15 @@ fn step(u: &[f32], g: &[f32], b: &[f32], d: [usize; 3], c: StepCoefficients, out
 /// same result.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn step_avx2(
-    u: &[f32],
-    g: &[f32],
-    b: &[f32],
-    d: [usize; 3],
-    c: StepCoefficients,
-    out: &mut [f32],
-) {
-    step_portable(u, g, b, d, c, out)
+unsafe fn step_avx2(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
+    step_portable(s, c, out)
 }
 
 /// The body of [`step`], inlined into each of its compilations (for the
 /// baseline CPU and for AVX2).
 #[inline(always)]
-fn step_portable(
-    u: &[f32],
-    g: &[f32],
-    b: &[f32],
-    d: [usize; 3],
-    c: StepCoefficients,
-    out: &mut [f32],
-) {
+fn step_portable(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
+    let StepInput { u, g, b, d } = s;
     let (nx, ny, nz) = (d[0], d[1], d[2]);
     let flat = nx >= 2 && ny >= 3 && nz >= 3;
     for k in 0..nz {
@@ -198,7 +196,7 @@ fn step_portable(
             if flat && k > 0 && k + 1 < nz && j > 0 && j + 1 < ny {
                 continue;
             }
-            step_row(u, g, b, d, c, j, k, out);
+            step_row(s, c, (j, k), out);
         }
     }
     if !flat {
@@ -241,17 +239,8 @@ fn step_portable(
 
 /// [`step`] for the row `j` of plane `k`, neighbours clamped.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn step_row(
-    u: &[f32],
-    g: &[f32],
-    b: &[f32],
-    d: [usize; 3],
-    c: StepCoefficients,
-    j: usize,
-    k: usize,
-    out: &mut [f32],
-) {
+fn step_row(s: StepInput, c: StepCoefficients, (j, k): (usize, usize), out: &mut [f32]) {
+    let StepInput { u, g, b, d } = s;
     let nx = d[0];
     let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
     let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
@@ -287,14 +276,8 @@ fn step_row(
 
 /// The plain per-voxel form of [`step`], kept as its reference.
 #[cfg(test)]
-fn step_reference(
-    u: &[f32],
-    g: &[f32],
-    b: &[f32],
-    d: [usize; 3],
-    c: StepCoefficients,
-    out: &mut [f32],
-) {
+fn step_reference(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
+    let StepInput { u, g, b, d } = s;
     for k in 0..d[2] {
         for j in 0..d[1] {
             for i in 0..d[0] {
@@ -425,7 +408,13 @@ pub fn compute_from(
     };
     for _ in 0..iterations {
         for comp in 0..3 {
-            step(&cur[comp], &gf[comp], &b, d, coef, &mut next[comp]);
+            let input = StepInput {
+                u: &cur[comp],
+                g: &gf[comp],
+                b: &b,
+                d,
+            };
+            step(input, coef, &mut next[comp]);
         }
         std::mem::swap(&mut cur, &mut next);
     }
@@ -485,8 +474,14 @@ mod tests {
                 dt: 0.3,
             };
             let (mut fast, mut slow) = (vec![0f32; n], vec![0f32; n]);
-            step(&u, &g, &b, d, c, &mut fast);
-            step_reference(&u, &g, &b, d, c, &mut slow);
+            let input = StepInput {
+                u: &u,
+                g: &g,
+                b: &b,
+                d,
+            };
+            step(input, c, &mut fast);
+            step_reference(input, c, &mut slow);
             assert_eq!(fast, slow, "dims {d:?}");
         }
     }
