@@ -228,8 +228,9 @@ enum Cmd {
         #[arg(long, value_name = "MODEL")]
         model: Option<FlowModel>,
         /// TOML config overriding config/default.toml's values ([flow],
-        /// [hex]; and [field] sigma_mm as the mesh run had it, which sets
-        /// the closing caps' domes the domain leaves out).
+        /// [hex]). The smoothing σ that sets the closing caps' domes the
+        /// domain leaves out is the mesh run's, from its report.json
+        /// ([field] sigma_mm only where the folder has no report).
         #[arg(long)]
         config: Option<PathBuf>,
     },

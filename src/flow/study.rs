@@ -117,6 +117,34 @@ fn read_rings(out_dir: &Path, n: usize) -> Result<RingSet> {
     RingSet::from_log(&log, count, n)
 }
 
+/// The smoothing σ the mesh in `out_dir` was made with, mm: its
+/// report.json's `smoothing_sigma_mm` (CONTRACTS §5), else — no report (a
+/// run that did not finish), an older one without the field, or one that
+/// cannot be read, which is said — `fallback_mm` (the config's).
+fn mesh_sigma_mm(out_dir: &Path, fallback_mm: f64) -> f64 {
+    #[derive(serde::Deserialize)]
+    struct MeshRun {
+        smoothing_sigma_mm: Option<f64>,
+    }
+    let path = out_dir.join("report.json");
+    let Ok(file) = std::fs::File::open(&path) else {
+        return fallback_mm;
+    };
+    match serde_json::from_reader::<_, MeshRun>(std::io::BufReader::new(file)) {
+        Ok(MeshRun {
+            smoothing_sigma_mm: Some(s),
+        }) if s.is_finite() && s >= 0.0 => s,
+        Ok(_) => fallback_mm,
+        Err(e) => {
+            eprintln!(
+                "lumenmesh: {}: not read ({e}); the smoothing σ is the config's, {fallback_mm} mm",
+                path.display()
+            );
+            fallback_mm
+        }
+    }
+}
+
 /// The ring set with every ring resampled to `n` nodes by arc length from
 /// its node 0 (so consecutive rings stay aligned): the flow mesh need not
 /// be as fine around the tube as the surface mesh.
@@ -287,8 +315,8 @@ impl FlowDomain {
         // the CFD domain's clean ends (no ring cut by the volume's edge, no
         // closing cap nor its dome, no end ring tilted across its neighbour)
         let all = read_rings(out_dir, cfg.ring.nodes_per_ring)?;
-        let (first, last, left_out) =
-            crate::mesh::hex::domain::clean_ends(&all, cfg.field.sigma_mm);
+        let sigma_mm = mesh_sigma_mm(out_dir, cfg.field.sigma_mm);
+        let (first, last, left_out) = crate::mesh::hex::domain::clean_ends(&all, sigma_mm);
         for why in &left_out {
             eprintln!("lumenmesh: flow domain: {why}: left out");
         }
@@ -647,6 +675,29 @@ fn write_profile(
 
 #[cfg(test)]
 mod tests {
+    /// The σ of the closing caps' domes is the mesh run's, from its
+    /// report, and the config's only where the report does not say.
+    #[test]
+    fn the_domes_sigma_is_the_mesh_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let report = dir.path().join("report.json");
+        assert_eq!(super::mesh_sigma_mm(dir.path(), 0.5), 0.5, "no report");
+        std::fs::write(
+            &report,
+            r#"{"nodes_per_ring": 32, "smoothing_sigma_mm": 0.7}"#,
+        )
+        .unwrap();
+        assert_eq!(super::mesh_sigma_mm(dir.path(), 0.5), 0.7);
+        std::fs::write(&report, r#"{"nodes_per_ring": 32}"#).unwrap();
+        assert_eq!(
+            super::mesh_sigma_mm(dir.path(), 0.5),
+            0.5,
+            "an older report"
+        );
+        std::fs::write(&report, "{torn").unwrap();
+        assert_eq!(super::mesh_sigma_mm(dir.path(), 0.4), 0.4, "a torn report");
+    }
+
     use super::*;
 
     fn run_at(q: f64, dp: f64, converged: bool) -> FlowRun {

@@ -536,6 +536,7 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
         spacing_mm: info.spacing_mm,
         nodes_per_ring: cfg.ring.nodes_per_ring,
         ring_spacing_mm: cfg.snake.spacing_mm,
+        smoothing_sigma_mm: cfg.field.sigma_mm,
         rings: report::LogRings {
             log: ctx.log_path.clone(),
             count: st.summary.count,

@@ -246,6 +246,10 @@ pub struct Report {
     pub spacing_mm: [f64; 3],
     pub nodes_per_ring: usize,
     pub ring_spacing_mm: f64,
+    /// The smoothing σ the rings were made with (`field.sigma_mm`), mm:
+    /// `lumenmesh flow` reads it to tell a closing cap's dome, whose
+    /// sections the smoothing shrank, as the mesh run did.
+    pub smoothing_sigma_mm: f64,
     /// Every ring (streamed from `rings.jsonl` when written: the report's
     /// memory does not grow with the study).
     pub rings: LogRings,
