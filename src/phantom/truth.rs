@@ -31,8 +31,12 @@ pub struct TubeTruth {
     /// Arc-length range of the centerline inside the volume, mm (for the
     /// pelvis preset: from the bladder neck).
     pub inside_s_mm: (f64, f64),
-    /// Arc-length range over which the whole true cross-section lies inside
-    /// the volume (where a perpendicular section can exist at all), mm.
+    /// Arc-length range over which the whole true cross-section lies within
+    /// the span of the voxel centres (where a perpendicular section can
+    /// exist at all, with a sample beyond its wall on every side), mm. A
+    /// wall is only seen between two voxel centres: where the lumen reaches
+    /// past the outermost centre, in the half voxel before the volume's
+    /// face, no sample shows it closing there.
     pub sectionable_s_mm: (f64, f64),
 }
 
@@ -309,10 +313,19 @@ impl TubeTruth {
         };
         let first = samples.iter().position(|t| in_vol(t.pos)).unwrap_or(0);
         let last = samples.iter().rposition(|t| in_vol(t.pos)).unwrap_or(0);
+        let in_centres = |q: DVec3| {
+            let v = q / spec.spacing();
+            v.x >= 0.0
+                && v.y >= 0.0
+                && v.z >= 0.0
+                && v.x <= (spec.width - 1) as f64
+                && v.y <= (spec.height - 1) as f64
+                && v.z <= (spec.slices - 1) as f64
+        };
         let whole = |t: &TubeSample| {
             (0..32).all(|k| {
                 let a = std::f64::consts::TAU * k as f64 / 32.0;
-                in_vol(t.pos + t.n1 * (t.a_mm * a.cos()) + t.n2 * (t.b_mm * a.sin()))
+                in_centres(t.pos + t.n1 * (t.a_mm * a.cos()) + t.n2 * (t.b_mm * a.sin()))
             })
         };
         let sec_first = samples.iter().position(whole).unwrap_or(first);
