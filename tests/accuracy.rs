@@ -714,7 +714,9 @@ fn tubes_entering_at_an_angle_give_an_orthogonal_hex_mesh() {
 /// The rings one slice makes final together are contoured on two workers
 /// (`stream.ring_workers` 2, the default) or on one: the curved tube, whose
 /// end turns to lie along the slices, finalises many rings with its last
-/// slices, and both give the same rings, vertex by vertex, bit for bit.
+/// slices, and both give the same rings, vertex by vertex, bit for bit —
+/// with two, those bursts' nodes are placed while the second worker
+/// contours the rings before them (`track::burst`), and that path ran.
 #[test]
 fn two_ring_workers_give_the_rings_of_one() {
     let spec = PhantomSpec::new(Preset::Curved);
@@ -734,6 +736,14 @@ fn two_ring_workers_give_the_rings_of_one() {
         burst >= 3,
         "the largest burst is {burst} rings: {per_slice:?}"
     );
+    assert_eq!(a.stats.pipelined_nodes, 0);
+    assert!(
+        b.stats.pipelined_nodes >= 3,
+        "{} nodes placed beside the ring worker",
+        b.stats.pipelined_nodes
+    );
+    assert_eq!(a.stats.nodes, b.stats.nodes);
+    assert_eq!(a.centerline, b.centerline);
     assert_eq!(a.rings.len(), b.rings.len());
     assert_eq!(a.discarded, b.discarded);
     for (x, y) in a.rings.iter().zip(&b.rings) {

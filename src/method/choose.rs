@@ -334,12 +334,13 @@ impl Chooser {
     }
 }
 
-/// Adds `w`'s tracking work (snake iterations, GVF boxes and voxels) to
-/// `s`.
+/// Adds `w`'s tracking work (snake iterations, GVF boxes and voxels,
+/// pipelined nodes) to `s`.
 fn add_work(s: &mut TrackStats, w: &TrackStats) {
     s.snake_iterations += w.snake_iterations;
     s.gvf_boxes += w.gvf_boxes;
     s.gvf_voxels += w.gvf_voxels;
+    s.pipelined_nodes += w.pipelined_nodes;
 }
 
 mod rules;

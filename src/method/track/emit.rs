@@ -18,14 +18,15 @@ use crate::method::snake;
 use crate::method::track::{LastNode, Output, State, Tracker};
 
 /// A ready node's ring to be: its index, node, tangent and plane.
-struct Planned {
-    index: usize,
-    node: DVec3,
-    tangent: DVec3,
-    plane: Plane,
+#[derive(Debug, Clone)]
+pub(super) struct Planned {
+    pub(super) index: usize,
+    pub(super) node: DVec3,
+    pub(super) tangent: DVec3,
+    pub(super) plane: Plane,
 }
 
-type Contour = Result<PlaneContour, SectionFault>;
+pub(super) type Contour = Result<PlaneContour, SectionFault>;
 
 impl Tracker {
     /// Makes the rings of every node whose neighbours
@@ -61,8 +62,18 @@ impl Tracker {
     /// The planes of the rings `next_ring..end`, each frame turned on from
     /// the one before (as [`Tracker::emit_ring`] will keep them).
     fn plan_rings(&self, end: usize) -> Vec<Planned> {
-        let mut frame = self.ring_frame;
-        (self.next_ring..end)
+        self.plan_rings_from(self.next_ring, self.ring_frame, end)
+    }
+
+    /// The planes of the rings `from..end`, the first frame turned on from
+    /// `frame` (e1, tangent, node of the ring before `from`).
+    pub(super) fn plan_rings_from(
+        &self,
+        from: usize,
+        mut frame: Option<(DVec3, DVec3, DVec3)>,
+        end: usize,
+    ) -> Vec<Planned> {
+        (from..end)
             .map(|index| {
                 let tangent = self.ring_tangent(index);
                 let node = self.nodes[index];
@@ -125,7 +136,7 @@ impl Tracker {
     /// Makes the ring of planned node `p` from its `contour` (or its
     /// discard), and before it the extra ring at the volume's edge where
     /// one goes. `Err`: a slice it needs is not final; nothing changed.
-    fn emit_ring(
+    pub(super) fn emit_ring(
         &mut self,
         win: &SliceWindow,
         p: Planned,

@@ -15,7 +15,7 @@ use crate::method::snake::{self, Settling};
 use crate::method::track::{Gap, Output, State, Tracker};
 
 /// Sections in a row discarded after which the tracking has lost the lumen.
-const LOST_AFTER_DISCARDS: usize = 12;
+pub(super) const LOST_AFTER_DISCARDS: usize = 12;
 /// Nodes in the fit that predicts the direction ahead of the last node.
 const TANGENT_FIT_NODES: usize = 6;
 /// Placement directions kept (of the last nodes): far more than the rings

@@ -30,6 +30,7 @@ use crate::method::gvf;
 use crate::method::ring::Ring;
 use crate::method::sectioner::{Discard, Sectioner};
 
+mod burst;
 mod edges;
 mod emit;
 mod growth;
@@ -82,6 +83,9 @@ pub struct TrackStats {
     pub snake_iterations: u64,
     pub gvf_boxes: usize,
     pub gvf_voxels: u64,
+    /// Nodes placed in a burst while a second worker contoured the rings
+    /// before them (`stream.ring_workers` 2; see `track::burst`).
+    pub pipelined_nodes: usize,
 }
 
 /// The growing snake and its rings.
@@ -259,6 +263,7 @@ impl Tracker {
 
     /// Does every step the arrived data allows; `now_ms()` stamps rings.
     pub fn advance(&mut self, win: &SliceWindow, now_ms: &dyn Fn() -> f64, out: &mut Vec<Output>) {
+        let mut placed_here = 0;
         loop {
             let progressed = match self.state {
                 State::Searching { next_slice } => self.search(win, next_slice),
@@ -270,6 +275,16 @@ impl Tracker {
                     } else {
                         self.flush_gaps(out);
                         let emitted = self.emit_rings(win, now_ms, out);
+                        placed_here += usize::from(placed);
+                        if placed && placed_here >= burst::BURST_AFTER_NODES && self.may_pipeline()
+                        {
+                            self.track_burst(win, now_ms, out);
+                            if self.state == State::Tracking {
+                                // no node can be placed, every ready ring
+                                // is out (or waits for a slice)
+                                return;
+                            }
+                        }
                         placed || emitted
                     }
                 }

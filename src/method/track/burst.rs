@@ -1,0 +1,178 @@
+//! A burst pipelined over two cores: when one slice lets the tracker place
+//! node after node (a tube lying along the slices, the end of a study),
+//! this thread goes on placing nodes while a second worker contours the
+//! rings that became ready, and the rings are checked, aligned and emitted
+//! here in ring order as their contours come back.
+//!
+//! The nodes form a chain (each is predicted from the one before), and so
+//! do the rings' checks and alignment; the contours in between depend only
+//! on the slice window and each ring's plane. The result is the one of
+//! the plain loop in [`Tracker::advance`] bit for bit, because a ring's
+//! fate reaches back to the placing of nodes in two ways only, and the
+//! burst never lets either happen while a ring is still out:
+//! - a run of [`LOST_AFTER_DISCARDS`] discarded sections ends the
+//!   tracking: nodes are placed ahead of the worker only while even every
+//!   ring still out being discarded (twice: with the extra ring at the
+//!   volume's edge before it) could not complete that run;
+//! - [`Tracker::end`] tells a structure that closes before its first ring
+//!   from a tube: the burst starts only after a ring went out.
+//!
+//! Gaps go into the output in order with the rings: the rings still out
+//! are emitted before a gap that a new node found.
+
+use std::collections::VecDeque;
+
+use crossbeam_channel::{Receiver, Sender};
+
+use crate::field::window::SliceWindow;
+use crate::method::sectioner::Sectioner;
+use crate::method::track::emit::{Contour, Planned};
+use crate::method::track::growth::LOST_AFTER_DISCARDS;
+use crate::method::track::{Output, State, Tracker};
+
+/// Nodes one call of [`Tracker::advance`] places before the rest of its
+/// nodes are placed beside their rings' contours: one or two a slice are
+/// the steady pace, more a burst.
+pub(super) const BURST_AFTER_NODES: usize = 3;
+
+/// The two ends of the worker's queues, and the rings sent down them whose
+/// contours have not come back yet (in order: one worker, first in first
+/// out).
+struct Queue<'a> {
+    planes: Sender<Planned>,
+    contours: &'a Receiver<Contour>,
+    out: VecDeque<Planned>,
+    /// A ring could not be made yet (a slice it needs is not final): no
+    /// further ring is planned in this burst; the plain loop retries it.
+    blocked: bool,
+}
+
+impl Tracker {
+    /// Whether a burst may begin: rings go to a second worker, and one
+    /// ring has gone out already (see the module's doc).
+    pub(super) fn may_pipeline(&self) -> bool {
+        self.cfg.stream.ring_workers >= 2
+            && self.confirmed
+            && self.rings_out > 0
+            && self.state == State::Tracking
+    }
+
+    /// Places every node the data allows, each ready ring's contour made on
+    /// a second worker meanwhile, and emits those rings in order. Returns
+    /// with no ring out, when no node can be placed or the tracking ended
+    /// (the plain loop then flushes the last rings).
+    pub(super) fn track_burst(
+        &mut self,
+        win: &SliceWindow,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+    ) {
+        let mut helper = self
+            .helper_sectioner
+            .take()
+            .unwrap_or_else(|| Sectioner::new(&self.cfg, self.spacing_mm));
+        let (plan_tx, plan_rx) = crossbeam_channel::unbounded::<Planned>();
+        let (done_tx, done_rx) = crossbeam_channel::unbounded::<Contour>();
+        let joined = std::thread::scope(|s| {
+            let worker = s.spawn(move || {
+                let _span = tracing::debug_span!("burst_worker").entered();
+                for p in plan_rx {
+                    if done_tx.send(helper.contour(win, &p.plane)).is_err() {
+                        break;
+                    }
+                }
+                helper
+            });
+            let mut queue = Queue {
+                planes: plan_tx,
+                contours: &done_rx,
+                out: VecDeque::new(),
+                blocked: false,
+            };
+            self.burst_loop(win, now_ms, out, &mut queue);
+            drop(queue);
+            worker.join()
+        });
+        // a worker that panicked leaves its sectioner behind: the next
+        // burst makes a fresh one
+        self.helper_sectioner = joined.ok();
+    }
+
+    fn burst_loop(
+        &mut self,
+        win: &SliceWindow,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+        queue: &mut Queue<'_>,
+    ) {
+        loop {
+            self.emit_returned(win, now_ms, out, queue, false);
+            if self.discards_in_row + 2 * queue.out.len() >= LOST_AFTER_DISCARDS {
+                self.emit_returned(win, now_ms, out, queue, true);
+            }
+            if self.state != State::Tracking || !self.place_next(win) {
+                break;
+            }
+            self.stats.pipelined_nodes += 1;
+            if !self.new_gaps.is_empty() {
+                self.emit_returned(win, now_ms, out, queue, true);
+                self.flush_gaps(out);
+            }
+            if self.state != State::Tracking || queue.blocked {
+                // ended: the last rings all at once, in the plain loop
+                continue;
+            }
+            let ready_end = self
+                .nodes
+                .len()
+                .saturating_sub(self.cfg.snake.tangent_half_width);
+            let (from, frame) = match queue.out.back() {
+                Some(p) => (p.index + 1, Some((p.plane.e1, p.tangent, p.node))),
+                None => (self.next_ring, self.ring_frame),
+            };
+            for p in self.plan_rings_from(from, frame, ready_end) {
+                queue.out.push_back(p.clone());
+                if queue.planes.send(p).is_err() {
+                    break; // the worker is gone: its rings are made here
+                }
+            }
+        }
+        self.emit_returned(win, now_ms, out, queue, true);
+    }
+
+    /// Emits, in order, the rings whose contours have come back (`wait`:
+    /// every ring still out, waiting for each). A ring that cannot be made
+    /// yet blocks the burst's rings: the contours of the ones after it are
+    /// dropped, to be made again.
+    fn emit_returned(
+        &mut self,
+        win: &SliceWindow,
+        now_ms: &dyn Fn() -> f64,
+        out: &mut Vec<Output>,
+        queue: &mut Queue<'_>,
+        wait: bool,
+    ) {
+        while !queue.out.is_empty() {
+            let contour = if wait {
+                queue.contours.recv().ok()
+            } else {
+                match queue.contours.try_recv() {
+                    Ok(c) => Some(c),
+                    Err(crossbeam_channel::TryRecvError::Empty) => return,
+                    Err(crossbeam_channel::TryRecvError::Disconnected) => None,
+                }
+            };
+            let Some(p) = queue.out.pop_front() else {
+                return;
+            };
+            if queue.blocked {
+                continue;
+            }
+            // the worker gone (it panicked): the contour made here
+            let contour = contour.unwrap_or_else(|| self.sectioner.contour(win, &p.plane));
+            if self.emit_ring(win, p, contour, now_ms, out).is_err() {
+                queue.blocked = true;
+            }
+        }
+    }
+}
