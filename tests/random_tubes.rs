@@ -16,7 +16,7 @@
 //! its area error and its hex band's volume error); `RANDOM_TUBES=200
 //! RANDOM_TUBES_BASE=1000 cargo test --release --test random_tubes --
 //! --nocapture` is the long search (200 cases, about 50 s: 7 fail,
-//! listed in the known failures; from `RANDOM_TUBES_BASE=5000`, 7 more).
+//! listed in the known failures; from `RANDOM_TUBES_BASE=5000`, 6 more).
 //!
 //! For closing ends the bounds apply to the tube proper: the mesh's clean
 //! part (`hex::domain::clean_ends`, as the CFD domain and the minimum take

@@ -155,6 +155,11 @@ pub struct GvfConfig {
     pub iterations: u32,
     /// Iterations for each later box, warm-started from the previous one
     /// where they overlap (the incremental update as the tracking moves).
+    /// A voxel lies in the boxes of about ten consecutive nodes, so it has
+    /// diffused for ten times this many; and the section centring, not the
+    /// snake, puts the node at last. 8 gives the accuracy of 12 (the
+    /// default before) on the sweep and robustness cases, at two thirds of
+    /// the GVF's cost.
     pub warm_iterations: u32,
     /// Fraction (0, 1] of the explicit stability bound used as the time step.
     pub time_step_fraction: f64,
@@ -251,7 +256,7 @@ impl Default for GvfConfig {
         GvfConfig {
             mu: 0.2,
             iterations: 60,
-            warm_iterations: 12,
+            warm_iterations: 8,
             time_step_fraction: 0.9,
         }
     }
