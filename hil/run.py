@@ -32,6 +32,9 @@ ROOT = Path(__file__).resolve().parent.parent
 # the one cargo builds (CARGO_TARGET_DIR, where set, moves it)
 BIN = Path(os.environ.get("LUMENMESH") or
            Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "lumenmesh")
+# A pace of the --max-pace search holds only if the simulator wrote at
+# least this share of it (and watch kept up).
+PACE_KEPT = 0.97
 # How often the watch process's VmRSS is sampled, s.
 RSS_SAMPLE_S = 0.1
 
@@ -426,8 +429,17 @@ def main():
         best = None
         for rate in [300, 400, 500, 600, 800, 1000, 1200, 1500, 2000]:
             s = run_scenario(sc, out_root, rate=float(rate))
-            ok = not check(sc, s, done)
-            print(f"pace {rate}/s: p99 {s['latency_ms']['p99']:.1f} ms, throughput {s['throughput_slices_per_s']:.0f}/s, {'holds' if ok else 'falls behind'}", file=sys.stderr)
+            fails = check(sc, s, done)
+            # the pace was asked of the simulator: where it could not write
+            # that fast beside watch on the two cores, the acquisition ran
+            # slower, and keeping up with it says nothing of this pace
+            sim_rate = s.get("simulator_slices_per_s") or 0.0
+            if sim_rate < PACE_KEPT * rate:
+                fails.append(f"the simulator wrote {sim_rate:.0f} slices/s, not {rate}")
+            ok = not fails
+            print(f"pace {rate}/s: p99 {s['latency_ms']['p99']:.1f} ms, simulator {sim_rate:.0f}/s, "
+                  f"throughput {s['throughput_slices_per_s']:.0f}/s, "
+                  f"{'holds' if ok else 'falls behind: ' + '; '.join(fails)}", file=sys.stderr)
             if not ok:
                 break
             best = rate
