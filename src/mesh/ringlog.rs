@@ -199,6 +199,120 @@ pub fn log_rings_of(
     }))
 }
 
+/// Finished rings' figures by ring index, without their nodes: what the
+/// clean-end rules (`mesh::hex::domain::clean_ends`) read, from a whole
+/// [`RingSet`] or from only the two ends of a long log.
+pub trait RingFigures {
+    /// How many rings.
+    fn count(&self) -> usize;
+    /// Ring `r`'s figures (`r < count()`).
+    fn figures(&self, r: usize) -> &RingEntry;
+}
+
+impl RingFigures for RingSet {
+    fn count(&self) -> usize {
+        self.rings.len()
+    }
+    fn figures(&self, r: usize) -> &RingEntry {
+        &self.rings[r].ring
+    }
+}
+
+/// A ring log's figures (no nodes) as the clean-end rules and the
+/// narrowest clean ring need them, in memory that does not grow with the
+/// log: the first and the last [`LogEnds::HELD`] rings, and of the rings
+/// between them only the narrowest. The end rules look a few rings in
+/// from each end; one that asks for a ring between is answered with a
+/// held one, and [`LogEnds::narrowest_in`] then declines to answer.
+#[derive(Debug)]
+pub struct LogEnds {
+    count: usize,
+    head: Vec<RingEntry>,
+    tail: std::collections::VecDeque<RingEntry>,
+    /// The first ring between head and tail with the least area.
+    middle_min: Option<RingEntry>,
+    /// Whether [`RingFigures::figures`] was asked for a ring between.
+    asked_between: std::cell::Cell<bool>,
+}
+
+impl LogEnds {
+    /// Rings held at each end.
+    pub const HELD: usize = 64;
+
+    /// The first `count` rings of a ring log, read through once.
+    pub fn read(log: &Path, count: usize) -> Result<Self> {
+        let mut ends = LogEnds {
+            count: 0,
+            head: Vec::new(),
+            tail: std::collections::VecDeque::new(),
+            middle_min: None,
+            asked_between: std::cell::Cell::new(false),
+        };
+        for entry in log_entries(log, count)? {
+            let entry = entry?;
+            ends.count += 1;
+            if ends.head.len() < Self::HELD {
+                ends.head.push(entry);
+                continue;
+            }
+            ends.tail.push_back(entry);
+            if ends.tail.len() > Self::HELD
+                && let Some(m) = ends.tail.pop_front()
+                && ends
+                    .middle_min
+                    .as_ref()
+                    .is_none_or(|x| m.area_mm2 < x.area_mm2)
+            {
+                ends.middle_min = Some(m);
+            }
+        }
+        Ok(ends)
+    }
+
+    /// The first ring of the tail.
+    fn tail_from(&self) -> usize {
+        self.count - self.tail.len()
+    }
+
+    /// The narrowest ring of `a..b` (the first of equally narrow ones),
+    /// `None` inside if `a..b` is empty; `None` outside if the held rings
+    /// cannot tell: an end rule asked for a ring between head and tail, or
+    /// `a..b` starts or ends there.
+    pub fn narrowest_in(&self, a: usize, b: usize) -> Option<Option<&RingEntry>> {
+        let between = self.middle_min.is_some();
+        if self.asked_between.get() || (between && (a > self.head.len() || b < self.tail_from())) {
+            return None;
+        }
+        let from = self.tail_from();
+        let head = self.head.iter().take(b).skip(a);
+        let tail = self.tail.iter().skip(a.saturating_sub(from));
+        let tail = tail.take(b.saturating_sub(from.max(a)));
+        Some(
+            head.chain(self.middle_min.as_ref())
+                .chain(tail)
+                .min_by(|x, y| x.area_mm2.total_cmp(&y.area_mm2)),
+        )
+    }
+}
+
+impl RingFigures for LogEnds {
+    fn count(&self) -> usize {
+        self.count
+    }
+    fn figures(&self, r: usize) -> &RingEntry {
+        let from = self.tail_from();
+        if r < self.head.len() {
+            &self.head[r]
+        } else if r >= from {
+            &self.tail[r - from]
+        } else {
+            // between head and tail: the head is full
+            self.asked_between.set(true);
+            &self.head[Self::HELD - 1]
+        }
+    }
+}
+
 /// The finished rings, read back from the ring log: ring `r`, node `i` of
 /// the quad surface (CONTRACTS §3), with each ring's figures.
 #[derive(Debug)]

@@ -558,13 +558,14 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
             .collect(),
         // the narrowest ring of the clean part (the live status line's
         // running minimum may have been an end cap)
-        minimum_area: crate::mesh::ringlog::RingSet::from_log(
+        minimum_area: report::MinimumArea::of_log(
             &ctx.log_path,
             st.summary.count,
             cfg.ring.nodes_per_ring,
+            cfg.field.sigma_mm,
         )
         .ok()
-        .and_then(|set| report::MinimumArea::of_clean(&set, cfg.field.sigma_mm))
+        .flatten()
         .or(st.summary.minimum_area.take()),
         centerline_length_mm: crate::method::snake::length(&result.centerline),
         ended: result.ended.clone(),

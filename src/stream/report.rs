@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::mesh::ringlog::RingEntry;
+use crate::mesh::ringlog::{LogEnds, RingEntry};
 use crate::method::track::TrackStats;
 
 /// `report.json`'s `flow_estimate`: Poiseuille friction per ring plus the
@@ -206,14 +206,39 @@ impl MinimumArea {
             .iter()
             .map(|l| &l.ring)
             .min_by(|x, y| x.area_mm2.total_cmp(&y.area_mm2))
-            .map(|r| MinimumArea {
-                ring: r.index,
-                center: r.center,
-                arc_length_mm: r.arc_length_mm,
-                area_mm2: r.area_mm2,
-                equivalent_diameter_mm: r.equivalent_diameter_mm,
-                left_out,
-            })
+            .map(|r| MinimumArea::of_ring(r, left_out))
+    }
+
+    /// [`MinimumArea::of_clean`] of the first `count` rings of a ring log
+    /// (of `nodes_per_ring` nodes), read through once without their nodes:
+    /// memory does not grow with the log ([`LogEnds`]). Only where the end
+    /// rules reach past the rings held at each end is the whole set read.
+    pub fn of_log(
+        log: &std::path::Path,
+        count: usize,
+        nodes_per_ring: usize,
+        sigma_mm: f64,
+    ) -> crate::core::error::Result<Option<MinimumArea>> {
+        let ends = LogEnds::read(log, count)?;
+        let (a, b, left_out) = crate::mesh::hex::domain::clean_ends(&ends, sigma_mm);
+        Ok(match ends.narrowest_in(a, b) {
+            Some(r) => r.map(|r| MinimumArea::of_ring(r, left_out)),
+            None => {
+                let set = crate::mesh::ringlog::RingSet::from_log(log, count, nodes_per_ring)?;
+                MinimumArea::of_clean(&set, sigma_mm)
+            }
+        })
+    }
+
+    fn of_ring(r: &RingEntry, left_out: Vec<String>) -> MinimumArea {
+        MinimumArea {
+            ring: r.index,
+            center: r.center,
+            arc_length_mm: r.arc_length_mm,
+            area_mm2: r.area_mm2,
+            equivalent_diameter_mm: r.equivalent_diameter_mm,
+            left_out,
+        }
     }
 }
 
@@ -384,4 +409,88 @@ pub fn cpu_time_ms() -> Option<f64> {
     let stime: f64 = f.get(12)?.parse().ok()?;
     // USER_HZ is 100 on Linux.
     Some((utime + stime) * 10.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::ringlog::{RingLine, RingSet, encode_line, tests::ring};
+
+    /// A ring log of rings with these areas (the first `cut` of them cut
+    /// by the image's border), read back both ways.
+    fn both_ways(areas: &[f64], cut: usize) -> (Option<MinimumArea>, Option<MinimumArea>, bool) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rings.jsonl");
+        let mut text = String::new();
+        for (i, &a) in areas.iter().enumerate() {
+            let mut r = ring(i);
+            r.area_mm2 = a;
+            r.cut_by_border = i < cut;
+            text += &encode_line(&RingLine::new(&r));
+            text.push('\n');
+        }
+        std::fs::write(&path, text).unwrap();
+        let set = RingSet::from_log(&path, areas.len(), 8).unwrap();
+        let whole = MinimumArea::of_clean(&set, 0.5);
+        let streamed = MinimumArea::of_log(&path, areas.len(), 8, 0.5).unwrap();
+        // whether the two ends answered, without reading the whole set
+        let ends = LogEnds::read(&path, areas.len()).unwrap();
+        let (a, b, _) = crate::mesh::hex::domain::clean_ends(&ends, 0.5);
+        (whole, streamed, ends.narrowest_in(a, b).is_some())
+    }
+
+    fn same(w: &Option<MinimumArea>, s: &Option<MinimumArea>) {
+        let key = |m: &Option<MinimumArea>| {
+            m.as_ref()
+                .map(|m| (m.ring, m.area_mm2.to_bits(), m.left_out.clone()))
+        };
+        assert_eq!(key(w), key(s));
+    }
+
+    /// The narrowest clean ring read through the log's two ends is the one
+    /// of the whole set: short and long logs, closing caps at both ends,
+    /// the narrowest in the middle, at an end, tied, and end rules that
+    /// reach past the rings held (read whole then).
+    #[test]
+    fn the_narrowest_from_the_logs_ends_is_the_whole_sets() {
+        let wavy = |n: usize| -> Vec<f64> {
+            (0..n)
+                .map(|i| 28.0 + 2.0 * (i as f64 * 0.37).sin())
+                .collect()
+        };
+        let capped = |mut v: Vec<f64>| {
+            let n = v.len();
+            for (k, f) in [0.1, 0.3, 0.5].into_iter().enumerate() {
+                v[k] *= f;
+                v[n - 1 - k] *= f;
+            }
+            v
+        };
+        let mut middle = capped(wavy(1000));
+        middle[517] = 9.0;
+        let mut head = capped(wavy(1000));
+        head[20] = 9.0;
+        let mut tail = capped(wavy(1000));
+        tail[990] = 9.0;
+        let mut tied = wavy(1000);
+        for k in [30, 400, 700, 980] {
+            tied[k] = 5.0;
+        }
+        for (areas, cut, by_ends) in [
+            (capped(wavy(50)), 0, true),
+            (capped(wavy(130)), 0, true),
+            (middle, 0, true),
+            (head, 0, true),
+            (tail, 0, true),
+            (tied, 2, true),
+            // 100 rings cut by the border: the rule reads past the head
+            (wavy(1000), 100, false),
+            (wavy(1000), 0, true),
+        ] {
+            let (w, s, answered) = both_ways(&areas, cut);
+            assert!(w.is_some());
+            same(&w, &s);
+            assert_eq!(answered, by_ends, "{} rings, {cut} cut", areas.len());
+        }
+    }
 }

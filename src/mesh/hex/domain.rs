@@ -26,7 +26,7 @@ use serde::Serialize;
 use super::{HexMesh, build::build_unchecked};
 use crate::core::config::HexConfig;
 use crate::core::error::{Error, Result};
-use crate::mesh::ringlog::RingSet;
+use crate::mesh::ringlog::{RingFigures, RingSet};
 
 /// A closing cap: an end ring of less than this fraction of the median
 /// area of the next rings.
@@ -68,12 +68,12 @@ pub struct DomainTrim {
 /// ring's): the range of rings kept, `first..last` (exclusive), and why the
 /// others were left out. `sigma_mm` is the smoothing σ the rings were made
 /// with (`field.sigma_mm`), which shrinks the sections of a curved wall.
-pub fn clean_ends(set: &RingSet, sigma_mm: f64) -> (usize, usize, Vec<String>) {
-    let n = set.rings.len();
+pub fn clean_ends(set: &dyn RingFigures, sigma_mm: f64) -> (usize, usize, Vec<String>) {
+    let n = set.count();
     let (mut a, mut b) = (0, n);
     let mut why = Vec::new();
     let limit = n / 4;
-    let cut = |r: usize| set.rings[r].ring.cut_by_border;
+    let cut = |r: usize| set.figures(r).cut_by_border;
     let count = |from: &mut usize, step: &dyn Fn(usize) -> bool| {
         let mut k = 0;
         while k < limit && step(*from) {
@@ -98,7 +98,7 @@ pub fn clean_ends(set: &RingSet, sigma_mm: f64) -> (usize, usize, Vec<String>) {
     push_cap_reasons(&mut why, (cap, dome), "end");
     // planes crossing inside the tube
     let crossing = |r: usize, s: usize| {
-        let (p, q) = (&set.rings[r].ring, &set.rings[s].ring);
+        let (p, q) = (set.figures(r), set.figures(s));
         let (np, nq) = (DVec3::from_array(p.normal), DVec3::from_array(q.normal));
         let gap = (DVec3::from_array(q.center) - DVec3::from_array(p.center)).length();
         let radius = 0.5 * p.max_diameter_mm.max(q.max_diameter_mm);
@@ -137,13 +137,13 @@ pub fn clean_ends(set: &RingSet, sigma_mm: f64) -> (usize, usize, Vec<String>) {
 /// more than [`CURVED_WALL_SHRINK`] ([`wall_shrink`]). Each count stays
 /// under `limit`, and two rings at least are kept.
 fn closing_cap(
-    set: &RingSet,
+    set: &dyn RingFigures,
     ring: &dyn Fn(usize) -> usize,
     avail: usize,
     limit: usize,
     sigma_mm: f64,
 ) -> (usize, usize) {
-    let area = |k: usize| set.rings[ring(k)].ring.area_mm2;
+    let area = |k: usize| set.figures(ring(k)).area_mm2;
     let reference = |k: usize| {
         let mut v: Vec<f64> = (k + 1..=k + CAP_REFERENCE_RINGS).map(area).collect();
         v.sort_by(|x, y| x.total_cmp(y));
@@ -175,9 +175,9 @@ fn closing_cap(
 /// of radius r), κ the curvature of the profile of the rings' equivalent
 /// radii along their centres, positive for a convex wall (a dome).
 /// Infinite for a degenerate ring.
-fn wall_shrink(set: &RingSet, rings: [usize; 3], sigma_mm: f64) -> f64 {
-    let radius = |k: usize| (set.rings[rings[k]].ring.area_mm2 / std::f64::consts::PI).sqrt();
-    let centre = |k: usize| DVec3::from_array(set.rings[rings[k]].ring.center);
+fn wall_shrink(set: &dyn RingFigures, rings: [usize; 3], sigma_mm: f64) -> f64 {
+    let radius = |k: usize| (set.figures(rings[k]).area_mm2 / std::f64::consts::PI).sqrt();
+    let centre = |k: usize| DVec3::from_array(set.figures(rings[k]).center);
     let (d0, d1) = (
         (centre(1) - centre(0)).length(),
         (centre(2) - centre(1)).length(),
