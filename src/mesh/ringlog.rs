@@ -261,7 +261,7 @@ impl LogEnds {
                 && ends
                     .middle_min
                     .as_ref()
-                    .is_none_or(|x| m.area_mm2 < x.area_mm2)
+                    .is_none_or(|x| m.area_mm2.total_cmp(&x.area_mm2).is_lt())
             {
                 ends.middle_min = Some(m);
             }

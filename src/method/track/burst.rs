@@ -17,6 +17,10 @@
 //! - [`Tracker::end`] tells a structure that closes before its first ring
 //!   from a tube: the burst starts only after a ring went out.
 //!
+//! (Planning reads the nodes the volume's edge left uncentred, which
+//! emitting prunes; planning ahead of the pruning changes nothing, for a
+//! pruned node lies behind every ring still to be planned.)
+//!
 //! Gaps go into the output in order with the rings: the rings still out
 //! are emitted before a gap that a new node found.
 
@@ -110,10 +114,11 @@ impl Tracker {
             if self.discards_in_row + 2 * queue.out.len() >= LOST_AFTER_DISCARDS {
                 self.emit_returned(win, now_ms, out, queue, true);
             }
+            let before = self.nodes.len();
             if self.state != State::Tracking || !self.place_next(win) {
                 break;
             }
-            self.stats.pipelined_nodes += 1;
+            self.stats.pipelined_nodes += self.nodes.len().saturating_sub(before);
             if !self.new_gaps.is_empty() {
                 self.emit_returned(win, now_ms, out, queue, true);
                 self.flush_gaps(out);
@@ -132,9 +137,9 @@ impl Tracker {
             };
             for p in self.plan_rings_from(from, frame, ready_end) {
                 queue.out.push_back(p.clone());
-                if queue.planes.send(p).is_err() {
-                    break; // the worker is gone: its rings are made here
-                }
+                // a failed send: the worker is gone, and `emit_returned`
+                // makes this ring's contour here
+                let _gone = queue.planes.send(p).is_err();
             }
         }
         self.emit_returned(win, now_ms, out, queue, true);
