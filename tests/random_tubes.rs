@@ -18,6 +18,10 @@
 //! --nocapture` is the long search (200 cases, about 50 s: 7 fail,
 //! listed in the known failures; from `RANDOM_TUBES_BASE=5000`, 6 more).
 //!
+//! The known failures are u8 masks whose narrowest sections are 2–3
+//! voxels across: `a_u8_throats_area_error_is_the_masks_own` shows on two
+//! of them that the mask itself is that far off there, slice by slice.
+//!
 //! For closing ends the bounds apply to the tube proper: the mesh's clean
 //! part (`hex::domain::clean_ends`, as the CFD domain and the minimum take
 //! it) against the true tube from one diameter beyond where its cap
@@ -396,4 +400,90 @@ fn random_tubes_mesh_within_the_bounds_and_export_a_clean_hex_domain() {
         failures.len(),
         failures.join("\n")
     );
+}
+
+/// The mask's own area error in each slice that the tube crosses once,
+/// nearly along z (within 8°), where its true section is under
+/// `narrow_mm2`: the mask's pixels against the exact cut of the analytic
+/// tube by the slice (6 × 6 sub-samples a pixel), relative.
+fn mask_errors(c: &Case, study: &lumenmesh::Study, narrow_mm2: f64) -> Vec<Option<f64>> {
+    let sp = study.spacing_mm;
+    let (nz, ny, nx) = study.mask.dim();
+    let samples = &c.truth.samples;
+    (0..nz)
+        .map(|z| {
+            let zc = z as f64 * sp.z;
+            let mut hits = (1..samples.len())
+                .filter(|&i| (samples[i - 1].pos.z - zc) * (samples[i].pos.z - zc) <= 0.0);
+            let (Some(i0), None) = (hits.next(), hits.next()) else {
+                return None;
+            };
+            let t = samples[i0];
+            if t.tangent.z.abs() < 8f64.to_radians().cos() || c.truth.area_at(i0) >= narrow_mm2 {
+                return None;
+            }
+            let reach = t.a_mm.max(t.b_mm) / t.tangent.z.abs() + 1.5;
+            let (mut pixels, mut exact) = (0.0, 0.0);
+            for y in 0..ny {
+                for x in 0..nx {
+                    let p = DVec3::new(x as f64 * sp.x, y as f64 * sp.y, zc);
+                    if (p - t.pos).truncate().length() > reach {
+                        continue;
+                    }
+                    pixels += f64::from(study.mask[[z, y, x]]) / 255.0;
+                    let idx = c.truth.nearest_index(p);
+                    let sub = (0..36)
+                        .filter(|s| {
+                            let (a, b) = ((s % 6) as f64, (s / 6) as f64);
+                            let q =
+                                p + DVec3::new((a + 0.5) / 6.0 - 0.5, (b + 0.5) / 6.0 - 0.5, 0.0)
+                                    * sp;
+                            c.truth.inside(q, idx)
+                        })
+                        .count();
+                    exact += sub as f64 / 36.0;
+                }
+            }
+            (exact > 0.0).then(|| (pixels - exact) / exact)
+        })
+        .collect()
+}
+
+/// The known u8 failures are the mask's own error, not the method's: at
+/// the throats of seeds 1081 and 5009 (u8 masks whose narrowing lies
+/// along z), the mask itself counts more than 10 % above the true
+/// section in some slice, and every ring there is as far off as the two
+/// slices it lies between (within 5 points of their range).
+#[test]
+fn a_u8_throats_area_error_is_the_masks_own() {
+    let cfg = Config::default();
+    for seed in [1081, 5009] {
+        let c = case(seed);
+        let study = study_of(&c.spec, &c.truth, &cfg.input);
+        let errors = mask_errors(&c, &study, 12.0);
+        let worst = errors.iter().flatten().fold(0f64, |m, e| m.max(*e));
+        assert!(
+            worst > 0.10,
+            "seed {seed}: the mask's worst slice {worst:+.3}"
+        );
+        let r = mesh_study(&study, &cfg).expect("meshes");
+        let mut checked = 0;
+        for ring in &r.rings {
+            let z = ring.center.z / study.spacing_mm.z;
+            let at = |k: f64| errors.get(k as usize).copied().flatten();
+            let (Some(e0), Some(e1)) = (at(z.floor()), at(z.ceil())) else {
+                continue;
+            };
+            let i = c.truth.nearest_index(ring.center);
+            let err = (ring.area_mm2 - c.truth.area_at(i)) / c.truth.area_at(i);
+            let (lo, hi) = (e0.min(e1) - 0.05, e0.max(e1) + 0.05);
+            assert!(
+                (lo..=hi).contains(&err),
+                "seed {seed}, ring {}: {err:+.3} against the slices' {e0:+.3}, {e1:+.3}",
+                ring.index
+            );
+            checked += 1;
+        }
+        assert!(checked >= 3, "seed {seed}: {checked} rings at the throat");
+    }
 }
