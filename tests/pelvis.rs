@@ -101,13 +101,46 @@ fn the_urethra_is_found_below_the_bladder_among_bones() {
     }
 }
 
+/// Pelvic phantoms on which the choice or the funnel went wrong, found by
+/// a sweep of 120 seeds over random spacings (0.5–0.8 mm in-plane,
+/// 0.6–1.5 mm slices) and noise (10–25 HU), each meshed without a seed:
+/// - seed 118: the band of partial volume on a femoral shaft's cortex
+///   (cortex against tissue, inside the window) made a thin tube through
+///   every slice, its rim 43 % bright, and the framing rule meshed it as
+///   the urethra (centre error 47 mm) while the rim rule still asked for
+///   more than half;
+/// - seeds 152, 198, 202: the urethra narrows right after the neck, so
+///   its mean section over its first two widths was small and its full
+///   sections next to the neck (28 mm² where the mean's 1.4 times was
+///   27.7) were left out as the bladder's funnel: coverage 0.92–0.93.
+///
+/// Each must now be the tube from the neck, within the accuracy bounds.
+#[test]
+fn pelvic_sweep_failures_choose_and_cover_the_urethra() {
+    let cfg = Config::default();
+    for (spacing, seed, noise) in [
+        ([0.79655, 0.766488203, 1.40613], 118, 23.1085),
+        ([0.5072, 0.50334528, 1.45122], 152, 10.7305),
+        ([0.66362, 0.6564130867999999, 1.37166], 198, 17.4355),
+        ([0.62057, 0.6106532913999999, 1.2606], 202, 24.847),
+    ] {
+        let what = format!("{spacing:?} seed {seed} noise {noise} HU");
+        let (r, truth) = pelvis(spacing, seed, noise, &cfg);
+        let r = r.unwrap_or_else(|e| panic!("{what}: {e}"));
+        let (_, why) = chosen(&r);
+        assert!(why.contains("neck"), "{what}: chosen because {why}");
+        assert_accurate(&r, &truth, &what);
+    }
+}
+
 /// A narrow bone through every slice, centred enough in the field of view
 /// to pass for a study framed on the urethra and no wider than one (a
 /// coccyx-like shaft: marrow 3 mm in radius): its marrow lies in the
 /// window, but its rim is cortex, brighter than the window, so it is
 /// dropped as bone from its first slice and the urethra below the bladder
-/// is still the one meshed — at 0.6 mm pixels and at 0.3 mm, where the
-/// smoothed region's edge lies pixels inside the raw one. Every candidate
+/// is still the one meshed, within the accuracy bounds — at 0.6 mm pixels
+/// and at 0.3 mm, where the smoothed region's edge lies pixels inside the
+/// raw one. Every candidate
 /// reports its mean intensity and bright rim: the shaft's is its marrow's
 /// HU raised by the partial volume of its cortex (nearer the marrow than
 /// the window's top), the urethra's its contrast's lowered by that of soft
@@ -188,12 +221,7 @@ fn narrow_shaft_case(spacing: [f64; 3], seed_z_mm: Option<f64>) {
             "{what}: {c:#?}"
         );
     }
-    // (at 0.3 mm pixels the mesh misses the coverage bound from the neck,
-    // 0.92: six rings by the neck are left out as the bladder's funnel,
-    // one at 0.6 mm; the choice is what this test is about)
-    if spacing[0] >= 0.5 {
-        assert_accurate(&r, &truth, &what);
-    }
+    assert_accurate(&r, &truth, &what);
 }
 
 /// With a seed anywhere along the urethra (here two thirds down it), that

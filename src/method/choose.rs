@@ -19,10 +19,11 @@
 //!    [`MAX_URETHRA_RADIUS_MM`] is dropped (femoral and sacral marrow, a
 //!    bladder); so is one whose regions are rimmed by voxels brighter than
 //!    the window over more than [`BONE_RIM_FRACTION`] of their edge
-//!    (marrow inside its cortex: with a window `LO:HI` that stops below
-//!    cortex, whatever the bone's width; not with a seed, which may lie on
-//!    a urethra rimmed by a stent or calcifications); one that closes inside the
-//!    volume before it is a tube (twice as long as wide) is dropped.
+//!    (marrow inside its cortex, or the partial-volume band on its
+//!    surface: with a window `LO:HI` that stops below cortex, whatever the
+//!    bone's width; not with a seed, which may lie on a urethra rimmed by
+//!    a stent or calcifications); one that closes inside the volume before
+//!    it is a tube (twice as long as wide) is dropped.
 //! 2. **Seed** (`--seed`, `input.seed`): the candidate that passes within
 //!    [`SEED_REACH_MM`] of the seed is chosen, wherever along it the seed
 //!    lies; none other is.
@@ -56,9 +57,13 @@ pub const MAX_URETHRA_RADIUS_MM: f64 = 6.0;
 pub const BLADDER_MIN_RADIUS_MM: f64 = 8.0;
 /// A structure whose regions' rims (rays out from their edges to the first
 /// voxel outside the window, [`crate::field::window::RIM_REACH_MM`]) lie
-/// above the intensity window over more than this fraction is bone marrow
-/// in its cortex: contrast in a urethra or bladder lies in soft tissue.
-pub const BONE_RIM_FRACTION: f64 = 0.5;
+/// above the intensity window over more than this fraction is bone:
+/// marrow inside its cortex (rimmed all round), or the band of partial
+/// volume on the cortex's outer surface, whose voxels between cortex and
+/// tissue fall inside the window (rimmed on its cortex side: 41–45 % on
+/// the pelvis phantoms). Contrast in a urethra or bladder lies in soft
+/// tissue (0 %).
+pub const BONE_RIM_FRACTION: f64 = 0.25;
 /// The rim rule waits for this many pixels of rim, so that a speck is not
 /// judged.
 const BONE_RIM_MIN_PIXELS: usize = 12;
@@ -71,7 +76,8 @@ const NECK_AREA_FRACTION: f64 = 0.25;
 /// Rule 4's "middle half": the inscribed ellipse shrunk to this.
 const FRAMED_FRACTION: f64 = 0.5;
 /// A ring next to the neck whose area passes this many times the tube's
-/// mean section is the bladder's funnel, not the urethra.
+/// section there (the median area of its rings held when it was chosen)
+/// is the bladder's funnel, not the urethra.
 pub const FUNNEL_AREA_RATIO: f64 = 1.4;
 
 /// Where a candidate stands.
@@ -108,8 +114,8 @@ pub struct CandidateInfo {
     /// It leaves a bladder at this neck (mm, output frame).
     pub bladder_neck: Option<[f64; 3]>,
     /// Its first rings left out of the mesh as the bladder's funnel (wider
-    /// than [`FUNNEL_AREA_RATIO`] times the tube's mean section, within
-    /// two widths of the neck).
+    /// than [`FUNNEL_AREA_RATIO`] times the tube's section next to the
+    /// neck, within two widths of the neck).
     pub funnel_rings_left_out: usize,
     #[serde(flatten)]
     pub standing: Standing,
@@ -313,12 +319,16 @@ impl Chooser {
             c.neck_mm,
         );
         let funnel_reach_mm = 4.0 * r_mm + 2.0 * self.cfg.field.sigma_mm;
+        // the tube's section next to the neck: the median of the rings held
+        // when it was chosen (its first two widths or so), which neither a
+        // funnel ring or two nor a narrowing right after them swings
+        let section_mm2 = median_ring_area(&c.held).unwrap_or(std::f64::consts::PI * r_mm * r_mm);
         for o in c.held.drain(..) {
             match o {
                 Output::Ring(mut r) => {
                     let funnel = self.trimming
                         && neck.is_some_and(|n| (r.center - n).length() <= funnel_reach_mm)
-                        && r.area_mm2 > FUNNEL_AREA_RATIO * std::f64::consts::PI * r_mm * r_mm;
+                        && r.area_mm2 > FUNNEL_AREA_RATIO * section_mm2;
                     if funnel {
                         self.ring_shift += 1;
                         c.info.funnel_rings_left_out += 1;
@@ -332,6 +342,20 @@ impl Chooser {
             }
         }
     }
+}
+
+/// The median area of the rings among `held` (mm²), if there are three
+/// or more.
+fn median_ring_area(held: &[Output]) -> Option<f64> {
+    let mut areas: Vec<f64> = held
+        .iter()
+        .filter_map(|o| match o {
+            Output::Ring(r) => Some(r.area_mm2),
+            _ => None,
+        })
+        .collect();
+    areas.sort_by(f64::total_cmp);
+    (areas.len() >= 3).then(|| areas[areas.len() / 2])
 }
 
 /// Adds `w`'s tracking work (snake iterations, GVF boxes and voxels,
