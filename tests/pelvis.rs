@@ -58,7 +58,19 @@ fn assert_accurate(r: &MeshResult, truth: &TubeTruth, what: &str) {
 
 /// Without a seed: the bones (their marrow in the window) are dropped as
 /// too wide, the bladder too, and the tube leaving the bladder at its neck
-/// is chosen and meshed from there, on three spacings and noise levels.
+/// is chosen and meshed from there, on three spacings and noise levels,
+/// and on four phantoms where the choice or the funnel went wrong, found
+/// by a sweep of 120 seeds over random spacings (0.5–0.8 mm in-plane,
+/// 0.6–1.5 mm slices) and noise (10–25 HU):
+/// - seed 118: the band of partial volume on a femoral shaft's cortex
+///   (cortex against tissue, inside the window) made a thin tube through
+///   every slice, its rim 43 % bright, and the framing rule meshed it as
+///   the urethra (centre error 47 mm) while the rim rule still asked for
+///   more than half;
+/// - seeds 152, 198, 202: the urethra narrows right after the neck, so
+///   its mean section over its first two widths was small and its full
+///   sections next to the neck (28 mm² where the mean's 1.4 times was
+///   27.7) were left out as the bladder's funnel: coverage 0.92–0.93.
 #[test]
 fn the_urethra_is_found_below_the_bladder_among_bones() {
     let cfg = Config::default();
@@ -66,6 +78,10 @@ fn the_urethra_is_found_below_the_bladder_among_bones() {
         ([0.6, 0.6, 1.0], 1, 20.0),
         ([0.5, 0.5, 0.8], 7, 12.0),
         ([0.7, 0.7, 1.25], 42, 25.0),
+        ([0.79655, 0.766488203, 1.40613], 118, 23.1085),
+        ([0.5072, 0.50334528, 1.45122], 152, 10.7305),
+        ([0.66362, 0.6564130867999999, 1.37166], 198, 17.4355),
+        ([0.62057, 0.6106532913999999, 1.2606], 202, 24.847),
     ] {
         let what = format!("{spacing:?} seed {seed} noise {noise} HU");
         let (r, truth) = pelvis(spacing, seed, noise, &cfg);
@@ -97,38 +113,6 @@ fn the_urethra_is_found_below_the_bladder_among_bones() {
             "{what}: the femurs and sacrum: {:#?}",
             r.selection
         );
-        assert_accurate(&r, &truth, &what);
-    }
-}
-
-/// Pelvic phantoms on which the choice or the funnel went wrong, found by
-/// a sweep of 120 seeds over random spacings (0.5–0.8 mm in-plane,
-/// 0.6–1.5 mm slices) and noise (10–25 HU), each meshed without a seed:
-/// - seed 118: the band of partial volume on a femoral shaft's cortex
-///   (cortex against tissue, inside the window) made a thin tube through
-///   every slice, its rim 43 % bright, and the framing rule meshed it as
-///   the urethra (centre error 47 mm) while the rim rule still asked for
-///   more than half;
-/// - seeds 152, 198, 202: the urethra narrows right after the neck, so
-///   its mean section over its first two widths was small and its full
-///   sections next to the neck (28 mm² where the mean's 1.4 times was
-///   27.7) were left out as the bladder's funnel: coverage 0.92–0.93.
-///
-/// Each must now be the tube from the neck, within the accuracy bounds.
-#[test]
-fn pelvic_sweep_failures_choose_and_cover_the_urethra() {
-    let cfg = Config::default();
-    for (spacing, seed, noise) in [
-        ([0.79655, 0.766488203, 1.40613], 118, 23.1085),
-        ([0.5072, 0.50334528, 1.45122], 152, 10.7305),
-        ([0.66362, 0.6564130867999999, 1.37166], 198, 17.4355),
-        ([0.62057, 0.6106532913999999, 1.2606], 202, 24.847),
-    ] {
-        let what = format!("{spacing:?} seed {seed} noise {noise} HU");
-        let (r, truth) = pelvis(spacing, seed, noise, &cfg);
-        let r = r.unwrap_or_else(|e| panic!("{what}: {e}"));
-        let (_, why) = chosen(&r);
-        assert!(why.contains("neck"), "{what}: chosen because {why}");
         assert_accurate(&r, &truth, &what);
     }
 }

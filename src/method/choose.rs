@@ -96,7 +96,9 @@ pub struct CandidateInfo {
     /// Where its first region is, mm (output frame), and its slice.
     pub start: [f64; 3],
     pub start_slice: usize,
-    /// The last slice its tracking reached (its first if never tracked).
+    /// The farthest slice its tracking reached (its first if never
+    /// tracked): with `start_slice`, the slices it spans, also where the
+    /// tube turns back across the slices at its end.
     pub last_slice: usize,
     /// Its width: twice the mean section radius tracked, or the first
     /// region's minor axis, mm.
@@ -273,8 +275,8 @@ impl Chooser {
             let c = &mut self.candidates[i];
             if let Some(t) = c.tracker.as_mut() {
                 t.advance(win, now_ms, &mut c.held);
-                if let Some(last) = t.nodes().last() {
-                    c.info.last_slice = (last.z / self.spacing_mm.z).round().max(0.0) as usize;
+                if let Some(z) = t.farthest_z_mm() {
+                    c.info.last_slice = (z / self.spacing_mm.z).round().max(0.0) as usize;
                 }
             }
             self.forward(i, out);

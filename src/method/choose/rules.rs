@@ -193,8 +193,8 @@ impl Chooser {
         let Some(t) = c.tracker.as_ref() else {
             return;
         };
-        if let Some(last) = t.nodes().last() {
-            c.info.last_slice = (last.z / self.spacing_mm.z).round().max(0.0) as usize;
+        if let Some(z) = t.farthest_z_mm() {
+            c.info.last_slice = (z / self.spacing_mm.z).round().max(0.0) as usize;
         }
         let r = t.width_radius_mm();
         if t.nodes().len() > 1 {

@@ -89,6 +89,7 @@ impl Tracker {
             self.uncentred.push(index);
         }
         self.nodes.push(placed.node);
+        self.max_node_z_mm = self.max_node_z_mm.max(placed.node.z);
         self.push_tangent(placed.tangent);
         self.stats.nodes = self.nodes.len();
         self.sum_radius_mm += self.radius_mm;

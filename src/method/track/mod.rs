@@ -97,6 +97,8 @@ pub struct Tracker {
     helper_sectioner: Option<Sectioner>,
     /// Placed centerline nodes and their tangent estimate at placement.
     nodes: Vec<DVec3>,
+    /// The largest z of the nodes placed, mm.
+    max_node_z_mm: f64,
     /// (The tangents of the last few hundred nodes only, from node
     /// `tangent_base` on: memory does not grow with the study.)
     placed_tangents: std::collections::VecDeque<DVec3>,
@@ -181,6 +183,7 @@ impl Tracker {
             sectioner: Sectioner::new(cfg, spacing_mm),
             helper_sectioner: None,
             nodes: Vec::new(),
+            max_node_z_mm: f64::NEG_INFINITY,
             placed_tangents: std::collections::VecDeque::new(),
             tangent_base: 0,
             placed_arc_mm: 0.0,
@@ -254,6 +257,12 @@ impl Tracker {
     /// The centerline nodes placed so far.
     pub fn nodes(&self) -> &[DVec3] {
         &self.nodes
+    }
+
+    /// The largest z of the nodes placed so far (mm): how far across the
+    /// slices the tracking reached, also where the tube turns back.
+    pub fn farthest_z_mm(&self) -> Option<f64> {
+        (!self.nodes.is_empty()).then_some(self.max_node_z_mm)
     }
 
     /// Why the tracking stopped, once it has.

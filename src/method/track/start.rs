@@ -233,6 +233,7 @@ impl Tracker {
             self.radius_mm
         });
         self.nodes.push(node);
+        self.max_node_z_mm = self.max_node_z_mm.max(node.z);
         self.push_tangent(tangent);
         self.stats.nodes = 1;
         self.stats.start_slice = Some(slice);
