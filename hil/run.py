@@ -260,6 +260,10 @@ def run_scenario(sc, out_root, rate=None, keep=False):
     subprocess.run([str(BIN), "phantom", sc["preset"], "--out", str(src), "--width", str(sc["width"]),
                     "--height", str(sc["height"]), "--slices", str(sc["slices"]), "--spacing", sc["spacing"],
                     "--dtype", sc["dtype"]], check=True, stderr=subprocess.DEVNULL)
+    # the study just written is still being written back: flush it now, so
+    # that the kernel's write-back does not share the two cores with the
+    # acquisition measured next
+    os.sync()
     cfg = ["--config", str(ROOT / sc["config"])] if sc.get("config") else []
     viewer = sc.get("viewer", False)
     dest = out_root / name
