@@ -168,8 +168,10 @@ pub struct Chooser {
     /// Rings of the chosen candidate left out so far (its ring indices
     /// are shifted down by as many, so that the log stays 0, 1, 2, …).
     ring_shift: usize,
-    /// Still looking for the end of the bladder's funnel.
-    trimming: bool,
+    /// While the end of the bladder's funnel is still to come: the tube's
+    /// section next to the neck that a funnel ring passes
+    /// [`FUNNEL_AREA_RATIO`] times (mm², fixed when the tube is chosen).
+    funnel_section_mm2: Option<f64>,
     /// The tracking work of the candidates dropped so far.
     other_work: TrackStats,
 }
@@ -203,7 +205,7 @@ impl Chooser {
             why_not: None,
             any_lumen: false,
             ring_shift: 0,
-            trimming: false,
+            funnel_section_mm2: None,
             other_work: TrackStats::default(),
         }
     }
@@ -307,7 +309,16 @@ impl Chooser {
         }
         if let Some(i) = self.chosen {
             // the chosen one's held rings go out in order
-            self.trimming = self.candidates[i].neck_mm.is_some();
+            let c = &self.candidates[i];
+            self.funnel_section_mm2 = c.neck_mm.map(|_| {
+                // the median of the rings held now (its first two widths or
+                // so), which neither a funnel ring or two nor a narrowing
+                // right after them swings
+                median_ring_area(&c.held).unwrap_or_else(|| {
+                    let r = c.tracker.as_ref().map_or(0.0, |t| t.width_radius_mm());
+                    std::f64::consts::PI * r * r
+                })
+            });
             self.forward(i, out);
         }
     }
@@ -321,22 +332,19 @@ impl Chooser {
             c.neck_mm,
         );
         let funnel_reach_mm = 4.0 * r_mm + 2.0 * self.cfg.field.sigma_mm;
-        // the tube's section next to the neck: the median of the rings held
-        // when it was chosen (its first two widths or so), which neither a
-        // funnel ring or two nor a narrowing right after them swings
-        let section_mm2 = median_ring_area(&c.held).unwrap_or(std::f64::consts::PI * r_mm * r_mm);
         for o in c.held.drain(..) {
             match o {
                 Output::Ring(mut r) => {
-                    let funnel = self.trimming
-                        && neck.is_some_and(|n| (r.center - n).length() <= funnel_reach_mm)
-                        && r.area_mm2 > FUNNEL_AREA_RATIO * section_mm2;
+                    let funnel = self.funnel_section_mm2.is_some_and(|section_mm2| {
+                        neck.is_some_and(|n| (r.center - n).length() <= funnel_reach_mm)
+                            && r.area_mm2 > FUNNEL_AREA_RATIO * section_mm2
+                    });
                     if funnel {
                         self.ring_shift += 1;
                         c.info.funnel_rings_left_out += 1;
                         continue;
                     }
-                    self.trimming = false;
+                    self.funnel_section_mm2 = None;
                     r.index -= self.ring_shift;
                     out.push(Output::Ring(r));
                 }
