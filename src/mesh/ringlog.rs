@@ -209,6 +209,15 @@ pub trait RingFigures {
     fn figures(&self, r: usize) -> &RingEntry;
 }
 
+impl RingFigures for Vec<RingEntry> {
+    fn count(&self) -> usize {
+        self.len()
+    }
+    fn figures(&self, r: usize) -> &RingEntry {
+        &self[r]
+    }
+}
+
 impl RingFigures for RingSet {
     fn count(&self) -> usize {
         self.rings.len()

@@ -561,7 +561,6 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
         minimum_area: report::MinimumArea::of_log(
             &ctx.log_path,
             st.summary.count,
-            cfg.ring.nodes_per_ring,
             cfg.field.sigma_mm,
         )
         .ok()

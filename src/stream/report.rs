@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::mesh::ringlog::{LogEnds, RingEntry};
+use crate::mesh::ringlog::{LogEnds, RingEntry, RingFigures};
 use crate::method::track::TrackStats;
 
 /// `report.json`'s `flow_estimate`: Poiseuille friction per ring plus the
@@ -200,23 +200,21 @@ impl MinimumArea {
     /// The narrowest ring of a ring set's clean part (its end rings that
     /// are no clean section left out, and said; `sigma_mm`: the smoothing
     /// σ the rings were made with, as `clean_ends` takes it).
-    pub fn of_clean(set: &crate::mesh::ringlog::RingSet, sigma_mm: f64) -> Option<MinimumArea> {
+    pub fn of_clean(set: &dyn RingFigures, sigma_mm: f64) -> Option<MinimumArea> {
         let (a, b, left_out) = crate::mesh::hex::domain::clean_ends(set, sigma_mm);
-        set.rings[a..b]
-            .iter()
-            .map(|l| &l.ring)
+        (a..b)
+            .map(|r| set.figures(r))
             .min_by(|x, y| x.area_mm2.total_cmp(&y.area_mm2))
             .map(|r| MinimumArea::of_ring(r, left_out))
     }
 
-    /// [`MinimumArea::of_clean`] of the first `count` rings of a ring log
-    /// (of `nodes_per_ring` nodes), read through once without their nodes:
-    /// memory does not grow with the log ([`LogEnds`]). Only where the end
-    /// rules reach past the rings held at each end is the whole set read.
+    /// [`MinimumArea::of_clean`] of the first `count` rings of a ring log,
+    /// read through once without their nodes: memory does not grow with
+    /// the log ([`LogEnds`]). Only where the end rules reach past the rings
+    /// held at each end are all rings' figures read (still no nodes).
     pub fn of_log(
         log: &std::path::Path,
         count: usize,
-        nodes_per_ring: usize,
         sigma_mm: f64,
     ) -> crate::core::error::Result<Option<MinimumArea>> {
         let ends = LogEnds::read(log, count)?;
@@ -224,8 +222,9 @@ impl MinimumArea {
         Ok(match ends.narrowest_in(a, b) {
             Some(r) => r.map(|r| MinimumArea::of_ring(r, left_out)),
             None => {
-                let set = crate::mesh::ringlog::RingSet::from_log(log, count, nodes_per_ring)?;
-                MinimumArea::of_clean(&set, sigma_mm)
+                let all: Vec<RingEntry> =
+                    crate::mesh::ringlog::log_entries(log, count)?.collect::<Result<_, _>>()?;
+                MinimumArea::of_clean(&all, sigma_mm)
             }
         })
     }
@@ -432,7 +431,7 @@ mod tests {
         std::fs::write(&path, text).unwrap();
         let set = RingSet::from_log(&path, areas.len(), 8).unwrap();
         let whole = MinimumArea::of_clean(&set, 0.5);
-        let streamed = MinimumArea::of_log(&path, areas.len(), 8, 0.5).unwrap();
+        let streamed = MinimumArea::of_log(&path, areas.len(), 0.5).unwrap();
         // whether the two ends answered, without reading the whole set
         let ends = LogEnds::read(&path, areas.len()).unwrap();
         let (a, b, _) = crate::mesh::hex::domain::clean_ends(&ends, 0.5);
@@ -476,20 +475,25 @@ mod tests {
         for k in [30, 400, 700, 980] {
             tied[k] = 5.0;
         }
-        for (areas, cut, by_ends) in [
-            (capped(wavy(50)), 0, true),
-            (capped(wavy(130)), 0, true),
-            (middle, 0, true),
-            (head, 0, true),
-            (tail, 0, true),
-            (tied, 2, true),
+        // (the narrowest ring where the log was made to have one: the
+        // phantom's own answer, which both ways must give)
+        for (areas, cut, by_ends, narrowest) in [
+            (capped(wavy(50)), 0, true, None),
+            (capped(wavy(130)), 0, true, None),
+            (middle, 0, true, Some(517)),
+            (head, 0, true, Some(20)),
+            (tail, 0, true, Some(990)),
+            (tied, 2, true, Some(30)),
             // 100 rings cut by the border: the rule reads past the head
-            (wavy(1000), 100, false),
-            (wavy(1000), 0, true),
+            (wavy(1000), 100, false, None),
+            (wavy(1000), 0, true, None),
         ] {
             let (w, s, answered) = both_ways(&areas, cut);
             assert!(w.is_some());
             same(&w, &s);
+            if let Some(ring) = narrowest {
+                assert_eq!(s.as_ref().map(|m| m.ring), Some(ring));
+            }
             assert_eq!(answered, by_ends, "{} rings, {cut} cut", areas.len());
         }
     }
