@@ -542,6 +542,75 @@ mod tests {
         assert!(on_axis < 0.1 * off_axis, "{on_axis} vs {off_axis}");
     }
 
+    /// The warm start copies the previous box's field voxel for voxel where
+    /// the two boxes overlap, whichever way along each axis the new box is
+    /// shifted (and partly outside the old one), and leaves the rest of
+    /// the new box as it was: each value names its own study voxel.
+    #[test]
+    fn warm_start_copies_exactly_the_overlap_of_boxes_shifted_on_every_axis() {
+        let study = [40, 40, 40];
+        let named = |i: usize, j: usize, k: usize, comp: usize| {
+            (comp * 100_000 + (k * 40 + j) * 40 + i) as f32
+        };
+        let field = |origin: [usize; 3], d: [usize; 3], comp: usize| Field3 {
+            data: Array3::from_shape_fn((d[2], d[1], d[0]), |(k, j, i)| {
+                named(origin[0] + i, origin[1] + j, origin[2] + k, comp)
+            }),
+            spacing_mm: DVec3::ONE,
+            origin,
+            study_dims: study,
+        };
+        let old = ([10, 12, 8], [9, 7, 6]);
+        let warm = GvfField {
+            u: field(old.0, old.1, 0),
+            v: field(old.0, old.1, 1),
+            w: field(old.0, old.1, 2),
+            time_step: 0.1,
+            max_magnitude: 1.0,
+        };
+        // the old box spans x 10..19, y 12..19, z 8..14; the new one (8 ×
+        // 6 × 5) lies before it on some axes and past it on others, on it,
+        // and away; the overlap counted by hand, times three components
+        for (origin, overlap) in [
+            ([7, 14, 10], 3 * 5 * 5 * 4),
+            ([13, 9, 5], 3 * 6 * 3 * 2),
+            ([10, 12, 8], 3 * 8 * 6 * 5),
+            ([15, 16, 11], 3 * 4 * 3 * 3),
+            ([30, 30, 30], 0),
+        ] {
+            let d = [8, 6, 5];
+            let lumen = Field3 {
+                data: Array3::zeros((d[2], d[1], d[0])),
+                spacing_mm: DVec3::ONE,
+                origin,
+                study_dims: study,
+            };
+            let before = -1.0f32;
+            let mut cur = [0, 1, 2].map(|_| vec![before; d[0] * d[1] * d[2]]);
+            warm_start(&mut cur, &lumen, &warm);
+            let mut copied = 0;
+            for (comp, c) in cur.iter().enumerate() {
+                for k in 0..d[2] {
+                    for j in 0..d[1] {
+                        for i in 0..d[0] {
+                            let g = [origin[0] + i, origin[1] + j, origin[2] + k];
+                            let inside =
+                                (0..3).all(|a| g[a] >= old.0[a] && g[a] < old.0[a] + old.1[a]);
+                            let want = if inside {
+                                named(g[0], g[1], g[2], comp)
+                            } else {
+                                before
+                            };
+                            assert_eq!(c[idx(d, i, j, k)], want, "box at {origin:?}, voxel {g:?}");
+                            copied += usize::from(inside);
+                        }
+                    }
+                }
+            }
+            assert_eq!(copied, overlap, "box at {origin:?}");
+        }
+    }
+
     /// A box shifted along the tube, warm-started from the previous box,
     /// agrees with a cold computation after a few iterations.
     #[test]
