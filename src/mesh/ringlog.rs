@@ -232,9 +232,11 @@ impl RingFigures for RingSet {
 /// log: the first and the last [`LogEnds::HELD`] rings, and of the rings
 /// between them only the narrowest. The end rules look a few rings in
 /// from each end; one that asks for a ring between is answered with a
-/// held one, and [`LogEnds::narrowest_in`] then declines to answer.
+/// held one, and [`LogEnds::narrowest_in`] then declines to answer: that
+/// is the only answer to read from it, so it stays inside the crate
+/// (`MinimumArea::of_log`).
 #[derive(Debug)]
-pub struct LogEnds {
+pub(crate) struct LogEnds {
     count: usize,
     head: Vec<RingEntry>,
     tail: std::collections::VecDeque<RingEntry>,
@@ -246,10 +248,10 @@ pub struct LogEnds {
 
 impl LogEnds {
     /// Rings held at each end.
-    pub const HELD: usize = 64;
+    pub(crate) const HELD: usize = 64;
 
     /// The first `count` rings of a ring log, read through once.
-    pub fn read(log: &Path, count: usize) -> Result<Self> {
+    pub(crate) fn read(log: &Path, count: usize) -> Result<Self> {
         let mut ends = LogEnds {
             count: 0,
             head: Vec::new(),
@@ -287,7 +289,7 @@ impl LogEnds {
     /// `None` inside if `a..b` is empty; `None` outside if the held rings
     /// cannot tell: an end rule asked for a ring between head and tail, or
     /// `a..b` starts or ends there.
-    pub fn narrowest_in(&self, a: usize, b: usize) -> Option<Option<&RingEntry>> {
+    pub(crate) fn narrowest_in(&self, a: usize, b: usize) -> Option<Option<&RingEntry>> {
         let between = self.middle_min.is_some();
         if self.asked_between.get() || (between && (a > self.head.len() || b < self.tail_from())) {
             return None;
