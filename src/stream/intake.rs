@@ -52,30 +52,74 @@ pub(crate) struct IntakeStats {
 /// system reports it (inotify on Linux, through `notify`): the rename of
 /// a slice into place, or its creation. Without events (a file system
 /// that gives none), the polling loop's own sightings stand in.
+///
+/// Only names in the folder are held: a name renamed away (a writer's
+/// temporary file) or removed is forgotten, and a slice's name is
+/// forgotten once read, so the map holds the slices not yet read and the
+/// folder's other files, never one entry per slice of the study. A
+/// writer far ahead of the mesher (a replay at full speed) would still make
+/// that one entry per slice waiting: past [`ARRIVALS_HELD`] names, further
+/// sightings are dropped, and those slices' arrivals are their files'
+/// modification times, as without events (never later than their
+/// visibility: the latency is not under-stated).
 struct Arrivals {
-    rx: crossbeam_channel::Receiver<(std::ffi::OsString, Instant)>,
+    rx: crossbeam_channel::Receiver<Sighting>,
     seen: std::collections::HashMap<std::ffi::OsString, Instant>,
+    /// Sightings dropped because `seen` was full.
+    dropped: usize,
     /// Kept alive while the events are wanted (`None`: polling).
     watcher: Option<notify::RecommendedWatcher>,
 }
 
+/// Most names [`Arrivals`] holds: about 4,000 slices waiting to be read
+/// (80 s of a 50 slices/s acquisition), about 0.5 MiB.
+const ARRIVALS_HELD: usize = 4096;
+
+/// What the file-system events say of one name in the folder.
+enum Sighting {
+    /// It came into place (created, or renamed to it) at that instant.
+    Into(std::ffi::OsString, Instant),
+    /// It left the folder (renamed away, or removed).
+    Gone(std::ffi::OsString),
+}
+
+/// The sightings one event makes, in order.
+fn sightings(ev: &notify::Event, now: Instant) -> Vec<Sighting> {
+    use notify::{
+        EventKind,
+        event::{ModifyKind, RenameMode},
+    };
+    let name = |i: usize| {
+        ev.paths
+            .get(i)
+            .and_then(|p| p.file_name())
+            .map(|n| n.to_owned())
+    };
+    let into = |i: usize| name(i).map(|n| Sighting::Into(n, now));
+    let gone = |i: usize| name(i).map(Sighting::Gone);
+    match ev.kind {
+        EventKind::Modify(ModifyKind::Name(RenameMode::Both)) => {
+            gone(0).into_iter().chain(into(1)).collect()
+        }
+        EventKind::Modify(ModifyKind::Name(RenameMode::From)) | EventKind::Remove(_) => {
+            (0..ev.paths.len()).filter_map(gone).collect()
+        }
+        EventKind::Create(_) | EventKind::Modify(ModifyKind::Name(_)) => {
+            (0..ev.paths.len()).filter_map(into).collect()
+        }
+        _ => Vec::new(),
+    }
+}
+
 impl Arrivals {
     fn watch(dir: &Path) -> Self {
-        use notify::{EventKind, RecursiveMode, Watcher, event::ModifyKind};
+        use notify::{RecursiveMode, Watcher};
         let (tx, rx) = crossbeam_channel::unbounded();
         let handler = move |ev: notify::Result<notify::Event>| {
             let now = Instant::now();
             let Ok(ev) = ev else { return };
-            let into_place = matches!(
-                ev.kind,
-                EventKind::Create(_) | EventKind::Modify(ModifyKind::Name(_))
-            );
-            if into_place {
-                for p in &ev.paths {
-                    if let Some(name) = p.file_name() {
-                        let _ = tx.send((name.to_owned(), now));
-                    }
-                }
+            for s in sightings(&ev, now) {
+                let _ = tx.send(s);
             }
         };
         let watcher = notify::recommended_watcher(handler)
@@ -87,6 +131,7 @@ impl Arrivals {
         Arrivals {
             rx,
             seen: std::collections::HashMap::new(),
+            dropped: 0,
             watcher,
         }
     }
@@ -95,24 +140,52 @@ impl Arrivals {
         self.watcher.is_some()
     }
 
+    fn note(&mut self, s: Sighting) {
+        match s {
+            Sighting::Into(name, t) => {
+                if self.seen.len() < ARRIVALS_HELD || self.seen.contains_key(&name) {
+                    self.seen.entry(name).or_insert(t);
+                } else {
+                    self.dropped += 1;
+                }
+            }
+            Sighting::Gone(name) => {
+                self.seen.remove(&name);
+            }
+        }
+    }
+
     /// Waits up to `timeout` for the next event (at once if one came).
     fn wait(&mut self, timeout: Duration) {
-        if let Ok((name, t)) = self.rx.recv_timeout(timeout) {
-            self.seen.entry(name).or_insert(t);
+        if let Ok(s) = self.rx.recv_timeout(timeout) {
+            self.note(s);
         }
         self.drain();
     }
 
     fn drain(&mut self) {
-        for (name, t) in self.rx.try_iter() {
-            self.seen.entry(name).or_insert(t);
+        while let Ok(s) = self.rx.try_recv() {
+            self.note(s);
         }
     }
 
-    /// When `path` became visible, if an event said so.
+    /// When `path` became visible: `Some` if an event said so, or if it
+    /// cannot have been dropped (then its event is late, and now, when the
+    /// polling loop saw it, stands in); `None` if its sighting may have
+    /// been dropped (then the file's modification time stands in).
     fn visible(&mut self, path: &Path) -> Option<Instant> {
         self.drain();
-        path.file_name().and_then(|n| self.seen.remove(n))
+        match path.file_name().and_then(|n| self.seen.remove(n)) {
+            Some(t) => Some(t),
+            None if self.dropped > 0 => None,
+            None => Some(Instant::now()),
+        }
+    }
+
+    /// Names held (slices not yet read, the folder's other files).
+    #[cfg(test)]
+    fn held(&self) -> usize {
+        self.seen.len()
     }
 }
 
@@ -408,12 +481,12 @@ fn wait_for_slice(
         path = info.slice_path(k);
     }
     // visible: when the file system said the file came into place, else
-    // now (the polling loop saw it)
-    let visible = arrivals.visible(&path).unwrap_or_else(Instant::now);
+    // now (the polling loop saw it), or not known (Arrivals::visible)
+    let visible = arrivals.visible(&path);
     if matches!(info.source, Source::Raw) {
         wait_until_whole(&path, info.slice_bytes() as u64, poll, stop);
     }
-    Ok(Some((path, Some(visible))))
+    Ok(Some((path, visible)))
 }
 
 /// Arrival of a slice: when its file was complete (its modification time:
@@ -454,5 +527,82 @@ fn wait_until_whole(path: &Path, want: u64, poll: Duration, stop: &AtomicBool) {
             return;
         }
         std::thread::sleep(poll);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Waits until the events of `n` renames into place have come in.
+    fn settle(arrivals: &mut Arrivals, names: &[String]) {
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(10) {
+            arrivals.wait(Duration::from_millis(20));
+            if names
+                .iter()
+                .all(|n| arrivals.seen.contains_key(std::ffi::OsStr::new(n)))
+            {
+                return;
+            }
+        }
+        panic!("the events of {} renames did not all come", names.len());
+    }
+
+    #[test]
+    fn a_writers_temporary_names_are_not_held() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut arrivals = Arrivals::watch(dir.path());
+        if !arrivals.events() {
+            eprintln!("no file-system events here: nothing to check");
+            return;
+        }
+        // the simulator's way: write `NAME.tmp`, rename it to `NAME`
+        let names: Vec<String> = (0..200).map(|k| format!("slice_{k:05}.raw")).collect();
+        for n in &names {
+            let tmp = dir.path().join(format!("{n}.tmp"));
+            std::fs::write(&tmp, [1u8, 2, 3]).unwrap();
+            std::fs::rename(&tmp, dir.path().join(n)).unwrap();
+        }
+        std::fs::write(dir.path().join("series.toml"), "x").unwrap();
+        std::fs::write(dir.path().join("scratch"), "x").unwrap();
+        std::fs::remove_file(dir.path().join("scratch")).unwrap();
+        settle(&mut arrivals, &names);
+        // a little longer, for the last events of the removal
+        arrivals.wait(Duration::from_millis(100));
+        // the slices not read yet and series.toml: no temporary name, and
+        // not the removed file
+        assert_eq!(arrivals.held(), names.len() + 1);
+        for n in &names {
+            assert!(arrivals.visible(&dir.path().join(n)).is_some(), "{n}");
+        }
+        assert_eq!(arrivals.held(), 1, "only series.toml is left");
+    }
+
+    #[test]
+    fn a_backlog_past_the_cap_falls_back_to_modification_times() {
+        let (_tx, rx) = crossbeam_channel::unbounded();
+        let mut arrivals = Arrivals {
+            rx,
+            seen: std::collections::HashMap::new(),
+            dropped: 0,
+            watcher: None,
+        };
+        let t0 = Instant::now();
+        let name = |k: usize| format!("slice_{k:05}.raw");
+        // before any drop, an unseen name is one whose event is late: now
+        assert!(arrivals.visible(Path::new("late.raw")).is_some());
+        let n = ARRIVALS_HELD + 100;
+        for k in 0..n {
+            arrivals.note(Sighting::Into(name(k).into(), t0));
+        }
+        assert_eq!(arrivals.held(), ARRIVALS_HELD);
+        assert_eq!(arrivals.dropped, 100);
+        assert_eq!(arrivals.visible(Path::new(&name(0))), Some(t0));
+        // dropped: not known, the caller takes the modification time
+        assert_eq!(arrivals.visible(Path::new(&name(n - 1))), None);
+        // a held name sighted again keeps its first sighting
+        arrivals.note(Sighting::Into(name(1).into(), Instant::now()));
+        assert_eq!(arrivals.visible(Path::new(&name(1))), Some(t0));
     }
 }
