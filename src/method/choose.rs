@@ -232,6 +232,14 @@ impl Chooser {
         self.chosen_tracker().map_or(&[], |t| t.nodes())
     }
 
+    /// The chosen structure's centre line nodes, moved out (none before a
+    /// choice): the tracking is over.
+    pub fn take_nodes(&mut self) -> Vec<DVec3> {
+        self.chosen
+            .and_then(|i| self.candidates[i].tracker.as_mut())
+            .map_or_else(Vec::new, Tracker::take_nodes)
+    }
+
     /// Why the chosen structure's tracking stopped.
     pub fn why_ended(&self) -> Option<&str> {
         self.chosen_tracker().and_then(|t| t.why_ended())

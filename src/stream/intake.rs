@@ -71,9 +71,10 @@ struct Arrivals {
     watcher: Option<notify::RecommendedWatcher>,
 }
 
-/// Most names [`Arrivals`] holds: about 4,000 slices waiting to be read
-/// (80 s of a 50 slices/s acquisition), about 0.5 MiB.
-const ARRIVALS_HELD: usize = 4096;
+/// Most names [`Arrivals`] holds: about 1,000 slices waiting to be read
+/// (20 s of a 50 slices/s acquisition, where a live mesher lags by tens),
+/// about 0.1 MiB.
+const ARRIVALS_HELD: usize = 1024;
 
 /// What the file-system events say of one name in the folder.
 enum Sighting {

@@ -144,6 +144,12 @@ impl Mesher {
         self.keep = keep;
     }
 
+    /// Room for `slices` slices' stage times (see
+    /// [`crate::stream::per_slice_capacity`]).
+    pub(crate) fn reserve_slices(&mut self, slices: usize) {
+        self.times.per_slice_ms.reserve_exact(slices);
+    }
+
     /// Hands slice `k`'s levels to the window while the choice wants them.
     fn take_levels(&mut self, k: usize, levels: Option<Vec<u8>>) {
         if let Some(l) = levels.filter(|l| l.len() == self.slice_len && self.wants_levels()) {
@@ -280,12 +286,12 @@ impl Mesher {
     ///
     /// # Errors
     /// No lumen was found, or fewer than two sections gave a ring.
-    pub fn into_result(self) -> Result<MeshResult> {
+    pub fn into_result(mut self) -> Result<MeshResult> {
         if let Some(why) = self.tracker.why_no_choice() {
             return Err(Error::Study(why.to_string()));
         }
-        let nodes = self.tracker.nodes().to_vec();
-        if nodes.is_empty() && self.tracker.rejected() > 0 {
+        let node_count = self.tracker.nodes().len();
+        if node_count == 0 && self.tracker.rejected() > 0 {
             return Err(Error::Study(format!(
                 "no tube found: {} structure(s) were dropped as not the urethra ({}): nothing to mesh",
                 self.tracker.rejected(),
@@ -297,7 +303,7 @@ impl Mesher {
                     .join("; ")
             )));
         }
-        if nodes.is_empty() {
+        if node_count == 0 {
             return Err(Error::Study(format!(
                 "no slice holds a lumen region of at least {:.1} mm² (input.min_start_area_mm2): nothing to mesh",
                 self.min_start_area_mm2
@@ -307,23 +313,25 @@ impl Mesher {
             return Err(Error::Study(format!(
                 "only {} of {} sections gave a contour: no mesh (first reason: {})",
                 self.rings_out,
-                nodes.len(),
+                node_count,
                 self.discarded.first().map_or("none", |d| d.reason.as_str())
             )));
         }
+        let (stats, selection) = (self.tracker.stats(), self.tracker.candidates());
+        let ended = self
+            .tracker
+            .why_ended()
+            .unwrap_or("the acquisition ended")
+            .to_string();
         Ok(MeshResult {
             rings: self.rings,
             discarded: self.discarded,
-            centerline: nodes,
+            // moved, not copied: a long study's centre line once in memory
+            centerline: self.tracker.take_nodes(),
             mesh: self.mesh,
-            stats: self.tracker.stats(),
-            selection: self.tracker.candidates(),
-            ended: self
-                .tracker
-                .why_ended()
-                .unwrap_or("the acquisition ended")
-                .to_string(),
-
+            stats,
+            selection,
+            ended,
             times: self.times,
         })
     }

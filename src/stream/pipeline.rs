@@ -276,6 +276,7 @@ fn run_stages(
         recovered,
         frame: &info.frame,
         sz_mm: spacing.z,
+        slices: info.slices,
         t0: clock.t0,
         status: opts.status,
         keep,
@@ -298,6 +299,9 @@ fn run_stages(
         let intake_h = spawn("intake").spawn_scoped(s, move || {
             let _span = tracing::info_span!("intake").entered();
             let mut stats = IntakeStats::default();
+            stats
+                .writer_ms
+                .reserve_exact(super::per_slice_capacity(info.slices));
             let flags = (stop, levels_wanted);
             let chans = (slice_tx, spare_rx);
             let r = run_intake(info, cfg, mode, flags, clock, chans, &mut stats);
@@ -364,7 +368,7 @@ fn run_field(
     live: Option<Arc<LiveMetrics>>,
 ) -> Vec<f32> {
     let mut sm = Smoother::new(info.width, info.height, spacing, cfg.field.sigma_mm);
-    let mut per_slice_ms = Vec::new();
+    let mut per_slice_ms = Vec::with_capacity(super::per_slice_capacity(info.slices));
     for msg in rx {
         let _span = tracing::debug_span!("smooth", k = msg.k).entered();
         let ts = Instant::now();
@@ -414,6 +418,7 @@ fn run_mesher(
         info.threshold,
     );
     m.keep_rings(keep);
+    m.reserve_slices(super::per_slice_capacity(info.slices));
     let now_ms = || clock.now_ms();
     let mut out = Vec::new();
     for msg in rx {
@@ -551,10 +556,11 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
             })
             .collect(),
         gaps: std::mem::take(&mut st.summary.gaps),
-        centerline: result
-            .centerline
-            .iter()
-            .map(|p| frame.point(*p).to_array())
+        centerline_length_mm: crate::method::snake::length(&result.centerline),
+        // in place (the same layout: the allocation is reused), not a copy
+        centerline: std::mem::take(&mut result.centerline)
+            .into_iter()
+            .map(|p| frame.point(p).to_array())
             .collect(),
         // the narrowest ring of the clean part (the live status line's
         // running minimum may have been an end cap)
@@ -566,7 +572,6 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
         .ok()
         .flatten()
         .or(st.summary.minimum_area.take()),
-        centerline_length_mm: crate::method::snake::length(&result.centerline),
         ended: result.ended.clone(),
         latency_ms: lat,
         arrival_stamp: match (ctx.mode, ran.intake.events) {

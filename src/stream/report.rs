@@ -83,10 +83,13 @@ pub struct RingSummary {
 
 impl RingSummary {
     /// For rings in `frame`, of a series with slice spacing `sz_mm`.
-    pub fn new(sz_mm: f64, frame: &crate::core::frame::WorldFrame) -> Self {
+    /// `slices`: room to reserve for the per-slice emissions
+    /// ([`crate::stream::per_slice_capacity`]).
+    pub fn new(sz_mm: f64, frame: &crate::core::frame::WorldFrame, slices: usize) -> Self {
         RingSummary {
             sz_mm,
             frame: frame.clone(),
+            last_emit_ms: Vec::with_capacity(slices),
             ..Default::default()
         }
     }

@@ -259,6 +259,13 @@ impl Tracker {
         &self.nodes
     }
 
+    /// The nodes, moved out, capacity trimmed: the tracking is over.
+    pub fn take_nodes(&mut self) -> Vec<DVec3> {
+        let mut nodes = std::mem::take(&mut self.nodes);
+        nodes.shrink_to_fit();
+        nodes
+    }
+
     /// The largest z of the nodes placed so far (mm): how far across the
     /// slices the tracking reached, also where the tube turns back.
     pub fn farthest_z_mm(&self) -> Option<f64> {
