@@ -1,9 +1,12 @@
 //! The simulated scanner: writes a series folder slice by slice at a steady
 //! pace, atomically (`*.tmp`, then rename), as a scanner workstation does.
 //! The source is a phantom (rendered ahead on a second thread) or an
-//! existing series folder (copied).
+//! existing series folder (copied file to file inside the kernel, one copy
+//! a slice, as a scanner writes from its own memory: reading each file
+//! into this process and writing it out again was a second copy, and the
+//! simulator's CPU is taken from the mesher it shares the machine with).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use crate::core::error::{Error, Result};
@@ -36,10 +39,24 @@ pub struct Written {
     pub max_behind_ms: f64,
 }
 
-fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<()> {
+/// One slice for the writer.
+enum SliceData {
+    /// Rendered here (a phantom).
+    Bytes(Vec<u8>),
+    /// A source series' slice file, copied as it is.
+    File(PathBuf),
+}
+
+fn write_atomic(dir: &Path, name: &str, data: &SliceData) -> Result<()> {
     let tmp = dir.join(format!("{name}.tmp"));
     let fin = dir.join(name);
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+    match data {
+        SliceData::Bytes(bytes) => std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?,
+        // copy_file_range on Linux: page cache to page cache
+        SliceData::File(src) => {
+            std::fs::copy(src, &tmp).map_err(|e| Error::io(src, e))?;
+        }
+    }
     std::fs::rename(&tmp, &fin).map_err(|e| Error::io(&fin, e))
 }
 
@@ -68,7 +85,8 @@ pub fn run(
     let dicom =
         matches!(source, Source::Series(info) if matches!(info.source, SeriesSource::Dicom(_)));
     if !dicom {
-        write_atomic(to, "series.toml", series_toml(source, n)?.as_bytes())?;
+        let toml = series_toml(source, n)?.into_bytes();
+        write_atomic(to, "series.toml", &SliceData::Bytes(toml))?;
     }
     let name_of = |k: usize| -> String {
         match source {
@@ -79,7 +97,7 @@ pub fn run(
             _ => slice_name(k),
         }
     };
-    let (tx, rx) = crossbeam_channel::bounded::<Result<Vec<u8>>>(32);
+    let (tx, rx) = crossbeam_channel::bounded::<Result<SliceData>>(32);
     std::thread::scope(|scope| -> Result<Written> {
         scope.spawn(move || produce_slices(source, n, tx));
         write_paced(to, n, pace, rx, &name_of, progress)
@@ -127,7 +145,7 @@ fn series_toml(source: &Source, n: usize) -> Result<String> {
 
 /// The producer thread: renders (or reads) the first `n` slices' bytes
 /// ahead of the writer, until the writer stops listening.
-fn produce_slices(source: &Source, n: usize, tx: crossbeam_channel::Sender<Result<Vec<u8>>>) {
+fn produce_slices(source: &Source, n: usize, tx: crossbeam_channel::Sender<Result<SliceData>>) {
     let truth = match source {
         Source::Phantom(spec) => Some(TubeTruth::new(spec)),
         Source::Series(_) => None,
@@ -140,11 +158,15 @@ fn produce_slices(source: &Source, n: usize, tx: crossbeam_channel::Sender<Resul
                     phantom::render_slice(spec, t, k, &mut vals);
                 }
                 phantom::encode(spec, &vals, &mut bytes);
-                Ok(bytes.clone())
+                Ok(SliceData::Bytes(bytes.clone()))
             }
             Source::Series(info) => {
                 let p = info.slice_path(k);
-                std::fs::read(&p).map_err(|e| Error::io(&p, e))
+                match std::fs::metadata(&p) {
+                    Ok(m) if m.is_file() => Ok(SliceData::File(p)),
+                    Ok(_) => Err(Error::bad_file(&p, "not a file")),
+                    Err(e) => Err(Error::io(&p, e)),
+                }
             }
         };
         if tx.send(item).is_err() {
@@ -171,7 +193,7 @@ fn write_paced(
     to: &Path,
     n: usize,
     pace: Pace,
-    rx: crossbeam_channel::Receiver<Result<Vec<u8>>>,
+    rx: crossbeam_channel::Receiver<Result<SliceData>>,
     name_of: &dyn Fn(usize) -> String,
     progress: &mut dyn FnMut(usize),
 ) -> Result<Written> {
@@ -181,7 +203,7 @@ fn write_paced(
     let mut max_behind = 0f64;
     let mut last_due = 0f64;
     for k in 0..n {
-        let bytes = rx
+        let data = rx
             .recv()
             .map_err(|_| Error::Study("slice source stopped early".into()))??;
         let due = (k as f64 * period + jitter() * pace.jitter_ms * 1e-3).max(last_due);
@@ -192,10 +214,10 @@ fn write_paced(
         } else {
             max_behind = max_behind.max((now - due) * 1e3);
         }
-        write_atomic(to, &name_of(k), &bytes)?;
+        write_atomic(to, &name_of(k), &data)?;
         progress(k);
     }
-    write_atomic(to, "END", b"")?;
+    write_atomic(to, "END", &SliceData::Bytes(Vec::new()))?;
     Ok(Written {
         slices: n,
         elapsed_ms: t0.elapsed().as_secs_f64() * 1e3,
