@@ -3,7 +3,7 @@
 
 use serde::Deserialize;
 
-use crate::core::membership::{FULL, Threshold};
+use crate::core::membership::{FULL, HALF, Threshold};
 
 /// Pixel type of the slice files (little-endian).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -51,10 +51,17 @@ pub fn decode_slice(
 
 /// Membership of every possible stored value, looked up per pixel (built
 /// once per series: 256 or 65,536 entries).
+///
+/// A 16-bit series with a threshold is decoded by integer arithmetic
+/// instead, sixteen values at a time ([`Ramp16`]), where that arithmetic
+/// gives the table's value for every one of the 65,536 stored values
+/// (checked when the decoder is built; otherwise the table serves).
 #[derive(Debug, Clone)]
 pub struct Decoder {
     dtype: Dtype,
     lut: Vec<u8>,
+    /// The arithmetic form of `lut` (16-bit, with a threshold).
+    ramp: Option<Ramp16>,
     /// Each stored value's level against the window
     /// ([`Threshold::level`]); none for masks.
     level_lut: Option<Vec<u8>>,
@@ -79,9 +86,13 @@ impl Decoder {
     pub fn new(dtype: Dtype, threshold: Option<Threshold>, ramp_width: f64) -> Self {
         let lut = Self::table(dtype, |v| membership(v, threshold, ramp_width));
         let level_lut = threshold.map(|t| Self::table(dtype, |v| t.level(v)));
+        let ramp = threshold
+            .and_then(|t| Ramp16::new(dtype, t, ramp_width))
+            .filter(|r| r.matches(&lut));
         Decoder {
             dtype,
             lut,
+            ramp,
             level_lut,
         }
     }
@@ -97,7 +108,21 @@ impl Decoder {
     }
 
     pub fn decode(&self, bytes: &[u8], out: &mut [u8]) {
+        match self.ramp {
+            Some(r) => r.decode(bytes, out),
+            None => Self::look_up(self.dtype, &self.lut, bytes, out),
+        }
+    }
+
+    /// [`Decoder::decode`] by the table alone (what the arithmetic form
+    /// is held equal to, and its benchmark's baseline).
+    pub fn decode_by_table(&self, bytes: &[u8], out: &mut [u8]) {
         Self::look_up(self.dtype, &self.lut, bytes, out);
+    }
+
+    /// Whether [`Decoder::decode`] goes by arithmetic, not the table.
+    pub fn by_arithmetic(&self) -> bool {
+        self.ramp.is_some()
     }
 
     /// Writes each value's level against the window to `out`
@@ -130,6 +155,166 @@ impl Decoder {
                 }
             }
             _ => unreachable!("Decoder::table makes 256 or 65,536 entries"),
+        }
+    }
+}
+
+/// [`Threshold::membership`] of a 16-bit value in integer arithmetic, on
+/// the value as an `i32` (the vectorisable form of the table):
+///
+/// - `254 m`, rounded, is `(A d + B) >> 20` for each end of the window,
+///   `d` the value's distance inside that end (clamped to ±`d_max`, past
+///   which `m` is 0 or 1 anyway): `A` = 254 / `ramp_width` and `B` the
+///   ramp's offset at the end's integer neighbour, both in fixed point
+///   with 20 fraction bits, with the ½ of the rounding and a bias of
+///   `d_max` units, more than `A`'s rounding error over `d`, so that an
+///   exact half (which the table rounds up) is not pushed below it;
+/// - the lower of the two, clamped to 0..=254, then `+ 1` and at least
+///   [`HALF`] inside the window, at most `HALF − 1` outside it, as the
+///   table does.
+///
+/// Fixed point rounds `A` and `B`: [`Ramp16::matches`] checks every
+/// stored value against the table before a decoder uses it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Ramp16 {
+    signed: bool,
+    /// No upper end (`hi` past every value).
+    one_sided: bool,
+    /// Inside the window: `lo ≤ v ≤ hi` (integers; `hi` past every value
+    /// for a one-sided threshold).
+    lo: i32,
+    hi: i32,
+    a: i32,
+    b_lo: i32,
+    b_hi: i32,
+    d_max: i32,
+}
+
+impl Ramp16 {
+    fn new(dtype: Dtype, t: Threshold, ramp_width: f64) -> Option<Self> {
+        let signed = match dtype {
+            Dtype::I16 => true,
+            Dtype::U16 => false,
+            Dtype::U8 => return None,
+        };
+        // a ramp narrower than two units, or wide enough to overflow the
+        // fixed point, is left to the table
+        if !(2.0..=16384.0).contains(&ramp_width) {
+            return None;
+        }
+        let fixed = |x: f64| (x * f64::from(1 << 20)).round();
+        let lo = t.lo.ceil();
+        let hi = if t.hi.is_finite() {
+            t.hi.floor()
+        } else {
+            f64::from(1 << 20)
+        };
+        if !(-40000.0..=70000.0).contains(&lo) || hi < lo {
+            return None;
+        }
+        let slope = 254.0 / ramp_width;
+        let d_max = (ramp_width / 2.0).ceil() + 2.0;
+        // 254 m at the end's integer neighbour, plus the rounding's ½ and
+        // the bias
+        let b_lo = fixed(127.0 + slope * (lo - t.lo) + 0.5) + d_max;
+        let b_hi = if t.hi.is_finite() {
+            fixed(127.0 + slope * (t.hi - hi) + 0.5) + d_max
+        } else {
+            // no upper end: past 254 whatever the value
+            fixed(300.0)
+        };
+        Some(Ramp16 {
+            signed,
+            one_sided: !t.hi.is_finite(),
+            lo: lo as i32,
+            hi: hi as i32,
+            a: fixed(slope) as i32,
+            b_lo: b_lo as i32,
+            b_hi: b_hi as i32,
+            d_max: d_max as i32,
+        })
+    }
+
+    #[inline(always)]
+    fn value(self, bits: u16) -> i32 {
+        if self.signed {
+            i32::from(bits as i16)
+        } else {
+            i32::from(bits)
+        }
+    }
+
+    #[inline(always)]
+    fn membership(self, v: i32) -> u8 {
+        self.membership_of::<true>(v)
+    }
+
+    /// [`Ramp16::membership`]; `TWO_ENDS` false for a one-sided threshold
+    /// (no upper end to compute).
+    #[inline(always)]
+    fn membership_of<const TWO_ENDS: bool>(self, v: i32) -> u8 {
+        let d_lo = (v - self.lo).clamp(-self.d_max, self.d_max);
+        let mut m = (self.a * d_lo + self.b_lo) >> 20;
+        let mut inside = v >= self.lo;
+        if TWO_ENDS {
+            let d_hi = (self.hi - v).clamp(-self.d_max, self.d_max);
+            m = m.min((self.a * d_hi + self.b_hi) >> 20);
+            inside &= v <= self.hi;
+        }
+        let m = m.clamp(0, 254);
+        // both, then a select (no branch: the loops vectorise)
+        let (if_in, if_out) = ((m + 1).max(i32::from(HALF)), m.min(i32::from(HALF) - 1));
+        (if inside { if_in } else { if_out }) as u8
+    }
+
+    /// Whether it gives `lut`'s value for every stored value.
+    fn matches(&self, lut: &[u8]) -> bool {
+        let by_ends = |bits: u16| match self.one_sided {
+            true => self.membership_of::<false>(self.value(bits)),
+            false => self.membership(self.value(bits)),
+        };
+        lut.len() == 65536 && (0..=u16::MAX).all(|bits| by_ends(bits) == lut[bits as usize])
+    }
+
+    fn decode(self, bytes: &[u8], out: &mut [u8]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above), the only thing
+            // `decode_avx2` requires beyond what `decode_portable` does.
+            return unsafe { self.decode_avx2(bytes, out) };
+        }
+        self.decode_portable(bytes, out)
+    }
+
+    /// [`Ramp16::decode_portable`] compiled for AVX2: the same integer
+    /// operations, so the same result.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn decode_avx2(self, bytes: &[u8], out: &mut [u8]) {
+        self.decode_portable(bytes, out)
+    }
+
+    /// One loop per signedness and number of ends, whose body the
+    /// compiler vectorises.
+    #[inline(always)]
+    fn decode_portable(self, bytes: &[u8], out: &mut [u8]) {
+        match (self.signed, self.one_sided) {
+            (true, true) => self.decode_as::<true, false>(bytes, out),
+            (true, false) => self.decode_as::<true, true>(bytes, out),
+            (false, true) => self.decode_as::<false, false>(bytes, out),
+            (false, false) => self.decode_as::<false, true>(bytes, out),
+        }
+    }
+
+    #[inline(always)]
+    fn decode_as<const SIGNED: bool, const TWO_ENDS: bool>(self, bytes: &[u8], out: &mut [u8]) {
+        for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+            let v = if SIGNED {
+                i32::from(i16::from_le_bytes([c[0], c[1]]))
+            } else {
+                i32::from(u16::from_le_bytes([c[0], c[1]]))
+            };
+            *o = self.membership_of::<TWO_ENDS>(v);
         }
     }
 }
@@ -188,5 +373,56 @@ mod tests {
         let window = Threshold::new(150.0, 900.0).ok();
         decode_slice(&vals, Dtype::I16, window, 0.0, &mut out);
         assert_eq!(out, [0, FULL, 0]);
+    }
+
+    /// The arithmetic decode gives the table's membership for all 65,536
+    /// stored values (and a remainder past the 16-value groups) on the
+    /// thresholds and ramps a study uses, one-sided, windows, fractional,
+    /// signed and unsigned; where it would not, the table serves.
+    #[test]
+    fn the_arithmetic_decode_gives_the_tables_values() {
+        let mut bits: Vec<u16> = (0..=u16::MAX).collect();
+        bits.extend([7, 165, 0x8000]);
+        let bytes: Vec<u8> = bits.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let one = |lo| Some(Threshold::above(lo));
+        let window = |lo, hi| Threshold::new(lo, hi).ok();
+        let mut by_arithmetic = 0;
+        let cases = [
+            (Dtype::I16, one(165.0), 200.0),
+            (Dtype::I16, window(150.0, 900.0), 200.0),
+            (Dtype::I16, window(150.0, 900.0), 50.0),
+            (Dtype::I16, one(165.3), 37.5),
+            (Dtype::I16, window(-200.5, -100.25), 13.0),
+            (Dtype::I16, window(-32768.0, 32767.0), 400.0),
+            (Dtype::I16, one(32000.0), 2000.0),
+            (Dtype::U16, one(1189.0), 200.0),
+            (Dtype::U16, window(1174.0, 1924.0), 100.0),
+            (Dtype::U16, window(0.0, 70000.0), 3.0),
+            (Dtype::I16, one(165.0), 1.0),
+            (Dtype::I16, one(165.0), 20000.0),
+        ];
+        for (dtype, threshold, ramp) in cases {
+            let d = Decoder::new(dtype, threshold, ramp);
+            by_arithmetic += d.by_arithmetic() as usize;
+            let (mut fast, mut table) = (vec![1u8; bits.len()], vec![2u8; bits.len()]);
+            d.decode(&bytes, &mut fast);
+            d.decode_by_table(&bytes, &mut table);
+            if let Some(k) = (0..bits.len()).find(|&k| fast[k] != table[k]) {
+                panic!(
+                    "{dtype:?} {threshold:?} ramp {ramp}: bits {:#06x} gave {} against the table's {}",
+                    bits[k], fast[k], table[k]
+                );
+            }
+        }
+        // the arithmetic serves the usual cases (all but the last two,
+        // whose ramps it leaves to the table)
+        assert!(
+            by_arithmetic >= cases.len() - 4,
+            "{by_arithmetic} of {}",
+            cases.len()
+        );
+        assert!(Decoder::new(Dtype::I16, one(165.0), 200.0).by_arithmetic());
+        assert!(Decoder::new(Dtype::I16, window(150.0, 900.0), 200.0).by_arithmetic());
+        assert!(!Decoder::new(Dtype::I16, one(165.0), 1.0).by_arithmetic());
     }
 }
