@@ -153,7 +153,23 @@ pub trait LumenField {
     /// where a field knows the difference; `Err(NotReady)` while a slice it
     /// needs is not final.
     fn value(&self, p_mm: DVec3) -> Result<f64, NotReady>;
+
+    /// An upper bound of [`LumenField::value`] over every point of the
+    /// axis-aligned box `lo_mm..=hi_mm`, where a field knows one cheaply
+    /// and every such point's value is ready; `None` otherwise (the
+    /// default). Lets a search skip a region no lumen can be in without
+    /// sampling it.
+    fn upper_bound(&self, _lo_mm: DVec3, _hi_mm: DVec3) -> Option<f64> {
+        None
+    }
 }
+
+/// How far a tricubic (Catmull–Rom) value can lie past its taps' range:
+/// its weights' positive part sums to at most 1.125 on each axis (at
+/// t = ½), so to at most ((1.125 + 0.125)³ + 1) / 2 ≈ 1.477 over the
+/// 64 taps. A value is at most `min + CUBIC_OVERSHOOT × (max − min)` of
+/// its taps.
+pub const CUBIC_OVERSHOOT: f64 = 1.5;
 
 impl LumenField for Field3 {
     fn value(&self, p_mm: DVec3) -> Result<f64, NotReady> {

@@ -388,6 +388,48 @@ impl SliceWindow {
 }
 
 impl LumenField for SliceWindow {
+    /// From the range of the stored voxels every point of the box reads
+    /// (its taps), widened by [`crate::field::volume::CUBIC_OVERSHOOT`];
+    /// `None` while one of those slices is not final.
+    fn upper_bound(&self, lo_mm: DVec3, hi_mm: DVec3) -> Option<f64> {
+        if self.total == Some(0) {
+            return None;
+        }
+        let dims = [
+            self.width,
+            self.height,
+            self.total.unwrap_or(usize::MAX / 2),
+        ];
+        let (lo_v, hi_v) = (lo_mm / self.spacing_mm, hi_mm / self.spacing_mm);
+        // as `value` picks its taps: clamp, floor, then −1 ..= +2
+        let taps = |a: usize| {
+            let top = (dims[a] - 1) as f64;
+            let tap =
+                |v: f64, d: f64| (v.clamp(-0.5, top + 0.5).floor() + d).clamp(0.0, top) as usize;
+            (tap(lo_v[a], -1.0), tap(hi_v[a], 2.0))
+        };
+        let ((i0, i1), (j0, j1), (k0, k1)) = (taps(0), taps(1), taps(2));
+        if k1 >= self.finalized || !(lo_v.is_finite() && hi_v.is_finite()) {
+            return None;
+        }
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        // a slice that left the window makes its points NaN: no bound
+        // is needed there
+        for layer in (k0..=k1).filter_map(|k| self.layer(k)) {
+            for j in j0..=j1 {
+                for i in i0..=i1 {
+                    let v = layer.get(i, j);
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
+            }
+        }
+        (lo <= hi).then(|| {
+            let (lo, hi) = (f64::from(lo), f64::from(hi));
+            lo + crate::field::volume::CUBIC_OVERSHOOT * (hi - lo)
+        })
+    }
+
     fn value(&self, p_mm: DVec3) -> Result<f64, NotReady> {
         if self.total == Some(0) {
             return Ok(f64::NAN); // an acquisition that brought no slice
@@ -498,6 +540,90 @@ mod tests {
     use crate::core::membership::FULL;
     use crate::field::volume::gaussian_blur;
     use ndarray::Array3;
+
+    /// The upper bound over a box holds for every point sampled in it
+    /// (corners, faces, random points, past the volume's faces), is not
+    /// given while a slice it needs is not final, and is below the
+    /// contour's iso-level away from the lumen (so the search after a gap
+    /// can skip such squares).
+    #[test]
+    fn the_upper_bound_holds_over_its_box() {
+        let (nx, ny, nz) = (40, 36, 24);
+        let sp = DVec3::new(0.6, 0.6, 1.0);
+        let mut w = SliceWindow::new(nx, ny, sp, 0.7, 64);
+        let slice = |k: usize| -> Vec<u8> {
+            let mut m = vec![0u8; nx * ny];
+            for j in 0..ny {
+                for i in 0..nx {
+                    let (x, y) = (i as f64 * sp.x, j as f64 * sp.y);
+                    let (cx, cy) = (8.0 + 0.4 * k as f64, 10.0);
+                    let r = ((x - cx).powi(2) + (y - cy).powi(2)).sqrt();
+                    m[j * nx + i] = if r < 2.0 {
+                        FULL
+                    } else if r < 2.4 {
+                        90
+                    } else {
+                        0
+                    };
+                }
+            }
+            m
+        };
+        for k in 0..12 {
+            w.push(&slice(k));
+        }
+        // slice 11's support is not final yet: no bound there
+        let not_final = w.finalized() as f64 * sp.z;
+        assert!(
+            w.upper_bound(DVec3::ZERO, DVec3::new(5.0, 5.0, not_final))
+                .is_none()
+        );
+        for k in 12..nz {
+            w.push(&slice(k));
+        }
+        w.finish();
+        let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+        let mut unit = move || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let extent = DVec3::new(nx as f64, ny as f64, nz as f64) * sp;
+        let (mut checked, mut below_iso) = (0, 0);
+        for _ in 0..300 {
+            let a = DVec3::new(unit(), unit(), unit()) * (extent + 4.0) - 2.0;
+            let size = DVec3::new(unit(), unit(), unit()) * 6.0;
+            let (lo, hi) = (a, a + size);
+            let Some(bound) = w.upper_bound(lo, hi) else {
+                continue;
+            };
+            below_iso += (bound < 0.5) as usize;
+            let corner = |c: usize| {
+                DVec3::new(
+                    if c & 1 == 0 { lo.x } else { hi.x },
+                    if c & 2 == 0 { lo.y } else { hi.y },
+                    if c & 4 == 0 { lo.z } else { hi.z },
+                )
+            };
+            let points = (0..8)
+                .map(corner)
+                .chain((0..60).map(|_| lo + DVec3::new(unit(), unit(), unit()) * size));
+            for p in points {
+                let v = w.value(p).unwrap();
+                assert!(
+                    v.is_nan() || v <= bound,
+                    "{v} at {p} above the bound {bound} of {lo}..{hi}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 5000, "{checked} points checked");
+        assert!(
+            below_iso > 50,
+            "only {below_iso} boxes bounded below the iso-level"
+        );
+    }
 
     /// The window's streamed smoothing equals the whole-volume Gaussian blur
     /// (the plain reference) everywhere, borders included.

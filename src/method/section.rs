@@ -4,6 +4,7 @@
 //! centerline and yields its sub-pixel wall points (iso-level crossings).
 
 use crate::core::geometry::Plane;
+use glam::DVec3;
 
 use crate::field::volume::{LumenField, NotReady};
 
@@ -47,9 +48,20 @@ pub struct SectionSampler {
     in_region: Vec<bool>,
     touched: Vec<usize>,
     stack: Vec<usize>,
+    /// Per block of a wide seed search: no seed can be in it.
+    seedless: Vec<bool>,
 }
 
 const UNSET: f32 = f32::NAN;
+
+/// A seed search at least this many pixels wide first asks the field for
+/// an upper bound over each block of the square it would sample (the
+/// search after a gap), and skips the blocks no seed can be in; narrower
+/// ones find their seed within a few pixels.
+const WIDE_SEARCH_PX: usize = 8;
+
+/// Pixels on a side of those blocks.
+const SEED_BLOCK_PX: usize = 8;
 
 impl SectionSampler {
     /// A grid of `pixel_mm` pixels covering `[-half_extent_mm, half_extent_mm]²`.
@@ -68,6 +80,7 @@ impl SectionSampler {
             in_region: vec![false; n],
             touched: Vec::new(),
             stack: Vec::new(),
+            seedless: Vec::new(),
         }
     }
 
@@ -98,6 +111,51 @@ impl SectionSampler {
             self.touched.push(n);
         }
         Ok(self.values[n])
+    }
+
+    /// Marks in `seedless` the blocks ([`SEED_BLOCK_PX`] pixels a side,
+    /// from the square's corner) of the seed search's square (`seed_px`
+    /// pixels each side of the centre) whose every point, all of it ready,
+    /// the field bounds below `iso`: the search would find no seed there.
+    /// Returns whether that is every block.
+    fn mark_seedless<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+        iso: f64,
+        seed_px: usize,
+    ) -> bool {
+        let c = self.side / 2;
+        let (first, last) = (c - seed_px, c + seed_px);
+        let blocks = (last - first) / SEED_BLOCK_PX + 1;
+        self.seedless.clear();
+        // a hair wider: a pixel's point, computed on its own, may round
+        // past the corners' box
+        let eps = DVec3::splat(1e-6);
+        for bb in 0..blocks {
+            for ba in 0..blocks {
+                let a0 = first + ba * SEED_BLOCK_PX;
+                let b0 = first + bb * SEED_BLOCK_PX;
+                let (a1, b1) = (
+                    (a0 + SEED_BLOCK_PX - 1).min(last),
+                    (b0 + SEED_BLOCK_PX - 1).min(last),
+                );
+                let corners = [(a0, b0), (a1, b0), (a0, b1), (a1, b1)].map(|(a, b)| {
+                    let [x, y] = self.coords(a, b);
+                    plane.to_world(x, y)
+                });
+                let (min, max) = corners
+                    .iter()
+                    .fold((corners[0], corners[0]), |(mn, mx), p| {
+                        (mn.min(*p), mx.max(*p))
+                    });
+                let none = field
+                    .upper_bound(min - eps, max + eps)
+                    .is_some_and(|b| b < iso);
+                self.seedless.push(none);
+            }
+        }
+        self.seedless.iter().all(|&s| s)
     }
 
     fn reset(&mut self) {
@@ -139,10 +197,16 @@ impl SectionSampler {
         out.truncated = false;
         out.border_wall = 0;
         out.at_extent = false;
-        let iso = iso as f32;
         let c = self.side / 2;
-        let mut seed = None;
         let seed_px = seed_px.min(c);
+        let wide = seed_px >= WIDE_SEARCH_PX;
+        if wide && self.mark_seedless(field, plane, iso, seed_px) {
+            return Err(SectionMiss::NoLumen);
+        }
+        let first = c - seed_px;
+        let blocks = 2 * seed_px / SEED_BLOCK_PX + 1;
+        let iso = iso as f32;
+        let mut seed = None;
         'search: for r in 0..=seed_px {
             for db in -(r as isize)..=(r as isize) {
                 for da in -(r as isize)..=(r as isize) {
@@ -150,6 +214,11 @@ impl SectionSampler {
                         continue;
                     }
                     let (a, b) = ((c as isize + da) as usize, (c as isize + db) as usize);
+                    let block =
+                        ((b - first) / SEED_BLOCK_PX) * blocks + (a - first) / SEED_BLOCK_PX;
+                    if wide && self.seedless[block] {
+                        continue;
+                    }
                     let v = self
                         .value(field, plane, a, b)
                         .map_err(|NotReady| SectionMiss::NotReady)?;
