@@ -34,6 +34,9 @@ fn run(
         assert!(dir.path().join("out").join(f).is_file(), "{f} missing");
     }
     out.result.mesh.sanity_check().expect("mesh topology");
+    // the kept result holds the centre line the report was given
+    assert!(!out.result.centerline.is_empty());
+    assert_eq!(out.result.centerline.len(), out.report.centerline.len());
     evaluate(&out.result, &truth)
 }
 

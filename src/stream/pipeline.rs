@@ -186,6 +186,7 @@ pub fn run(
     });
     let ctx = ReportContext {
         series_dir,
+        keep_result: opts.keep_result,
         info: &info,
         cfg,
         mode: opts.mode,
@@ -507,6 +508,9 @@ fn write_meshes(log_path: &Path, out_dir: &Path, rings: usize, cfg: &Config) -> 
 /// What the report says of the run besides what the stages gathered.
 struct ReportContext<'a> {
     series_dir: &'a Path,
+    /// The caller keeps the result (`RunOptions::keep_result`): its centre
+    /// line is copied into the report, not moved.
+    keep_result: bool,
     info: &'a SeriesInfo,
     cfg: &'a Config,
     mode: Mode,
@@ -557,11 +561,20 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
             .collect(),
         gaps: std::mem::take(&mut st.summary.gaps),
         centerline_length_mm: crate::method::snake::length(&result.centerline),
-        // in place (the same layout: the allocation is reused), not a copy
-        centerline: std::mem::take(&mut result.centerline)
-            .into_iter()
-            .map(|p| frame.point(p).to_array())
-            .collect(),
+        // moved and mapped in place (the same layout: the allocation is
+        // reused) unless the caller keeps the result
+        centerline: if ctx.keep_result {
+            result
+                .centerline
+                .iter()
+                .map(|p| frame.point(*p).to_array())
+                .collect()
+        } else {
+            std::mem::take(&mut result.centerline)
+                .into_iter()
+                .map(|p| frame.point(p).to_array())
+                .collect()
+        },
         // the narrowest ring of the clean part (the live status line's
         // running minimum may have been an end cap)
         minimum_area: report::MinimumArea::of_log(
