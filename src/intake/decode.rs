@@ -204,10 +204,12 @@ impl Ramp16 {
         }
         let fixed = |x: f64| (x * f64::from(1 << 20)).round();
         let lo = t.lo.ceil();
-        let hi = if t.hi.is_finite() {
-            t.hi.floor()
-        } else {
+        // an upper end past every stored value and its ramp is no end
+        let one_sided = !t.hi.is_finite() || t.hi > 65535.0 + ramp_width;
+        let hi = if one_sided {
             f64::from(1 << 20)
+        } else {
+            t.hi.floor()
         };
         if !(-40000.0..=70000.0).contains(&lo) || hi < lo {
             return None;
@@ -217,7 +219,7 @@ impl Ramp16 {
         // 254 m at the end's integer neighbour, plus the rounding's ½ and
         // the bias
         let b_lo = fixed(127.0 + slope * (lo - t.lo) + 0.5) + d_max;
-        let b_hi = if t.hi.is_finite() {
+        let b_hi = if !one_sided {
             fixed(127.0 + slope * (t.hi - hi) + 0.5) + d_max
         } else {
             // no upper end: past 254 whatever the value
@@ -225,7 +227,7 @@ impl Ramp16 {
         };
         Some(Ramp16 {
             signed,
-            one_sided: !t.hi.is_finite(),
+            one_sided,
             lo: lo as i32,
             hi: hi as i32,
             a: fixed(slope) as i32,
@@ -395,6 +397,9 @@ mod tests {
             (Dtype::I16, window(-200.5, -100.25), 13.0),
             (Dtype::I16, window(-32768.0, 32767.0), 400.0),
             (Dtype::I16, one(32000.0), 2000.0),
+            // an upper end past every value (its i32 would overflow)
+            (Dtype::I16, window(150.0, 3e9), 200.0),
+            (Dtype::U16, window(150.0, 65600.0), 200.0),
             (Dtype::U16, one(1189.0), 200.0),
             (Dtype::U16, window(1174.0, 1924.0), 100.0),
             (Dtype::U16, window(0.0, 70000.0), 3.0),
