@@ -426,7 +426,8 @@ impl LumenField for SliceWindow {
         }
         (lo <= hi).then(|| {
             let (lo, hi) = (f64::from(lo), f64::from(hi));
-            lo + crate::field::volume::CUBIC_OVERSHOOT * (hi - lo)
+            // and a margin far above the rounding of `value`'s sums
+            lo + crate::field::volume::CUBIC_OVERSHOOT * (hi - lo) + 1e-9 * (1.0 + hi.abs())
         })
     }
 

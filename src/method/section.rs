@@ -149,9 +149,11 @@ impl SectionSampler {
                     .fold((corners[0], corners[0]), |(mn, mx), p| {
                         (mn.min(*p), mx.max(*p))
                     });
+                // in f32, as the seed test compares (rounding to f32 keeps
+                // the order, so no sample can reach `iso` there either)
                 let none = field
                     .upper_bound(min - eps, max + eps)
-                    .is_some_and(|b| b < iso);
+                    .is_some_and(|b| (b as f32) < iso as f32);
                 self.seedless.push(none);
             }
         }
