@@ -61,11 +61,17 @@ pub(crate) struct IntakeStats {
 /// that one entry per slice waiting: past [`ARRIVALS_HELD`] names, further
 /// sightings are dropped, and those slices' arrivals are their files'
 /// modification times, as without events (never later than their
-/// visibility: the latency is not under-stated).
+/// visibility: the latency is not under-stated). The same holds where the
+/// file system says it lost events. A slice the polling loop saw before
+/// its event came is remembered, so that the late event is not held.
 struct Arrivals {
     rx: crossbeam_channel::Receiver<Sighting>,
     seen: std::collections::HashMap<std::ffi::OsString, Instant>,
-    /// Sightings dropped because `seen` was full.
+    /// Slices read before their event came (at most [`LATE_HELD`]: an
+    /// event comes within milliseconds or not at all).
+    late: std::collections::HashSet<std::ffi::OsString>,
+    /// Sightings dropped because `seen` was full, or lost by the file
+    /// system (its queue overflowed).
     dropped: usize,
     /// Kept alive while the events are wanted (`None`: polling).
     watcher: Option<notify::RecommendedWatcher>,
@@ -76,12 +82,18 @@ struct Arrivals {
 /// about 0.1 MiB.
 const ARRIVALS_HELD: usize = 1024;
 
+/// Most names of slices read before their event came that [`Arrivals`]
+/// remembers.
+const LATE_HELD: usize = 64;
+
 /// What the file-system events say of one name in the folder.
 enum Sighting {
     /// It came into place (created, or renamed to it) at that instant.
     Into(std::ffi::OsString, Instant),
     /// It left the folder (renamed away, or removed).
     Gone(std::ffi::OsString),
+    /// The file system lost events (it asks for a rescan).
+    Lost,
 }
 
 /// The sightings one event makes, in order.
@@ -98,12 +110,24 @@ fn sightings(ev: &notify::Event, now: Instant) -> Vec<Sighting> {
     };
     let into = |i: usize| name(i).map(|n| Sighting::Into(n, now));
     let gone = |i: usize| name(i).map(Sighting::Gone);
+    // a rename whose side the watcher does not say (other systems than
+    // Linux): by whether the path is there now
+    let either = |i: usize| match ev.paths.get(i).is_some_and(|p| p.exists()) {
+        true => into(i),
+        false => gone(i),
+    };
+    if ev.need_rescan() {
+        return vec![Sighting::Lost];
+    }
     match ev.kind {
         EventKind::Modify(ModifyKind::Name(RenameMode::Both)) => {
             gone(0).into_iter().chain(into(1)).collect()
         }
         EventKind::Modify(ModifyKind::Name(RenameMode::From)) | EventKind::Remove(_) => {
             (0..ev.paths.len()).filter_map(gone).collect()
+        }
+        EventKind::Modify(ModifyKind::Name(RenameMode::Any | RenameMode::Other)) => {
+            (0..ev.paths.len()).filter_map(either).collect()
         }
         EventKind::Create(_) | EventKind::Modify(ModifyKind::Name(_)) => {
             (0..ev.paths.len()).filter_map(into).collect()
@@ -132,6 +156,7 @@ impl Arrivals {
         Arrivals {
             rx,
             seen: std::collections::HashMap::new(),
+            late: std::collections::HashSet::new(),
             dropped: 0,
             watcher,
         }
@@ -144,7 +169,9 @@ impl Arrivals {
     fn note(&mut self, s: Sighting) {
         match s {
             Sighting::Into(name, t) => {
-                if self.seen.len() < ARRIVALS_HELD || self.seen.contains_key(&name) {
+                if self.late.remove(&name) {
+                    // read already: the polling loop saw it first
+                } else if self.seen.len() < ARRIVALS_HELD || self.seen.contains_key(&name) {
                     self.seen.entry(name).or_insert(t);
                 } else {
                     self.dropped += 1;
@@ -153,6 +180,7 @@ impl Arrivals {
             Sighting::Gone(name) => {
                 self.seen.remove(&name);
             }
+            Sighting::Lost => self.dropped += 1,
         }
     }
 
@@ -176,11 +204,16 @@ impl Arrivals {
     /// been dropped (then the file's modification time stands in).
     fn visible(&mut self, path: &Path) -> Option<Instant> {
         self.drain();
-        match path.file_name().and_then(|n| self.seen.remove(n)) {
-            Some(t) => Some(t),
-            None if self.dropped > 0 => None,
-            None => Some(Instant::now()),
+        let name = path.file_name()?;
+        if let Some(t) = self.seen.remove(name) {
+            return Some(t);
         }
+        // its event has not come, or was dropped: not to be held if it comes
+        if self.late.len() >= LATE_HELD {
+            self.late.clear();
+        }
+        self.late.insert(name.to_owned());
+        (self.dropped == 0).then(Instant::now)
     }
 
     /// Names held (slices not yet read, the folder's other files).
@@ -586,6 +619,7 @@ mod tests {
         let mut arrivals = Arrivals {
             rx,
             seen: std::collections::HashMap::new(),
+            late: std::collections::HashSet::new(),
             dropped: 0,
             watcher: None,
         };
@@ -605,5 +639,34 @@ mod tests {
         // a held name sighted again keeps its first sighting
         arrivals.note(Sighting::Into(name(1).into(), Instant::now()));
         assert_eq!(arrivals.visible(Path::new(&name(1))), Some(t0));
+        // a slice read before its event came: the late event is not held
+        let held = arrivals.held();
+        arrivals.note(Sighting::Into(name(n - 1).into(), Instant::now()));
+        assert_eq!(arrivals.held(), held);
+        // events the file system lost count as dropped
+        let dropped = arrivals.dropped;
+        arrivals.note(Sighting::Lost);
+        assert_eq!(arrivals.dropped, dropped + 1);
+    }
+
+    #[test]
+    fn a_slice_seen_before_its_event_leaves_nothing_held() {
+        let (_tx, rx) = crossbeam_channel::unbounded();
+        let mut arrivals = Arrivals {
+            rx,
+            seen: std::collections::HashMap::new(),
+            late: std::collections::HashSet::new(),
+            dropped: 0,
+            watcher: None,
+        };
+        for k in 0..3 * ARRIVALS_HELD {
+            let n = format!("slice_{k:05}.raw");
+            // the polling loop read it (now stands in), then its event came
+            assert!(arrivals.visible(Path::new(&n)).is_some());
+            arrivals.note(Sighting::Into(n.into(), Instant::now()));
+        }
+        assert_eq!(arrivals.held(), 0);
+        assert_eq!(arrivals.dropped, 0);
+        assert!(arrivals.late.len() <= LATE_HELD);
     }
 }
