@@ -54,7 +54,12 @@ fn write_atomic(dir: &Path, name: &str, data: &SliceData) -> Result<()> {
         SliceData::Bytes(bytes) => std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?,
         // copy_file_range on Linux: page cache to page cache
         SliceData::File(src) => {
-            std::fs::copy(src, &tmp).map_err(|e| Error::io(src, e))?;
+            // a temporary file left by an interrupted run may be read-only
+            // (the copy takes the source's permissions)
+            let _ = std::fs::remove_file(&tmp);
+            std::fs::copy(src, &tmp).map_err(|e| {
+                Error::bad_file(&tmp, format!("cannot copy {} here: {e}", src.display()))
+            })?;
         }
     }
     std::fs::rename(&tmp, &fin).map_err(|e| Error::io(&fin, e))
