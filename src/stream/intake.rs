@@ -568,6 +568,17 @@ fn wait_until_whole(path: &Path, want: u64, poll: Duration, stop: &AtomicBool) {
 mod tests {
     use super::*;
 
+    /// Arrivals fed by the test's own sightings (no watcher).
+    fn without_events() -> Arrivals {
+        Arrivals {
+            rx: crossbeam_channel::never(),
+            seen: std::collections::HashMap::new(),
+            late: std::collections::HashSet::new(),
+            dropped: 0,
+            watcher: None,
+        }
+    }
+
     /// Waits until the events of `n` renames into place have come in.
     fn settle(arrivals: &mut Arrivals, names: &[String]) {
         let t0 = Instant::now();
@@ -615,14 +626,7 @@ mod tests {
 
     #[test]
     fn a_backlog_past_the_cap_falls_back_to_modification_times() {
-        let (_tx, rx) = crossbeam_channel::unbounded();
-        let mut arrivals = Arrivals {
-            rx,
-            seen: std::collections::HashMap::new(),
-            late: std::collections::HashSet::new(),
-            dropped: 0,
-            watcher: None,
-        };
+        let mut arrivals = without_events();
         let t0 = Instant::now();
         let name = |k: usize| format!("slice_{k:05}.raw");
         // before any drop, an unseen name is one whose event is late: now
@@ -651,14 +655,7 @@ mod tests {
 
     #[test]
     fn a_slice_seen_before_its_event_leaves_nothing_held() {
-        let (_tx, rx) = crossbeam_channel::unbounded();
-        let mut arrivals = Arrivals {
-            rx,
-            seen: std::collections::HashMap::new(),
-            late: std::collections::HashSet::new(),
-            dropped: 0,
-            watcher: None,
-        };
+        let mut arrivals = without_events();
         for k in 0..3 * ARRIVALS_HELD {
             let n = format!("slice_{k:05}.raw");
             // the polling loop read it (now stands in), then its event came
