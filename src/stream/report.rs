@@ -303,9 +303,10 @@ pub struct Report {
     /// `"modification time"` (batch).
     pub arrival_stamp: &'static str,
     /// The writer's part, before arrival: per slice, from the file's
-    /// modification time to when it became visible (the scanner's or
-    /// simulator's write, fsync and rename), ms; and its distribution.
-    /// `null` in batch runs.
+    /// modification time to when it became visible (the rest of the
+    /// writer's write, an fsync where it makes one, and the rename), ms;
+    /// and its distribution. `null` in batch runs, and per slice where its
+    /// visibility is not known (see CONTRACTS §5).
     pub slice_writer_ms: Vec<Option<f64>>,
     pub writer_ms: Option<Latency>,
     /// Largest number of slices between a ring's centre slice and the slice
