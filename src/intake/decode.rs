@@ -166,9 +166,9 @@ impl Decoder {
 ///   `d` the value's distance inside that end (clamped to ±`d_max`, past
 ///   which `m` is 0 or 1 anyway): `A` = 254 / `ramp_width` and `B` the
 ///   ramp's offset at the end's integer neighbour, both in fixed point
-///   with 20 fraction bits, with the ½ of the rounding and a bias of
-///   `d_max` units, more than `A`'s rounding error over `d`, so that an
-///   exact half (which the table rounds up) is not pushed below it;
+///   with 20 fraction bits, with the ½ of the rounding and a bias of just
+///   over `d_max / 2` units, more than `A`'s rounding error over `d`, so
+///   that an exact half (which the table rounds up) is not pushed below it;
 /// - the lower of the two, clamped to 0..=254, then `+ 1` and at least
 ///   [`HALF`] inside the window, at most `HALF − 1` outside it, as the
 ///   table does.
@@ -218,9 +218,13 @@ impl Ramp16 {
         let d_max = (ramp_width / 2.0).ceil() + 2.0;
         // 254 m at the end's integer neighbour, plus the rounding's ½ and
         // the bias
-        let b_lo = fixed(127.0 + slope * (lo - t.lo) + 0.5) + d_max;
+        // A's rounding is at most ½ unit, so at most d_max / 2 units over
+        // the clamped distances: the bias just exceeds that, and no more
+        // (a wider one rounds up values just below a half)
+        let bias = (d_max / 2.0).ceil() + 1.0;
+        let b_lo = fixed(127.0 + slope * (lo - t.lo) + 0.5) + bias;
         let b_hi = if !one_sided {
-            fixed(127.0 + slope * (t.hi - hi) + 0.5) + d_max
+            fixed(127.0 + slope * (t.hi - hi) + 0.5) + bias
         } else {
             // no upper end: past 254 whatever the value
             fixed(300.0)
@@ -237,22 +241,8 @@ impl Ramp16 {
         })
     }
 
-    #[inline(always)]
-    fn value(self, bits: u16) -> i32 {
-        if self.signed {
-            i32::from(bits as i16)
-        } else {
-            i32::from(bits)
-        }
-    }
-
-    #[inline(always)]
-    fn membership(self, v: i32) -> u8 {
-        self.membership_of::<true>(v)
-    }
-
-    /// [`Ramp16::membership`]; `TWO_ENDS` false for a one-sided threshold
-    /// (no upper end to compute).
+    /// The membership of value `v`; `TWO_ENDS` false for a one-sided
+    /// threshold (no upper end to compute).
     #[inline(always)]
     fn membership_of<const TWO_ENDS: bool>(self, v: i32) -> u8 {
         let d_lo = (v - self.lo).clamp(-self.d_max, self.d_max);
@@ -269,13 +259,14 @@ impl Ramp16 {
         (if inside { if_in } else { if_out }) as u8
     }
 
-    /// Whether it gives `lut`'s value for every stored value.
+    /// Whether it gives `lut`'s value for every stored value, decoded by
+    /// the path that serves (the one this CPU runs) over all 65,536 of
+    /// them at once (the table is indexed by the raw bits).
     fn matches(&self, lut: &[u8]) -> bool {
-        let by_ends = |bits: u16| match self.one_sided {
-            true => self.membership_of::<false>(self.value(bits)),
-            false => self.membership(self.value(bits)),
-        };
-        lut.len() == 65536 && (0..=u16::MAX).all(|bits| by_ends(bits) == lut[bits as usize])
+        let bytes: Vec<u8> = (0..=u16::MAX).flat_map(u16::to_le_bytes).collect();
+        let mut out = vec![0u8; 65536];
+        self.decode(&bytes, &mut out);
+        out == lut
     }
 
     fn decode(self, bytes: &[u8], out: &mut [u8]) {
@@ -388,27 +379,34 @@ mod tests {
         let bytes: Vec<u8> = bits.iter().flat_map(|v| v.to_le_bytes()).collect();
         let one = |lo| Some(Threshold::above(lo));
         let window = |lo, hi| Threshold::new(lo, hi).ok();
-        let mut by_arithmetic = 0;
+        // (…, whether the arithmetic serves: every ramp it takes, 2 to
+        // 16,384 units, must pass its check against the table)
         let cases = [
-            (Dtype::I16, one(165.0), 200.0),
-            (Dtype::I16, window(150.0, 900.0), 200.0),
-            (Dtype::I16, window(150.0, 900.0), 50.0),
-            (Dtype::I16, one(165.3), 37.5),
-            (Dtype::I16, window(-200.5, -100.25), 13.0),
-            (Dtype::I16, window(-32768.0, 32767.0), 400.0),
-            (Dtype::I16, one(32000.0), 2000.0),
+            (Dtype::I16, one(165.0), 200.0, true),
+            (Dtype::I16, window(150.0, 900.0), 200.0, true),
+            (Dtype::I16, window(150.0, 900.0), 50.0, true),
+            (Dtype::I16, one(165.3), 37.5, true),
+            (Dtype::I16, window(-200.5, -100.25), 13.0, true),
+            (Dtype::I16, window(-32768.0, 32767.0), 400.0, true),
+            (Dtype::I16, one(32000.0), 2000.0, true),
             // an upper end past every value (its i32 would overflow)
-            (Dtype::I16, window(150.0, 3e9), 200.0),
-            (Dtype::U16, window(150.0, 65600.0), 200.0),
-            (Dtype::U16, one(1189.0), 200.0),
-            (Dtype::U16, window(1174.0, 1924.0), 100.0),
-            (Dtype::U16, window(0.0, 70000.0), 3.0),
-            (Dtype::I16, one(165.0), 1.0),
-            (Dtype::I16, one(165.0), 20000.0),
+            (Dtype::I16, window(150.0, 3e9), 200.0, true),
+            (Dtype::U16, window(150.0, 65600.0), 200.0, true),
+            (Dtype::U16, one(1189.0), 200.0, true),
+            (Dtype::U16, window(1174.0, 1924.0), 100.0, true),
+            (Dtype::U16, window(0.0, 70000.0), 3.0, true),
+            // ramps it leaves to the table
+            (Dtype::I16, one(165.0), 1.0, false),
+            (Dtype::I16, one(165.0), 20000.0, false),
         ];
-        for (dtype, threshold, ramp) in cases {
+        for (dtype, threshold, ramp, arithmetic) in cases {
             let d = Decoder::new(dtype, threshold, ramp);
-            by_arithmetic += d.by_arithmetic() as usize;
+            assert_eq!(
+                d.by_arithmetic(),
+                arithmetic,
+                "{dtype:?} {threshold:?} ramp {ramp}"
+            );
+            // all values in one call past a group of 16 (a remainder of 3)
             let (mut fast, mut table) = (vec![1u8; bits.len()], vec![2u8; bits.len()]);
             d.decode(&bytes, &mut fast);
             d.decode_by_table(&bytes, &mut table);
@@ -419,15 +417,5 @@ mod tests {
                 );
             }
         }
-        // the arithmetic serves the usual cases (all but the last two,
-        // whose ramps it leaves to the table)
-        assert!(
-            by_arithmetic >= cases.len() - 4,
-            "{by_arithmetic} of {}",
-            cases.len()
-        );
-        assert!(Decoder::new(Dtype::I16, one(165.0), 200.0).by_arithmetic());
-        assert!(Decoder::new(Dtype::I16, window(150.0, 900.0), 200.0).by_arithmetic());
-        assert!(!Decoder::new(Dtype::I16, one(165.0), 1.0).by_arithmetic());
     }
 }
