@@ -55,11 +55,16 @@ fn write_atomic(dir: &Path, name: &str, data: &SliceData) -> Result<()> {
         // copy_file_range on Linux: page cache to page cache
         SliceData::File(src) => {
             // a temporary file left by an interrupted run may be read-only
-            // (the copy takes the source's permissions)
-            let _ = std::fs::remove_file(&tmp);
-            std::fs::copy(src, &tmp).map_err(|e| {
-                Error::bad_file(&tmp, format!("cannot copy {} here: {e}", src.display()))
-            })?;
+            // (the copy takes the source's permissions): removed, once
+            // more, only when the copy fails
+            std::fs::copy(src, &tmp)
+                .or_else(|_| {
+                    let _ = std::fs::remove_file(&tmp);
+                    std::fs::copy(src, &tmp)
+                })
+                .map_err(|e| {
+                    Error::bad_file(&tmp, format!("cannot copy {} here: {e}", src.display()))
+                })?;
         }
     }
     std::fs::rename(&tmp, &fin).map_err(|e| Error::io(&fin, e))
@@ -163,16 +168,10 @@ fn produce_slices(source: &Source, n: usize, tx: crossbeam_channel::Sender<Resul
                     phantom::render_slice(spec, t, k, &mut vals);
                 }
                 phantom::encode(spec, &vals, &mut bytes);
-                Ok(SliceData::Bytes(bytes.clone()))
+                Ok(SliceData::Bytes(std::mem::take(&mut bytes)))
             }
-            Source::Series(info) => {
-                let p = info.slice_path(k);
-                match std::fs::metadata(&p) {
-                    Ok(m) if m.is_file() => Ok(SliceData::File(p)),
-                    Ok(_) => Err(Error::bad_file(&p, "not a file")),
-                    Err(e) => Err(Error::io(&p, e)),
-                }
-            }
+            // the copy itself says if the source cannot be read
+            Source::Series(info) => Ok(SliceData::File(info.slice_path(k))),
         };
         if tx.send(item).is_err() {
             return;
