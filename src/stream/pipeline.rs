@@ -277,7 +277,7 @@ fn run_stages(
         recovered,
         frame: &info.frame,
         sz_mm: spacing.z,
-        slices: info.slices,
+        per_slice: super::per_slice_capacity(info.slices),
         t0: clock.t0,
         status: opts.status,
         keep,

@@ -56,8 +56,9 @@ pub(crate) struct SinkSetup<'a> {
     /// The frame every written point is in.
     pub frame: &'a WorldFrame,
     pub sz_mm: f64,
-    /// The slices the series promises, where it does.
-    pub slices: Option<usize>,
+    /// Room to reserve for the per-slice series
+    /// ([`crate::stream::per_slice_capacity`]).
+    pub per_slice: usize,
     pub t0: Instant,
     /// Print the live status line.
     pub status: bool,
@@ -152,14 +153,10 @@ pub(crate) fn run_sink(
     setup: SinkSetup<'_>,
 ) -> Result<SinkState> {
     let mut st = SinkState {
-        summary: RingSummary::new(
-            setup.sz_mm,
-            setup.frame,
-            crate::stream::per_slice_capacity(setup.slices),
-        ),
+        summary: RingSummary::new(setup.sz_mm, setup.frame, setup.per_slice),
         rings: Vec::new(),
         discarded: Vec::new(),
-        arrival_ms: Vec::with_capacity(crate::stream::per_slice_capacity(setup.slices)),
+        arrival_ms: Vec::with_capacity(setup.per_slice),
         busy_ms: 0.0,
         verified: 0,
         estimate: setup.estimate.clone(),
