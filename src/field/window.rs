@@ -387,6 +387,29 @@ impl SliceWindow {
     }
 }
 
+/// Where a tricubic sample at voxel coordinate `v` along an axis of `n`
+/// voxels starts: `v` clamped to the voxels' span, its floor `base` (the
+/// sample reads the taps `base − 1 ..= base + 2`, each clamped into the
+/// axis) and the fraction past it. [`SliceWindow::upper_bound`] reads
+/// the same taps.
+fn tap_origin(v: f64, n: usize) -> (i64, f64) {
+    let local = v.clamp(-0.5, (n - 1) as f64 + 0.5);
+    let f = local.floor();
+    (f as i64, local - f)
+}
+
+impl SliceWindow {
+    /// Voxels per axis; along z the promised slices, or, while they are
+    /// not known, a count past any slice.
+    fn voxel_dims(&self) -> [usize; 3] {
+        [
+            self.width,
+            self.height,
+            self.total.unwrap_or(usize::MAX / 2),
+        ]
+    }
+}
+
 impl LumenField for SliceWindow {
     /// From the range of the stored voxels every point of the box reads
     /// (its taps), widened by [`crate::field::volume::CUBIC_OVERSHOOT`];
@@ -395,18 +418,12 @@ impl LumenField for SliceWindow {
         if self.total == Some(0) {
             return None;
         }
-        let dims = [
-            self.width,
-            self.height,
-            self.total.unwrap_or(usize::MAX / 2),
-        ];
+        let dims = self.voxel_dims();
         let (lo_v, hi_v) = (lo_mm / self.spacing_mm, hi_mm / self.spacing_mm);
-        // as `value` picks its taps: clamp, floor, then −1 ..= +2
+        // the taps `value` reads at the box's corners: base − 1 ..= base + 2
         let taps = |a: usize| {
-            let top = (dims[a] - 1) as f64;
-            let tap =
-                |v: f64, d: f64| (v.clamp(-0.5, top + 0.5).floor() + d).clamp(0.0, top) as usize;
-            (tap(lo_v[a], -1.0), tap(hi_v[a], 2.0))
+            let tap = |v: f64, d: i64| (tap_origin(v, dims[a]).0 + d).clamp(0, dims[a] as i64 - 1);
+            (tap(lo_v[a], -1) as usize, tap(hi_v[a], 2) as usize)
         };
         let ((i0, i1), (j0, j1), (k0, k1)) = (taps(0), taps(1), taps(2));
         if k1 >= self.finalized || !(lo_v.is_finite() && hi_v.is_finite()) {
@@ -451,17 +468,9 @@ impl LumenField for SliceWindow {
         }
         let mut base = [0i64; 3];
         let mut frac = [0f64; 3];
-        let dims = [
-            self.width,
-            self.height,
-            self.total.unwrap_or(usize::MAX / 2),
-        ];
+        let dims = self.voxel_dims();
         for a in 0..3 {
-            let top = (dims[a] - 1) as f64;
-            let local = v[a].clamp(-0.5, top + 0.5);
-            let f = local.floor();
-            base[a] = f as i64;
-            frac[a] = local - f;
+            (base[a], frac[a]) = tap_origin(v[a], dims[a]);
         }
         // The highest slice the cubic needs must be final.
         let kmax = (base[2] + 2).clamp(0, dims[2] as i64 - 1) as usize;
