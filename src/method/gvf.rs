@@ -148,31 +148,108 @@ fn cell(
     uc + c.mu_dt * lap - c.dt * b * (uc - g)
 }
 
+/// A box's dimensions with a ghost layer one voxel deep on every face,
+/// each ghost a copy of the voxel inside it: the mirrored (Neumann) border
+/// of the step, which can then run over whole planes without a branch.
+#[derive(Debug, Clone, Copy)]
+struct Ghosted {
+    /// The box's own dimensions (x, y, z).
+    d: [usize; 3],
+}
+
+impl Ghosted {
+    /// Row length and plane size of the ghosted layout.
+    fn strides(self) -> (usize, usize) {
+        let row = self.d[0] + 2;
+        (row, row * (self.d[1] + 2))
+    }
+
+    fn len(self) -> usize {
+        self.strides().1 * (self.d[2] + 2)
+    }
+
+    /// Where box voxel `(i, j, k)` lies in the ghosted layout.
+    fn at(self, i: usize, j: usize, k: usize) -> usize {
+        let (row, plane) = self.strides();
+        (k + 1) * plane + (j + 1) * row + i + 1
+    }
+
+    /// `src` (box layout) in the ghosted layout, its ghosts set.
+    fn pad(self, src: &[f32]) -> Vec<f32> {
+        let mut out = vec![0f32; self.len()];
+        let nx = self.d[0];
+        for k in 0..self.d[2] {
+            for j in 0..self.d[1] {
+                let from = idx(self.d, 0, j, k);
+                let to = self.at(0, j, k);
+                out[to..to + nx].copy_from_slice(&src[from..from + nx]);
+            }
+        }
+        self.refresh(&mut out);
+        out
+    }
+
+    /// The box layout of a ghosted field.
+    fn unpad(self, src: &[f32]) -> Vec<f32> {
+        let nx = self.d[0];
+        let mut out = Vec::with_capacity(nx * self.d[1] * self.d[2]);
+        for k in 0..self.d[2] {
+            for j in 0..self.d[1] {
+                let from = self.at(0, j, k);
+                out.extend_from_slice(&src[from..from + nx]);
+            }
+        }
+        out
+    }
+
+    /// Sets every face ghost to the voxel inside it (the step reads no
+    /// edge or corner ghost).
+    fn refresh(self, u: &mut [f32]) {
+        let [nx, ny, nz] = self.d;
+        let (row, plane) = self.strides();
+        for k in 0..nz {
+            for j in 0..ny {
+                let first = self.at(0, j, k);
+                u[first - 1] = u[first];
+                u[first + nx] = u[first + nx - 1];
+            }
+            let (bottom, top) = (self.at(0, 0, k), self.at(0, ny - 1, k));
+            u.copy_within(bottom..bottom + nx, bottom - row);
+            u.copy_within(top..top + nx, top + row);
+        }
+        let (first, last) = (plane, nz * plane);
+        u.copy_within(first..first + plane, 0);
+        u.copy_within(last..last + plane, last + plane);
+    }
+}
+
 /// One explicit step for one component, `out = u + μΔt ∇²u − Δt b (u − g)`,
-/// with mirrored (Neumann) borders. The interior of each z-plane is one
-/// flat run (all six neighbours in bounds, so it vectorises), its rows'
-/// first and last voxels are then redone with their mirrored x-neighbour,
-/// and the border rows go row by row; [`step_reference`] is the plain
-/// version a test holds it equal to.
+/// with mirrored (Neumann) borders, on fields in the [`Ghosted`] layout:
+/// one flat run over the box's planes (it vectorises; the ghosts it
+/// computes on the way are garbage), then the ghosts of `out` refreshed.
+/// [`step_reference`] is the plain version a test holds it equal to.
 fn step(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above), the only thing
         // `step_avx2` requires beyond what `step_portable` does.
-        return unsafe { step_avx2(s, c, out) };
+        unsafe { step_avx2(s, c, out) };
+        s.layout.refresh(out);
+        return;
     }
-    step_portable(s, c, out)
+    step_portable(s, c, out);
+    s.layout.refresh(out);
 }
 
-/// What one step of one component reads: the component `u`, its target
-/// `g` (that component of ∇f) and the weight `b` (|∇f|²), over a box of
-/// dimensions `d`.
+/// What one step of one component reads, each in the ghosted `layout`:
+/// the component `u`, its target `g` (that component of ∇f) and the
+/// weight `b` (|∇f|²).
 #[derive(Clone, Copy)]
 struct StepInput<'a> {
     u: &'a [f32],
     g: &'a [f32],
     b: &'a [f32],
-    d: [usize; 3],
+    layout: Ghosted,
 }
 
 /// [`step_portable`] compiled for AVX2: the same operations in the same
@@ -184,100 +261,37 @@ unsafe fn step_avx2(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
     step_portable(s, c, out)
 }
 
-/// The body of [`step`], inlined into each of its compilations (for the
-/// baseline CPU and for AVX2).
+/// The body of [`step`] but the ghosts' refresh, inlined into each of its
+/// compilations (for the baseline CPU and for AVX2).
 #[inline(always)]
 fn step_portable(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
-    let StepInput { u, g, b, d } = s;
-    let (nx, ny, nz) = (d[0], d[1], d[2]);
-    let flat = nx >= 2 && ny >= 3 && nz >= 3;
-    for k in 0..nz {
-        for j in 0..ny {
-            if flat && k > 0 && k + 1 < nz && j > 0 && j + 1 < ny {
-                continue;
-            }
-            step_row(s, c, (j, k), out);
-        }
-    }
-    if !flat {
-        return;
-    }
-    let plane = nx * ny;
-    for k in 1..nz - 1 {
-        let (start, end) = (idx(d, 0, 1, k), idx(d, 0, ny - 1, k));
-        let n = end - start;
-        let uc = &u[start..end];
-        let (xm, xp) = (&u[start - 1..][..n], &u[start + 1..][..n]);
-        let (ym, yp) = (&u[start - nx..][..n], &u[start + nx..][..n]);
-        let (zm, zp) = (&u[start - plane..][..n], &u[start + plane..][..n]);
-        let (gr, br) = (&g[start..end], &b[start..end]);
-        let o = &mut out[start..end];
-        for i in 0..n {
-            o[i] = cell(
-                c, uc[i], xm[i], xp[i], ym[i], yp[i], zm[i], zp[i], gr[i], br[i],
-            );
-        }
-        for j in 1..ny - 1 {
-            for (i, l, r) in [(0, 0, 1), (nx - 1, nx - 2, nx - 1)] {
-                let n = idx(d, i, j, k);
-                out[n] = cell(
-                    c,
-                    u[n],
-                    u[idx(d, l, j, k)],
-                    u[idx(d, r, j, k)],
-                    u[idx(d, i, j - 1, k)],
-                    u[idx(d, i, j + 1, k)],
-                    u[idx(d, i, j, k - 1)],
-                    u[idx(d, i, j, k + 1)],
-                    g[n],
-                    b[n],
-                );
-            }
-        }
-    }
-}
-
-/// [`step`] for the row `j` of plane `k`, neighbours clamped.
-#[inline(always)]
-fn step_row(s: StepInput, c: StepCoefficients, (j, k): (usize, usize), out: &mut [f32]) {
-    let StepInput { u, g, b, d } = s;
-    let nx = d[0];
-    let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
-    let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
-    let r = idx(d, 0, j, k);
-    let row = &u[r..r + nx];
-    let ym = &u[idx(d, 0, jm, k)..][..nx];
-    let yp = &u[idx(d, 0, jp, k)..][..nx];
-    let zm = &u[idx(d, 0, j, km)..][..nx];
-    let zp = &u[idx(d, 0, j, kp)..][..nx];
-    let gr = &g[r..r + nx];
-    let br = &b[r..r + nx];
-    let o = &mut out[r..r + nx];
-    // a macro, not a closure: a closure would not be compiled for AVX2
-    // with the function around it, and not inlined into it
-    macro_rules! at {
-        ($i:expr, $l:expr, $r:expr) => {{
-            let i = $i;
-            cell(
-                c, row[i], row[$l], row[$r], ym[i], yp[i], zm[i], zp[i], gr[i], br[i],
-            )
-        }};
-    }
-    if nx == 1 {
-        o[0] = at!(0, 0, 0);
-        return;
-    }
-    o[0] = at!(0, 0, 1);
-    o[nx - 1] = at!(nx - 1, nx - 2, nx - 1);
-    for i in 1..nx - 1 {
-        o[i] = at!(i, i - 1, i + 1);
+    let StepInput { u, g, b, layout } = s;
+    let (row, plane) = layout.strides();
+    // planes 1..=nz whole: every neighbour of every voxel of the run lies
+    // in the ghosted array
+    let (start, end) = (plane, plane * (layout.d[2] + 1));
+    let n = end - start;
+    let uc = &u[start..end];
+    let (xm, xp) = (&u[start - 1..][..n], &u[start + 1..][..n]);
+    let (ym, yp) = (&u[start - row..][..n], &u[start + row..][..n]);
+    let (zm, zp) = (&u[start - plane..][..n], &u[start + plane..][..n]);
+    let (gr, br) = (&g[start..end], &b[start..end]);
+    let o = &mut out[start..end];
+    for i in 0..n {
+        o[i] = cell(
+            c, uc[i], xm[i], xp[i], ym[i], yp[i], zm[i], zp[i], gr[i], br[i],
+        );
     }
 }
 
 /// The plain per-voxel form of [`step`], kept as its reference.
 #[cfg(test)]
-fn step_reference(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
-    let StepInput { u, g, b, d } = s;
+fn step_reference(
+    (u, g, b): (&[f32], &[f32], &[f32]),
+    d: [usize; 3],
+    c: StepCoefficients,
+    out: &mut [f32],
+) {
     for k in 0..d[2] {
         for j in 0..d[1] {
             for i in 0..d[0] {
@@ -387,11 +401,15 @@ pub fn compute_from(
         f64::INFINITY
     };
     let dt = cfg.time_step_fraction * diffusion_bound.min(reaction_bound);
-    let mut cur = gf.clone();
+    let mut start = gf.clone();
     if let Some(w) = warm {
-        warm_start(&mut cur, lumen, w);
+        warm_start(&mut start, lumen, w);
     }
+    let layout = Ghosted { d };
+    let mut cur = start.map(|c| layout.pad(&c));
     let mut next = cur.clone();
+    let gp = gf.map(|c| layout.pad(&c));
+    let bp = layout.pad(&b);
     let (mu_dt, cx, cy, cz) = (
         (cfg.mu * dt) as f32,
         inv_h2[0] as f32,
@@ -410,14 +428,15 @@ pub fn compute_from(
         for comp in 0..3 {
             let input = StepInput {
                 u: &cur[comp],
-                g: &gf[comp],
-                b: &b,
-                d,
+                g: &gp[comp],
+                b: &bp,
+                layout,
             };
             step(input, coef, &mut next[comp]);
         }
         std::mem::swap(&mut cur, &mut next);
     }
+    let cur = cur.map(|c| layout.unpad(&c));
     let max_mag = cur[0]
         .iter()
         .zip(&cur[1])
@@ -473,16 +492,25 @@ mod tests {
                 cz: 0.4,
                 dt: 0.3,
             };
-            let (mut fast, mut slow) = (vec![0f32; n], vec![0f32; n]);
-            let input = StepInput {
-                u: &u,
-                g: &g,
-                b: &b,
-                d,
-            };
-            step(input, c, &mut fast);
-            step_reference(input, c, &mut slow);
-            assert_eq!(fast, slow, "dims {d:?}");
+            // two steps: the first one's ghosts are those the second reads
+            let layout = Ghosted { d };
+            let (gp, bp) = (layout.pad(&g), layout.pad(&b));
+            let (mut fast, mut slow) = (layout.pad(&u), u.clone());
+            for _ in 0..2 {
+                let input = StepInput {
+                    u: &fast,
+                    g: &gp,
+                    b: &bp,
+                    layout,
+                };
+                let mut next = vec![f32::NAN; layout.len()];
+                step(input, c, &mut next);
+                fast = next;
+                let mut next = vec![0f32; n];
+                step_reference((&slow, &g, &b), d, c, &mut next);
+                slow = next;
+                assert_eq!(layout.unpad(&fast), slow, "dims {d:?}");
+            }
         }
     }
 
