@@ -1,6 +1,7 @@
 //! The lowest layer: errors, the configuration, the world frame, geometry,
-//! file writes. Imports nothing else of the crate.
+//! file writes, thread pinning. Imports nothing else of the crate.
 
+pub mod affinity;
 pub mod config;
 pub mod error;
 pub mod files;

@@ -121,12 +121,12 @@ impl SliceWindow {
         self.arrived
     }
 
-    /// Slices whose smoothed field is final.
     /// How many final slices the window holds at the most.
     pub fn capacity(&self) -> usize {
         self.capacity
     }
 
+    /// Slices whose smoothed field is final.
     pub fn finalized(&self) -> usize {
         self.finalized
     }

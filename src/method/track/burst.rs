@@ -23,11 +23,17 @@
 //!
 //! Gaps go into the output in order with the rings: the rings still out
 //! are emitted before a gap that a new node found.
+//!
+//! The two threads are pinned each to a core of its own while the burst
+//! lasts (`core::affinity`): on the burst study, unpinned, the worker was
+//! woken on the placing thread's core and shared it for 10 ms while the
+//! other core stood idle, each node placement taking 2 ms instead of 0.4.
 
 use std::collections::VecDeque;
 
 use crossbeam_channel::{Receiver, Sender};
 
+use crate::core::affinity;
 use crate::field::window::SliceWindow;
 use crate::method::sectioner::Sectioner;
 use crate::method::track::emit::{Contour, Planned};
@@ -35,9 +41,13 @@ use crate::method::track::growth::LOST_AFTER_DISCARDS;
 use crate::method::track::{Output, State, Tracker};
 
 /// Nodes one call of [`Tracker::advance`] places before the rest of its
-/// nodes are placed beside their rings' contours: one or two a slice are
-/// the steady pace, more a burst.
-pub(super) const BURST_AFTER_NODES: usize = 3;
+/// nodes are placed beside their rings' contours, the ready rings' too:
+/// one a slice is the steady pace, two a burst's start (the slice that
+/// lets a burst begin does not say so, and a burst's first nodes cost as
+/// much as its later ones). A thread a slice would cost the steady pace
+/// more than it gains (`viewer_50`: 20 % more CPU, p99 2.5–2.9 → 3.6–5.6
+/// ms).
+const BURST_AFTER_NODES: usize = 2;
 
 /// The two ends of the worker's queues, and the rings sent down them whose
 /// contours have not come back yet (in order: one worker, first in first
@@ -54,7 +64,18 @@ struct Queue<'a> {
 impl Tracker {
     /// Whether a burst may begin: rings go to a second worker, and one
     /// ring has gone out already (see the module's doc).
-    pub(super) fn may_pipeline(&self) -> bool {
+    pub(super) fn may_pipeline(&self, win: &SliceWindow, placed_here: usize) -> bool {
+        // Once the acquisition has ended every node left is placed in
+        // this call: a burst from the first.
+        let after = if win.total().is_some() {
+            1
+        } else {
+            BURST_AFTER_NODES
+        };
+        placed_here >= after && self.may_pipeline_at_all()
+    }
+
+    fn may_pipeline_at_all(&self) -> bool {
         self.cfg.stream.ring_workers >= 2
             && self.confirmed
             && self.rings_out > 0
@@ -77,9 +98,15 @@ impl Tracker {
             .unwrap_or_else(|| Sectioner::new(&self.cfg, self.spacing_mm));
         let (plan_tx, plan_rx) = crossbeam_channel::unbounded::<Planned>();
         let (done_tx, done_rx) = crossbeam_channel::unbounded::<Contour>();
+        // this thread and the worker each on a core of its own while the
+        // burst lasts (`core::affinity`); this one pinned only once the
+        // worker is spawned, which would inherit its pin
+        let cpus = affinity::cpu_pair();
+        let mut pinned = None;
         let joined = std::thread::scope(|s| {
             let worker = s.spawn(move || {
                 let _span = tracing::debug_span!("burst_worker").entered();
+                let _pinned = cpus.and_then(|(_, other)| affinity::pin_to(other));
                 for p in plan_rx {
                     if done_tx.send(helper.contour(win, &p.plane)).is_err() {
                         break;
@@ -87,6 +114,7 @@ impl Tracker {
                 }
                 helper
             });
+            pinned = cpus.and_then(|(here, _)| affinity::pin_to(here));
             let mut queue = Queue {
                 planes: plan_tx,
                 contours: &done_rx,
@@ -97,6 +125,7 @@ impl Tracker {
             drop(queue);
             worker.join()
         });
+        drop(pinned);
         // a worker that panicked leaves its sectioner behind: the next
         // burst makes a fresh one
         self.helper_sectioner = joined.ok();
@@ -111,6 +140,10 @@ impl Tracker {
     ) {
         loop {
             self.emit_returned(win, now_ms, out, queue, false);
+            // ended: the last rings all at once, in the plain loop
+            if self.state == State::Tracking && !queue.blocked {
+                self.send_ready_rings(queue);
+            }
             if self.discards_in_row + 2 * queue.out.len() >= LOST_AFTER_DISCARDS {
                 self.emit_returned(win, now_ms, out, queue, true);
             }
@@ -123,26 +156,27 @@ impl Tracker {
                 self.emit_returned(win, now_ms, out, queue, true);
                 self.flush_gaps(out);
             }
-            if self.state != State::Tracking || queue.blocked {
-                // ended: the last rings all at once, in the plain loop
-                continue;
-            }
-            let ready_end = self
-                .nodes
-                .len()
-                .saturating_sub(self.cfg.snake.tangent_half_width);
-            let (from, frame) = match queue.out.back() {
-                Some(p) => (p.index + 1, Some((p.plane.e1, p.tangent, p.node))),
-                None => (self.next_ring, self.ring_frame),
-            };
-            for p in self.plan_rings_from(from, frame, ready_end) {
-                queue.out.push_back(p.clone());
-                // a failed send: the worker is gone, and `emit_returned`
-                // makes this ring's contour here
-                let _gone = queue.planes.send(p).is_err();
-            }
         }
         self.emit_returned(win, now_ms, out, queue, true);
+    }
+
+    /// Plans the rings the placed nodes made ready that are not planned
+    /// yet, and sends them to the worker.
+    fn send_ready_rings(&self, queue: &mut Queue<'_>) {
+        let ready_end = self
+            .nodes
+            .len()
+            .saturating_sub(self.cfg.snake.tangent_half_width);
+        let (from, frame) = match queue.out.back() {
+            Some(p) => (p.index + 1, Some((p.plane.e1, p.tangent, p.node))),
+            None => (self.next_ring, self.ring_frame),
+        };
+        for p in self.plan_rings_from(from, frame, ready_end) {
+            queue.out.push_back(p.clone());
+            // a failed send: the worker is gone, and `emit_returned`
+            // makes this ring's contour here
+            let _gone = queue.planes.send(p).is_err();
+        }
     }
 
     /// Emits, in order, the rings whose contours have come back (`wait`:

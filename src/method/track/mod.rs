@@ -290,18 +290,20 @@ impl Tracker {
                         placed
                     } else {
                         self.flush_gaps(out);
-                        let emitted = self.emit_rings(win, now_ms, out);
                         placed_here += usize::from(placed);
-                        if placed && placed_here >= burst::BURST_AFTER_NODES && self.may_pipeline()
-                        {
+                        if placed && self.may_pipeline(win, placed_here) {
+                            // the ready rings too go to the second worker
                             self.track_burst(win, now_ms, out);
                             if self.state == State::Tracking {
                                 // no node can be placed, every ready ring
                                 // is out (or waits for a slice)
                                 return;
                             }
+                            true
+                        } else {
+                            let emitted = self.emit_rings(win, now_ms, out);
+                            placed || emitted
                         }
-                        placed || emitted
                     }
                 }
                 State::Ended if !self.confirmed => {
