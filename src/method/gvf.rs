@@ -55,42 +55,70 @@ fn idx(d: [usize; 3], i: usize, j: usize, k: usize) -> usize {
 }
 
 /// Central-difference gradient (per mm) of a flat field with clamped borders
-/// (one-sided differences there). Row by row: the interior of a row is one
-/// vectorisable run; [`gradient_reference`] is the per-voxel form a test
-/// holds it equal to.
+/// (one-sided differences there). Row by row ([`gradient_row`]); the
+/// test holds it equal to [`gradient_reference`], the per-voxel form.
+#[cfg(test)]
 fn gradient(f: &[f32], d: [usize; 3], h: DVec3) -> [Vec<f32>; 3] {
     let n = f.len();
-    let nx = d[0];
     let mut g = [vec![0f32; n], vec![0f32; n], vec![0f32; n]];
-    let inv = |span: usize, h: f64| (1.0 / ((span.max(1) as f64) * h)) as f32;
-    let [gx, gy, gz] = &mut g;
+    gradient_into(f, d, h, &mut g, |j, k| idx(d, 0, j, k));
+    g
+}
+
+/// [`gradient`] written into `out`, row `(j, k)` of the box starting at
+/// `out`'s index `row_at(j, k)` (another layout, such as [`Ghosted`]).
+fn gradient_into(
+    f: &[f32],
+    d: [usize; 3],
+    h: DVec3,
+    out: &mut [Vec<f32>; 3],
+    row_at: impl Fn(usize, usize) -> usize,
+) {
+    let nx = d[0];
+    let [gx, gy, gz] = out;
     for k in 0..d[2] {
-        let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
-        let iz = inv(kp - km, h.z);
         for j in 0..d[1] {
-            let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
-            let iy = inv(jp - jm, h.y);
-            let r = idx(d, 0, j, k);
-            let row = &f[r..r + nx];
-            let (ym, yp) = (&f[idx(d, 0, jm, k)..][..nx], &f[idx(d, 0, jp, k)..][..nx]);
-            let (zm, zp) = (&f[idx(d, 0, j, km)..][..nx], &f[idx(d, 0, j, kp)..][..nx]);
-            let (ox, oy, oz) = (&mut gx[r..r + nx], &mut gy[r..r + nx], &mut gz[r..r + nx]);
-            for i in 0..nx {
-                oy[i] = (yp[i] - ym[i]) * iy;
-                oz[i] = (zp[i] - zm[i]) * iz;
-            }
-            if nx == 1 {
-                continue;
-            }
-            let (ie, ic) = (inv(1, h.x), inv(2, h.x));
-            ox[0] = (row[1] - row[0]) * ie;
-            ox[nx - 1] = (row[nx - 1] - row[nx - 2]) * ie;
-            for i in 1..nx - 1 {
-                ox[i] = (row[i + 1] - row[i - 1]) * ic;
-            }
+            let r = row_at(j, k);
+            let row = (&mut gx[r..r + nx], &mut gy[r..r + nx], &mut gz[r..r + nx]);
+            gradient_row(f, d, h, (j, k), row);
         }
     }
-    g
+}
+
+/// The gradient along row `j` of plane `k` into `(ox, oy, oz)`: the
+/// interior of the row is one vectorisable run.
+#[inline]
+fn gradient_row(
+    f: &[f32],
+    d: [usize; 3],
+    h: DVec3,
+    (j, k): (usize, usize),
+    (ox, oy, oz): (&mut [f32], &mut [f32], &mut [f32]),
+) {
+    let nx = d[0];
+    let inv = |span: usize, h: f64| (1.0 / ((span.max(1) as f64) * h)) as f32;
+    let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
+    let iz = inv(kp - km, h.z);
+    let (jm, jp) = (j.saturating_sub(1), (j + 1).min(d[1] - 1));
+    let iy = inv(jp - jm, h.y);
+    let r = idx(d, 0, j, k);
+    let row = &f[r..r + nx];
+    let (ym, yp) = (&f[idx(d, 0, jm, k)..][..nx], &f[idx(d, 0, jp, k)..][..nx]);
+    let (zm, zp) = (&f[idx(d, 0, j, km)..][..nx], &f[idx(d, 0, j, kp)..][..nx]);
+    for i in 0..nx {
+        oy[i] = (yp[i] - ym[i]) * iy;
+        oz[i] = (zp[i] - zm[i]) * iz;
+    }
+    if nx == 1 {
+        ox[0] = 0.0;
+        return;
+    }
+    let (ie, ic) = (inv(1, h.x), inv(2, h.x));
+    ox[0] = (row[1] - row[0]) * ie;
+    ox[nx - 1] = (row[nx - 1] - row[nx - 2]) * ie;
+    for i in 1..nx - 1 {
+        ox[i] = (row[i + 1] - row[i - 1]) * ic;
+    }
 }
 
 /// The plain per-voxel form of [`gradient`], kept as its reference.
@@ -175,6 +203,7 @@ impl Ghosted {
     }
 
     /// `src` (box layout) in the ghosted layout, its ghosts set.
+    #[cfg(test)]
     fn pad(self, src: &[f32]) -> Vec<f32> {
         let mut out = vec![0f32; self.len()];
         let nx = self.d[0];
@@ -315,10 +344,19 @@ fn step_reference(
 /// of one study share one scale, which the warm start needs), or by the
 /// box's own maximum.
 fn edge_map(s: &[f32], d: [usize; 3], h: DVec3, sigma_mm: Option<f64>) -> Vec<f32> {
-    let gs = gradient(s, d, h);
-    let mut f: Vec<f32> = (0..s.len())
-        .map(|c| gs[0][c] * gs[0][c] + gs[1][c] * gs[1][c] + gs[2][c] * gs[2][c])
-        .collect();
+    let nx = d[0];
+    let mut f = vec![0f32; s.len()];
+    let mut g = [vec![0f32; nx], vec![0f32; nx], vec![0f32; nx]];
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            let [gx, gy, gz] = &mut g;
+            gradient_row(s, d, h, (j, k), (gx, gy, gz));
+            let r = idx(d, 0, j, k);
+            for (i, out) in f[r..r + nx].iter_mut().enumerate() {
+                *out = gx[i] * gx[i] + gy[i] * gy[i] + gz[i] * gz[i];
+            }
+        }
+    }
     let fmax = match sigma_mm.filter(|s| *s > 0.0) {
         Some(sigma) => (1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt())).powi(2) as f32,
         None => f.iter().cloned().fold(0f32, f32::max),
@@ -330,8 +368,14 @@ fn edge_map(s: &[f32], d: [usize; 3], h: DVec3, sigma_mm: Option<f64>) -> Vec<f3
 }
 
 /// Copies the field `warm` (over another box of the same study) into `cur`
-/// where the two boxes overlap, a row's overlap at a time.
-fn warm_start(cur: &mut [Vec<f32>; 3], lumen: &Field3, warm: &GvfField) {
+/// (box voxel `(i, j, k)` at index `at(i, j, k)`) where the two boxes
+/// overlap, a row's overlap at a time.
+fn warm_start(
+    cur: &mut [Vec<f32>; 3],
+    lumen: &Field3,
+    warm: &GvfField,
+    at: impl Fn(usize, usize, usize) -> usize,
+) {
     let d = lumen.dims();
     let wd = warm.u.dims();
     let (wo, o) = (warm.u.origin, lumen.origin);
@@ -353,7 +397,7 @@ fn warm_start(cur: &mut [Vec<f32>; 3], lumen: &Field3, warm: &GvfField) {
             for j in j0..j1 {
                 let (gi, gj, gk) = (o[0] + i0 - wo[0], o[1] + j - wo[1], o[2] + k - wo[2]);
                 let from = (gk * wd[1] + gj) * wd[0] + gi;
-                let to = idx(d, i0, j, k);
+                let to = at(i0, j, k);
                 dst[to..to + (i1 - i0)].copy_from_slice(&src[from..from + (i1 - i0)]);
             }
         }
@@ -388,11 +432,15 @@ pub fn compute_from(
         }
     };
     let f = edge_map(s, d, h, sigma_mm);
-    let gf = gradient(&f, d, h);
-    let b: Vec<f32> = (0..f.len())
-        .map(|c| gf[0][c] * gf[0][c] + gf[1][c] * gf[1][c] + gf[2][c] * gf[2][c])
+    // ∇f and |∇f|² straight into the ghosted layout of the iteration (the
+    // ghosts of both stay 0: no step reads them)
+    let layout = Ghosted { d };
+    let mut gp = [0; 3].map(|_| vec![0f32; layout.len()]);
+    gradient_into(&f, d, h, &mut gp, |j, k| layout.at(0, j, k));
+    let bp: Vec<f32> = (0..layout.len())
+        .map(|c| gp[0][c] * gp[0][c] + gp[1][c] * gp[1][c] + gp[2][c] * gp[2][c])
         .collect();
-    let bmax = b.iter().cloned().fold(0f32, f32::max) as f64;
+    let bmax = bp.iter().cloned().fold(0f32, f32::max) as f64;
     let inv_h2 = [1.0 / (h.x * h.x), 1.0 / (h.y * h.y), 1.0 / (h.z * h.z)];
     let diffusion_bound = 1.0 / (2.0 * cfg.mu * (inv_h2[0] + inv_h2[1] + inv_h2[2]));
     let reaction_bound = if bmax > 0.0 {
@@ -401,15 +449,14 @@ pub fn compute_from(
         f64::INFINITY
     };
     let dt = cfg.time_step_fraction * diffusion_bound.min(reaction_bound);
-    let mut start = gf.clone();
+    let mut cur = gp.clone();
     if let Some(w) = warm {
-        warm_start(&mut start, lumen, w);
+        warm_start(&mut cur, lumen, w, |i, j, k| layout.at(i, j, k));
     }
-    let layout = Ghosted { d };
-    let mut cur = start.map(|c| layout.pad(&c));
-    let mut next = cur.clone();
-    let gp = gf.map(|c| layout.pad(&c));
-    let bp = layout.pad(&b);
+    for c in &mut cur {
+        layout.refresh(c);
+    }
+    let mut next = [0; 3].map(|_| vec![0f32; layout.len()]);
     let (mu_dt, cx, cy, cz) = (
         (cfg.mu * dt) as f32,
         inv_h2[0] as f32,
@@ -614,8 +661,10 @@ mod tests {
                 study_dims: study,
             };
             let before = -1.0f32;
-            let mut cur = [0, 1, 2].map(|_| vec![before; d[0] * d[1] * d[2]]);
-            warm_start(&mut cur, &lumen, &warm);
+            // into the ghosted layout the iteration uses
+            let layout = Ghosted { d };
+            let mut cur = [0, 1, 2].map(|_| vec![before; layout.len()]);
+            warm_start(&mut cur, &lumen, &warm, |i, j, k| layout.at(i, j, k));
             let mut copied = 0;
             for (comp, c) in cur.iter().enumerate() {
                 for k in 0..d[2] {
@@ -629,7 +678,11 @@ mod tests {
                             } else {
                                 before
                             };
-                            assert_eq!(c[idx(d, i, j, k)], want, "box at {origin:?}, voxel {g:?}");
+                            assert_eq!(
+                                c[layout.at(i, j, k)],
+                                want,
+                                "box at {origin:?}, voxel {g:?}"
+                            );
                             copied += usize::from(inside);
                         }
                     }
