@@ -18,9 +18,15 @@
 //! --nocapture` is the long search (200 cases, about 50 s: 7 fail,
 //! listed in the known failures; from `RANDOM_TUBES_BASE=5000`, 6 more).
 //!
-//! The known failures are u8 masks whose narrowest sections are 2–3
-//! voxels across: `a_u8_throats_area_error_is_the_masks_own` shows on two
-//! of them that the mask itself is that far off there, slice by slice.
+//! The known failures are u8 masks whose sections are a few tens of
+//! voxels or fewer (throats 2–3 voxels across, or a narrow ellipse at a
+//! coarse pixel): `the_u8_area_misses_are_the_masks_own` shows on twelve
+//! of the thirteen that the mask itself, read in the rings' own planes,
+//! misses the same bound, and the mesh is within 2 points of it (the
+//! thirteenth, 5083, is at the bound: the mask 10.0 %, the mesh 10.3 %);
+//! `a_u8_throats_area_error_is_the_masks_own` shows it slice by slice on
+//! two throats that lie along z. Seed 5064 (hex volume at +2.00 % against
+//! the 2 % bound) passes today, at the limit.
 //!
 //! For closing ends the bounds apply to the tube proper: the mesh's clean
 //! part (`hex::domain::clean_ends`, as the CFD domain and the minimum take
@@ -485,5 +491,123 @@ fn a_u8_throats_area_error_is_the_masks_own() {
             checked += 1;
         }
         assert!(checked >= 3, "seed {seed}: {checked} rings at the throat");
+    }
+}
+
+/// The known u8 misses of the area bounds, with the bound each misses
+/// (`tests/random_tube_known_failures.txt`), but seed 5083: its mesh's
+/// worst section is 10.3 % off and the mask's own 10.0 %, at the bound
+/// and not past it, so it is not claimed here.
+const U8_AREA_MISSES: [(u64, &str); 12] = [
+    (1000, "a_med"),
+    (1057, "a_med"),
+    (1007, "a_max"),
+    (1008, "a_max"),
+    (1024, "a_max"),
+    (1081, "a_max"),
+    (1185, "a_max"),
+    (5009, "a_max"),
+    (5055, "a_max"),
+    (5096, "a_max"),
+    (5097, "a_max"),
+    (5181, "a_max"),
+];
+
+/// The mask's own section in `ring`'s plane, and the mesh's: the area of
+/// the plane's points (a 0.04 mm grid) whose nearest voxel is inside, and
+/// the ring's area, each against the exact cut of the analytic tube by
+/// that plane (sample `i`'s section), relative.
+fn section_errors(
+    c: &Case,
+    study: &lumenmesh::Study,
+    ring: &lumenmesh::ring::Ring,
+    i: usize,
+) -> (f64, f64) {
+    const STEP_MM: f64 = 0.04;
+    let sp = study.spacing_mm;
+    let (nz, ny, nx) = study.mask.dim();
+    let t = c.truth.samples[i];
+    let reach = 1.5 * t.a_mm.max(t.b_mm) + 1.0;
+    let n = (2.0 * reach / STEP_MM) as usize;
+    let (mut mask, mut exact) = (0usize, 0usize);
+    for a in 0..n {
+        for b in 0..n {
+            let (u, v) = (
+                (a as f64 + 0.5) * STEP_MM - reach,
+                (b as f64 + 0.5) * STEP_MM - reach,
+            );
+            let p = ring.center + ring.plane.e1 * u + ring.plane.e2 * v;
+            exact += usize::from(c.truth.inside(p, i));
+            let q = (p / sp).round();
+            let inside_grid = q.x >= 0.0
+                && q.y >= 0.0
+                && q.z >= 0.0
+                && (q.x as usize) < nx
+                && (q.y as usize) < ny
+                && (q.z as usize) < nz;
+            mask += usize::from(
+                inside_grid && study.mask[[q.z as usize, q.y as usize, q.x as usize]] > 127,
+            );
+        }
+    }
+    let exact_mm2 = exact as f64 * STEP_MM * STEP_MM;
+    let mask_mm2 = mask as f64 * STEP_MM * STEP_MM;
+    (
+        (mask_mm2 - exact_mm2) / exact_mm2,
+        (ring.area_mm2 - exact_mm2) / exact_mm2,
+    )
+}
+
+/// The known u8 misses of the area bounds are the mask's own: over the
+/// rings the bounds read, the mask itself (each point of a ring's plane
+/// taking its nearest voxel) misses the same bound, its median section
+/// error over 3 % (`a_med`) or its worst over 10 % (`a_max`), and the
+/// mesh's figure is within 2 points of the mask's. A binary mask leaves
+/// a wall that runs along a row of voxels anywhere within that row: at a
+/// section of a few tens of pixels that alone is several per cent of its
+/// area.
+#[test]
+fn the_u8_area_misses_are_the_masks_own() {
+    let cfg = Config::default();
+    let abs_median_max = |v: &[f64]| {
+        let mut a: Vec<f64> = v.iter().map(|x| x.abs()).collect();
+        a.sort_by(f64::total_cmp);
+        (a[a.len() / 2], a[a.len() - 1])
+    };
+    for (seed, bound) in U8_AREA_MISSES {
+        let c = case(seed);
+        let study = study_of(&c.spec, &c.truth, &cfg.input);
+        let r = mesh_study(&study, &cfg).expect("meshes");
+        let (s0, s1) = c.truth.inside_s_mm;
+        let (mut mask, mut mesh) = (Vec::new(), Vec::new());
+        for ring in &r.rings {
+            let i = c.truth.nearest_index(ring.center);
+            let s = c.truth.samples[i].s_mm;
+            // the rings the bounds read (`evaluate`)
+            if ring.cut_by_border || s < s0 + 2.0 || s > s1 - 2.0 {
+                continue;
+            }
+            let (m, e) = section_errors(&c, &study, ring, i);
+            mask.push(m);
+            mesh.push(e);
+        }
+        assert!(mesh.len() >= 10, "seed {seed}: {} rings", mesh.len());
+        let (mask_med, mask_max) = abs_median_max(&mask);
+        let (mesh_med, mesh_max) = abs_median_max(&mesh);
+        let (of_mask, of_mesh, limit) = match bound {
+            "a_med" => (mask_med, mesh_med, 0.03),
+            _ => (mask_max, mesh_max, 0.10),
+        };
+        println!(
+            "seed {seed} ({bound}): mask median {mask_med:.3}, worst {mask_max:.3}; mesh median {mesh_med:.3}, worst {mesh_max:.3}"
+        );
+        assert!(
+            of_mask > limit,
+            "seed {seed}: the mask's own {bound} {of_mask:.3} meets {limit}"
+        );
+        assert!(
+            of_mesh <= of_mask + 0.02,
+            "seed {seed}: the mesh's {bound} {of_mesh:.3} against the mask's {of_mask:.3}"
+        );
     }
 }
