@@ -759,3 +759,81 @@ fn two_ring_workers_give_the_rings_of_one() {
         );
     }
 }
+
+/// Two ring workers emit what one does, in the same order, gaps and
+/// discards included: the curved tube with its lumen shut over 3 mm where
+/// it lies along the slices, so that the tracking bridges a gap inside the
+/// burst of its last slices (`track::burst` flushes the rings still out
+/// before the gap).
+#[test]
+fn two_ring_workers_emit_the_outputs_of_one_in_order() {
+    use lumenmesh::{Output, SliceWindow, Tracker};
+    let spec = PhantomSpec::new(Preset::Curved);
+    let mut one = Config::default();
+    one.stream.ring_workers = 1;
+    let two = Config::default();
+    let (mut study, truth) = lumenmesh::phantom::study(&spec, &one.input);
+    let sp = study.spacing_mm;
+    // the lumen shut over 3 mm of arc, 94 % of the way along the tube's
+    // part in the volume: there the gap is found inside the last slices'
+    // burst (a burst that emitted its gap before the rings still out
+    // fails this test; at 80–88 % the gap falls outside a burst)
+    let (s0, s1) = truth.inside_s_mm;
+    let at_mm = s0 + 0.94 * (s1 - s0);
+    let shut: Vec<_> = truth
+        .samples
+        .iter()
+        .filter(|t| (t.s_mm - at_mm).abs() < 1.5)
+        .collect();
+    assert!(!shut.is_empty());
+    // every voxel whose nearest point of the centre line lies in that
+    // stretch: a slab across the tube
+    for ((k, j, i), v) in study.mask.indexed_iter_mut() {
+        let p = glam::DVec3::new(i as f64, j as f64, k as f64) * sp;
+        if shut
+            .iter()
+            .any(|t| (p - t.pos).length() < t.a_mm.max(t.b_mm) + 1.0)
+            && (truth.samples[truth.nearest_index(p)].s_mm - at_mm).abs() < 1.5
+        {
+            *v = 0;
+        }
+    }
+    let [nx, ny, nz] = study.dims();
+    let run = |cfg: &Config| {
+        let mut win = SliceWindow::new(nx, ny, sp, cfg.field.sigma_mm, cfg.stream.window_slices);
+        let mut tracker = Tracker::new(cfg, sp);
+        let (mut out, clock) = (Vec::new(), || 0.0);
+        for k in 0..nz {
+            let slice: Vec<u8> = study
+                .mask
+                .index_axis(ndarray::Axis(0), k)
+                .iter()
+                .copied()
+                .collect();
+            win.push(&slice);
+            tracker.advance(&win, &clock, &mut out);
+        }
+        win.finish();
+        tracker.advance(&win, &clock, &mut out);
+        (out, tracker.stats.pipelined_nodes)
+    };
+    let (a, pipelined_a) = run(&one);
+    let (b, pipelined_b) = run(&two);
+    assert_eq!(pipelined_a, 0);
+    assert!(
+        pipelined_b >= 3,
+        "{pipelined_b} nodes placed beside the worker"
+    );
+    let gaps = a.iter().filter(|o| matches!(o, Output::Gap(_))).count();
+    assert!(
+        gaps >= 1,
+        "no gap bridged: {} outputs, the last {:?}",
+        a.len(),
+        a.last()
+    );
+    assert_eq!(a.len(), b.len());
+    // Debug prints every f64 so that it reads back to the same bits
+    for (n, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(format!("{x:?}"), format!("{y:?}"), "output {n}");
+    }
+}

@@ -72,8 +72,9 @@ pub struct StreamConfig {
     pub poll_ms: u64,
     /// Workers that make the contours of rings one slice made final
     /// together (a bend lying along the slices finalises many at once):
-    /// 2 spreads such a burst over both cores (on Linux, the two threads
-    /// pinned to a core each while it lasts), 1 makes them all on the
+    /// 2 spreads such a burst over both cores (on Linux, the mesher's
+    /// thread pinned to its core and the worker kept off it while it
+    /// lasts), 1 makes them all on the
     /// mesher's thread. The rings are the same either way.
     pub ring_workers: usize,
 }

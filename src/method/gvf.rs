@@ -65,7 +65,8 @@ fn gradient(f: &[f32], d: [usize; 3], h: DVec3) -> [Vec<f32>; 3] {
     g
 }
 
-/// [`gradient`] written into `out`, row `(j, k)` of the box starting at
+/// The central-difference gradient (per mm) of `f`, clamped borders, written
+/// into `out`, row `(j, k)` of the box starting at
 /// `out`'s index `row_at(j, k)` (another layout, such as [`Ghosted`]).
 fn gradient_into(
     f: &[f32],
@@ -96,6 +97,9 @@ fn gradient_row(
     (ox, oy, oz): (&mut [f32], &mut [f32], &mut [f32]),
 ) {
     let nx = d[0];
+    if nx == 0 {
+        return;
+    }
     let inv = |span: usize, h: f64| (1.0 / ((span.max(1) as f64) * h)) as f32;
     let (km, kp) = (k.saturating_sub(1), (k + 1).min(d[2] - 1));
     let iz = inv(kp - km, h.z);
@@ -177,7 +181,8 @@ fn cell(
 }
 
 /// A box's dimensions with a ghost layer one voxel deep on every face,
-/// each ghost a copy of the voxel inside it: the mirrored (Neumann) border
+/// each face ghost a copy of the voxel inside it (the edge and corner
+/// ghosts are never read for a box voxel): the mirrored (Neumann) border
 /// of the step, which can then run over whole planes without a branch.
 #[derive(Debug, Clone, Copy)]
 struct Ghosted {
@@ -235,6 +240,9 @@ impl Ghosted {
     /// edge or corner ghost).
     fn refresh(self, u: &mut [f32]) {
         let [nx, ny, nz] = self.d;
+        if nx == 0 || ny == 0 || nz == 0 {
+            return; // an empty box: nothing inside, no ghost to set
+        }
         let (row, plane) = self.strides();
         for k in 0..nz {
             for j in 0..ny {
@@ -433,7 +441,7 @@ pub fn compute_from(
     };
     let f = edge_map(s, d, h, sigma_mm);
     // ∇f and |∇f|² straight into the ghosted layout of the iteration (the
-    // ghosts of both stay 0: no step reads them)
+    // ghosts of both stay 0: no box voxel's step reads them)
     let layout = Ghosted { d };
     let mut gp = [0; 3].map(|_| vec![0f32; layout.len()]);
     gradient_into(&f, d, h, &mut gp, |j, k| layout.at(0, j, k));

@@ -24,8 +24,8 @@
 //! Gaps go into the output in order with the rings: the rings still out
 //! are emitted before a gap that a new node found.
 //!
-//! The two threads are pinned each to a core of its own while the burst
-//! lasts (`core::affinity`): on the burst study, unpinned, the worker was
+//! While the burst lasts, this thread is pinned to its core and the worker
+//! kept off it (`core::affinity`): on the burst study, unpinned, the worker was
 //! woken on the placing thread's core and shared it for 10 ms while the
 //! other core stood idle, each node placement taking 2 ms instead of 0.4.
 
@@ -62,8 +62,10 @@ struct Queue<'a> {
 }
 
 impl Tracker {
-    /// Whether a burst may begin: rings go to a second worker, and one
-    /// ring has gone out already (see the module's doc).
+    /// Whether a burst may begin, `placed_here` nodes into this call: at
+    /// [`BURST_AFTER_NODES`] (the first node once the acquisition has
+    /// ended), rings go to a second worker, and one ring has gone out
+    /// already (see the module's doc).
     pub(super) fn may_pipeline(&self, win: &SliceWindow, placed_here: usize) -> bool {
         // Once the acquisition has ended every node left is placed in
         // this call: a burst from the first.
@@ -98,15 +100,15 @@ impl Tracker {
             .unwrap_or_else(|| Sectioner::new(&self.cfg, self.spacing_mm));
         let (plan_tx, plan_rx) = crossbeam_channel::unbounded::<Planned>();
         let (done_tx, done_rx) = crossbeam_channel::unbounded::<Contour>();
-        // this thread and the worker each on a core of its own while the
+        // this thread pinned to its core, the worker kept off it, while the
         // burst lasts (`core::affinity`); this one pinned only once the
         // worker is spawned, which would inherit its pin
-        let cpus = affinity::cpu_pair();
+        let here = affinity::shared_cpu();
         let mut pinned = None;
         let joined = std::thread::scope(|s| {
             let worker = s.spawn(move || {
                 let _span = tracing::debug_span!("burst_worker").entered();
-                let _pinned = cpus.and_then(|(_, other)| affinity::pin_to(other));
+                let _pinned = here.and_then(affinity::pin_away_from);
                 for p in plan_rx {
                     if done_tx.send(helper.contour(win, &p.plane)).is_err() {
                         break;
@@ -114,7 +116,7 @@ impl Tracker {
                 }
                 helper
             });
-            pinned = cpus.and_then(|(here, _)| affinity::pin_to(here));
+            pinned = here.and_then(affinity::pin_to);
             let mut queue = Queue {
                 planes: plan_tx,
                 contours: &done_rx,
