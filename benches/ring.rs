@@ -1,4 +1,5 @@
-//! Ring alignment (brute force over all N shifts) and intersection checks.
+//! Ring alignment (brute force over all N shifts), intersection checks and
+//! the caliper widths: the per-ring work of the ring chain.
 use criterion::{Criterion, criterion_group, criterion_main};
 use glam::DVec3;
 use lumenmesh::Plane;
@@ -35,6 +36,10 @@ fn bench(c: &mut Criterion) {
     };
     c.bench_function("crossing_check_100_nodes", |b| {
         b.iter(|| ring::check_crossing(&p0, &prev, &p1, &cur))
+    });
+    let flat: Vec<[f64; 2]> = cur.iter().map(|p| [p.x, p.y]).collect();
+    c.bench_function("caliper_100_nodes", |b| {
+        b.iter(|| lumenmesh::contour::caliper_of(&flat))
     });
 }
 

@@ -261,6 +261,25 @@ pub fn correct_smoothing_bias(ring: &mut [[f64; 2]], sigma_mm: f64, span: usize)
     }
 }
 
+/// Min and max caliper width of a closed polygon (mm), over 90 directions.
+pub fn caliper_of(nodes: &[[f64; 2]]) -> (f64, f64) {
+    let mut min_width_mm = f64::INFINITY;
+    let mut max_width_mm = 0f64;
+    for direction in 0..90 {
+        let angle = std::f64::consts::PI * direction as f64 / 90.0;
+        let (cos, sin) = (angle.cos(), angle.sin());
+        let (mut lowest, mut highest) = (f64::INFINITY, f64::NEG_INFINITY);
+        for node in nodes {
+            let along = node[0] * cos + node[1] * sin;
+            lowest = lowest.min(along);
+            highest = highest.max(along);
+        }
+        min_width_mm = min_width_mm.min(highest - lowest);
+        max_width_mm = max_width_mm.max(highest - lowest);
+    }
+    (min_width_mm, max_width_mm)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -77,9 +77,33 @@ pub fn check_crossing(
 }
 
 /// The cyclic shift `s` minimising `Σ_i |prev[i] − cur[(i + s) mod n]|`,
-/// by brute force over all n shifts (the paper's O(n²) search). Ties go to
-/// the smallest shift.
+/// by brute force over all n shifts (the paper's O(n²) search), each sum
+/// stopped once it reaches the best so far. Ties go to the smallest shift.
 pub fn best_shift(prev: &[DVec3], cur: &[DVec3]) -> usize {
+    let n = cur.len();
+    let mut best = (f64::INFINITY, 0);
+    for s in 0..n {
+        let mut sum = 0.0;
+        // cur[(i + s) mod n] for i = 0, 1, …: the rotation read in order,
+        // without a division per node
+        let rotated = cur[s..].iter().chain(&cur[..s]).cycle();
+        for (p, c) in prev.iter().zip(rotated) {
+            sum += (*p - *c).length();
+            if sum >= best.0 {
+                break;
+            }
+        }
+        if sum < best.0 {
+            best = (sum, s);
+        }
+    }
+    best.1
+}
+
+/// The plain form of [`best_shift`], a division per node, kept as its
+/// reference.
+#[cfg(test)]
+fn best_shift_reference(prev: &[DVec3], cur: &[DVec3]) -> usize {
     let n = cur.len();
     let mut best = (f64::INFINITY, 0);
     for s in 0..n {
@@ -152,6 +176,46 @@ mod tests {
             assert_eq!(best_shift(&prev, &cur), shift % 100);
             align(&prev, &mut cur);
             assert!((cur[0] - DVec3::new(3.2, 0.0, 1.0)).length() < 1e-12);
+        }
+    }
+
+    /// The shift read in order chooses the shift the plain form chooses,
+    /// ties included, on rings of many lengths and shapes (a shorter
+    /// previous ring too).
+    #[test]
+    fn best_shift_equals_its_reference() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for n in [1usize, 2, 3, 4, 5, 7, 8, 9, 31, 100, 101] {
+            for case in 0..20 {
+                let noisy = |c: &[DVec3], amount: f64, next: &mut dyn FnMut() -> f64| {
+                    c.iter()
+                        .map(|p| *p + DVec3::new(next(), next(), next()) * amount)
+                        .collect::<Vec<_>>()
+                };
+                let prev = noisy(&circle(3.0, 0.0, n, 0.0), 0.3, &mut next);
+                let mut cur = noisy(&circle(3.0, 1.0, n, next() * 6.0), 2.0 * next(), &mut next);
+                if case == 0 {
+                    // every shift ties: shift 0
+                    cur = vec![DVec3::ONE; n];
+                }
+                assert_eq!(
+                    best_shift(&prev, &cur),
+                    best_shift_reference(&prev, &cur),
+                    "n {n}, case {case}"
+                );
+                let short = &prev[..n / 2];
+                assert_eq!(
+                    best_shift(short, &cur),
+                    best_shift_reference(short, &cur),
+                    "n {n}, case {case}, a shorter previous ring"
+                );
+            }
         }
     }
 

@@ -24,6 +24,9 @@ pub struct PlaneContour {
     pub area_mm2: f64,
     pub perimeter_mm: f64,
     pub centroid: [f64; 2],
+    /// Min and max caliper width of the contour (mm, [`contour::caliper_of`]):
+    /// made with the contour, on the worker that made it.
+    pub caliper_mm: (f64, f64),
     /// Closed along the image's side border: the lumen runs on past the
     /// field of view there (the ring is the part the image shows).
     pub cut_by_border: bool,
@@ -218,6 +221,7 @@ impl Sectioner {
             area_mm2: contour::signed_area(&nodes),
             perimeter_mm: contour::perimeter(&nodes),
             centroid: contour::centroid(&nodes),
+            caliper_mm: contour::caliper_of(&nodes),
             nodes,
             cut_by_border: border > 0,
         })

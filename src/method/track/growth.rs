@@ -487,7 +487,7 @@ impl Tracker {
             }
             ring::align(&prev.nodes, &mut world);
         }
-        let (min_diameter_mm, max_diameter_mm) = caliper_of(&contour.nodes);
+        let (min_diameter_mm, max_diameter_mm) = contour.caliper_mm;
         let made = Ring {
             index: self.rings_out,
             plane,
@@ -550,23 +550,4 @@ pub fn end_tangent(points: &[DVec3]) -> Option<DVec3> {
         tangent[axis] = det_b / det;
     }
     tangent.try_normalize()
-}
-
-/// Min and max caliper width of a closed polygon (mm), over 90 directions.
-pub fn caliper_of(nodes: &[[f64; 2]]) -> (f64, f64) {
-    let mut min_width_mm = f64::INFINITY;
-    let mut max_width_mm = 0f64;
-    for direction in 0..90 {
-        let angle = std::f64::consts::PI * direction as f64 / 90.0;
-        let (cos, sin) = (angle.cos(), angle.sin());
-        let (mut lowest, mut highest) = (f64::INFINITY, f64::NEG_INFINITY);
-        for node in nodes {
-            let along = node[0] * cos + node[1] * sin;
-            lowest = lowest.min(along);
-            highest = highest.max(along);
-        }
-        min_width_mm = min_width_mm.min(highest - lowest);
-        max_width_mm = max_width_mm.max(highest - lowest);
-    }
-    (min_width_mm, max_width_mm)
 }
