@@ -720,14 +720,19 @@ fn tubes_entering_at_an_angle_give_an_orthogonal_hex_mesh() {
 /// slices, and both give the same rings, vertex by vertex, bit for bit —
 /// with two, those bursts' nodes are placed while the second worker
 /// contours the rings before them (`track::burst`), and that path ran.
-#[test]
-fn two_ring_workers_give_the_rings_of_one() {
-    let spec = PhantomSpec::new(Preset::Curved);
+/// The default configuration with one ring worker, and as it is (two).
+fn one_and_two_ring_workers() -> (Config, Config) {
     let mut one = Config::default();
     one.stream.ring_workers = 1;
     let two = Config::default();
     assert_eq!(two.stream.ring_workers, 2);
-    let (study, _) = lumenmesh::phantom::study(&spec, &one.input);
+    (one, two)
+}
+
+#[test]
+fn two_ring_workers_give_the_rings_of_one() {
+    let (one, two) = one_and_two_ring_workers();
+    let (study, _) = lumenmesh::phantom::study(&PhantomSpec::new(Preset::Curved), &one.input);
     let a = lumenmesh::mesh_study(&study, &one).expect("one worker");
     let b = lumenmesh::mesh_study(&study, &two).expect("two workers");
     let mut per_slice = std::collections::BTreeMap::new();
@@ -768,11 +773,9 @@ fn two_ring_workers_give_the_rings_of_one() {
 #[test]
 fn two_ring_workers_emit_the_outputs_of_one_in_order() {
     use lumenmesh::{Output, SliceWindow, Tracker};
-    let spec = PhantomSpec::new(Preset::Curved);
-    let mut one = Config::default();
-    one.stream.ring_workers = 1;
-    let two = Config::default();
-    let (mut study, truth) = lumenmesh::phantom::study(&spec, &one.input);
+    let (one, two) = one_and_two_ring_workers();
+    let (mut study, truth) =
+        lumenmesh::phantom::study(&PhantomSpec::new(Preset::Curved), &one.input);
     let sp = study.spacing_mm;
     // the lumen shut over 3 mm of arc, 94 % of the way along the tube's
     // part in the volume: there the gap is found inside the last slices'
