@@ -714,12 +714,6 @@ fn tubes_entering_at_an_angle_give_an_orthogonal_hex_mesh() {
     }
 }
 
-/// The rings one slice makes final together are contoured on two workers
-/// (`stream.ring_workers` 2, the default) or on one: the curved tube, whose
-/// end turns to lie along the slices, finalises many rings with its last
-/// slices, and both give the same rings, vertex by vertex, bit for bit —
-/// with two, those bursts' nodes are placed while the second worker
-/// contours the rings before them (`track::burst`), and that path ran.
 /// The default configuration with one ring worker, and as it is (two).
 fn one_and_two_ring_workers() -> (Config, Config) {
     let mut one = Config::default();
@@ -729,6 +723,12 @@ fn one_and_two_ring_workers() -> (Config, Config) {
     (one, two)
 }
 
+/// The rings one slice makes final together are contoured on two workers
+/// (`stream.ring_workers` 2, the default) or on one: the curved tube, whose
+/// end turns to lie along the slices, finalises many rings with its last
+/// slices, and both give the same rings, vertex by vertex, bit for bit —
+/// with two, those bursts' nodes are placed while the second worker
+/// contours the rings before them (`track::burst`), and that path ran.
 #[test]
 fn two_ring_workers_give_the_rings_of_one() {
     let (one, two) = one_and_two_ring_workers();

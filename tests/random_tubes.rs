@@ -43,7 +43,7 @@ use lumenmesh::hex::HexMesh;
 use lumenmesh::hex::domain::{
     DomainTrim, MAX_NON_ORTHOGONALITY_DEG, MAX_SKEWNESS, build_domain, clean_ends,
 };
-use lumenmesh::phantom::evaluate::{BOUNDS, evaluate};
+use lumenmesh::phantom::evaluate::{Accuracy, BOUNDS, evaluate};
 use lumenmesh::phantom::{PhantomSpec, Preset, TubeTruth, study_of};
 use lumenmesh::{Config, Dtype, MeshResult, QuadMesh, RingLine, RingSet, mesh_study};
 
@@ -201,17 +201,21 @@ fn case(seed: u64) -> Case {
 }
 
 /// The seeds to run: the regressions, then the fresh ones.
+/// The seeds of a seed file: a seed a line, a comment after `#`.
+fn parse_seeds(text: &str) -> Vec<u64> {
+    text.lines()
+        .map(|l| l.split('#').next().unwrap_or("").trim())
+        .filter(|l| !l.is_empty())
+        .map(|l| l.parse().expect("a seed per line"))
+        .collect()
+}
+
+const KNOWN_FAILURES: &str = include_str!("random_tube_known_failures.txt");
+
 fn seeds() -> Vec<u64> {
-    let parse = |text: &str| -> Vec<u64> {
-        text.lines()
-            .map(|l| l.split('#').next().unwrap_or("").trim())
-            .filter(|l| !l.is_empty())
-            .map(|l| l.parse().expect("a seed per line"))
-            .collect()
-    };
-    let mut v = parse(include_str!("random_tube_seeds.txt"));
+    let mut v = parse_seeds(include_str!("random_tube_seeds.txt"));
     if std::env::var_os("RANDOM_TUBES_KNOWN").is_some() {
-        v.extend(parse(include_str!("random_tube_known_failures.txt")));
+        v.extend(parse_seeds(KNOWN_FAILURES));
     }
     let count: u64 = std::env::var("RANDOM_TUBES")
         .ok()
@@ -305,6 +309,35 @@ fn print_rings(truth: &TubeTruth, set: &RingSet, hex: &HexMesh, trim: &DomainTri
     }
 }
 
+/// The core bounds' figures of case `c`'s mesh `r` (its ring log `set`):
+/// of a closed tube the mesh's clean part, as the CFD domain and the
+/// minimum take it (closing caps with their domes left out), against the
+/// tube proper; of an open one the whole surface mesh, as mesh.vtk holds
+/// it (the core bounds' reading), up to where the volume's edge cuts it.
+/// With the clean part's ring range.
+fn clean_accuracy(
+    c: &Case,
+    r: &MeshResult,
+    set: &RingSet,
+    cfg: &Config,
+) -> (Accuracy, (usize, usize)) {
+    let (a, b, _) = clean_ends(set, cfg.field.sigma_mm);
+    let mut clean = r.clone();
+    if c.closed {
+        clean.rings = r.rings[a..b].to_vec();
+        clean.mesh = QuadMesh::from_rings(&clean.rings);
+    }
+    (evaluate(&clean, &c.truth), (a, b))
+}
+
+/// The ring log of a mesh, as the hex export reads it.
+fn ring_set(r: &MeshResult, cfg: &Config) -> RingSet {
+    RingSet {
+        nodes_per_ring: cfg.ring.nodes_per_ring,
+        rings: r.rings.iter().map(RingLine::new).collect(),
+    }
+}
+
 #[test]
 fn random_tubes_mesh_within_the_bounds_and_export_a_clean_hex_domain() {
     let cfg = Config::default();
@@ -319,22 +352,8 @@ fn random_tubes_mesh_within_the_bounds_and_export_a_clean_hex_domain() {
                 continue;
             }
         };
-        let set = RingSet {
-            nodes_per_ring: cfg.ring.nodes_per_ring,
-            rings: r.rings.iter().map(RingLine::new).collect(),
-        };
-        // a closed tube: the mesh's clean part, as the CFD domain and the
-        // minimum take it (closing caps with their domes left out), against
-        // the tube proper; an open one: the whole surface mesh, as mesh.vtk
-        // holds it (the core bounds' reading), up to where the volume's
-        // edge cuts it
-        let (a, b, _) = clean_ends(&set, cfg.field.sigma_mm);
-        let mut clean = r.clone();
-        if c.closed {
-            clean.rings = r.rings[a..b].to_vec();
-            clean.mesh = QuadMesh::from_rings(&clean.rings);
-        }
-        let acc = evaluate(&clean, &c.truth);
+        let set = ring_set(&r, &cfg);
+        let (acc, (a, b)) = clean_accuracy(&c, &r, &set, &cfg);
         let missed: Vec<&str> = BOUNDS
             .iter()
             .filter(|b| !b.met_by(&acc))
@@ -494,24 +513,11 @@ fn a_u8_throats_area_error_is_the_masks_own() {
     }
 }
 
-/// The known u8 misses of the area bounds, with the bound each misses
-/// (`tests/random_tube_known_failures.txt`), but seed 5083: its mesh's
-/// worst section is 10.3 % off and the mask's own 10.0 %, at the bound
-/// and not past it, so it is not claimed here.
-const U8_AREA_MISSES: [(u64, &str); 12] = [
-    (1000, "a_med"),
-    (1057, "a_med"),
-    (1007, "a_max"),
-    (1008, "a_max"),
-    (1024, "a_max"),
-    (1081, "a_max"),
-    (1185, "a_max"),
-    (5009, "a_max"),
-    (5055, "a_max"),
-    (5096, "a_max"),
-    (5097, "a_max"),
-    (5181, "a_max"),
-];
+/// Known failures whose mesh misses an area bound where the mask's own
+/// section is at the bound and not past it, so not claimed as the mask's
+/// own: seed 5083 (the mesh's worst section 10.3 % off, the mask's
+/// 10.0 %).
+const AT_THE_AREA_BOUND: [u64; 1] = [5083];
 
 /// The mask's own section in `ring`'s plane, and the mesh's: the area of
 /// the plane's points (a 0.04 mm grid) whose nearest voxel is inside, and
@@ -558,14 +564,15 @@ fn section_errors(
     )
 }
 
-/// The known u8 misses of the area bounds are the mask's own: over the
-/// rings the bounds read, the mask itself (each point of a ring's plane
-/// taking its nearest voxel) misses the same bound, its median section
-/// error over 3 % (`a_med`) or its worst over 10 % (`a_max`), and the
-/// mesh's figure is within 2 points of the mask's. A binary mask leaves
-/// a wall that runs along a row of voxels anywhere within that row: at a
-/// section of a few tens of pixels that alone is several per cent of its
-/// area.
+/// The known failures' misses of the area bounds are the mask's own:
+/// for every area bound a known failure's mesh misses (read as the main
+/// test reads it), over the rings the bounds read the mask itself (each
+/// point of a ring's plane taking its nearest voxel) misses the same bound,
+/// its median section error over 3 % (`a_med`) or its worst over 10 %
+/// (`a_max`), and the mesh's figure is within 2 points of the mask's. A
+/// binary mask leaves a wall that runs along a row of voxels anywhere
+/// within that row: at a section of a few tens of pixels that alone is
+/// several per cent of its area.
 #[test]
 fn the_u8_area_misses_are_the_masks_own() {
     let cfg = Config::default();
@@ -574,10 +581,21 @@ fn the_u8_area_misses_are_the_masks_own() {
         a.sort_by(f64::total_cmp);
         (a[a.len() / 2], a[a.len() - 1])
     };
-    for (seed, bound) in U8_AREA_MISSES {
+    let mut claimed = 0;
+    for seed in parse_seeds(KNOWN_FAILURES) {
         let c = case(seed);
         let study = study_of(&c.spec, &c.truth, &cfg.input);
         let r = mesh_study(&study, &cfg).expect("meshes");
+        let (acc, _) = clean_accuracy(&c, &r, &ring_set(&r, &cfg), &cfg);
+        let missed: Vec<&str> = BOUNDS
+            .iter()
+            .filter(|b| matches!(b.name, "a_med" | "a_max") && !b.met_by(&acc))
+            .map(|b| b.name)
+            .collect();
+        if missed.is_empty() || AT_THE_AREA_BOUND.contains(&seed) {
+            continue;
+        }
+        assert_eq!(c.spec.dtype, Dtype::U8, "seed {seed} misses {missed:?}");
         let (s0, s1) = c.truth.inside_s_mm;
         let (mut mask, mut mesh) = (Vec::new(), Vec::new());
         for ring in &r.rings {
@@ -594,20 +612,25 @@ fn the_u8_area_misses_are_the_masks_own() {
         assert!(mesh.len() >= 10, "seed {seed}: {} rings", mesh.len());
         let (mask_med, mask_max) = abs_median_max(&mask);
         let (mesh_med, mesh_max) = abs_median_max(&mesh);
-        let (of_mask, of_mesh, limit) = match bound {
-            "a_med" => (mask_med, mesh_med, 0.03),
-            _ => (mask_max, mesh_max, 0.10),
-        };
         println!(
-            "seed {seed} ({bound}): mask median {mask_med:.3}, worst {mask_max:.3}; mesh median {mesh_med:.3}, worst {mesh_max:.3}"
+            "seed {seed} {missed:?}: mask median {mask_med:.3}, worst {mask_max:.3}; mesh median {mesh_med:.3}, worst {mesh_max:.3}"
         );
-        assert!(
-            of_mask > limit,
-            "seed {seed}: the mask's own {bound} {of_mask:.3} meets {limit}"
-        );
-        assert!(
-            of_mesh <= of_mask + 0.02,
-            "seed {seed}: the mesh's {bound} {of_mesh:.3} against the mask's {of_mask:.3}"
-        );
+        for bound in missed {
+            let (of_mask, of_mesh, limit) = match bound {
+                "a_med" => (mask_med, mesh_med, 0.03),
+                _ => (mask_max, mesh_max, 0.10),
+            };
+            assert!(
+                of_mask > limit,
+                "seed {seed}: the mask's own {bound} {of_mask:.3} meets {limit}"
+            );
+            assert!(
+                of_mesh <= of_mask + 0.02,
+                "seed {seed}: the mesh's {bound} {of_mesh:.3} against the mask's {of_mask:.3}"
+            );
+        }
+        claimed += 1;
     }
+    println!("{claimed} known failures' area misses checked");
+    assert!(claimed > 0, "no known failure misses an area bound");
 }
