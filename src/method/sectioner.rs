@@ -197,20 +197,41 @@ impl Sectioner {
         Ok((c, 2.0 * reach))
     }
 
+    /// Whether the plane gives a contour ([`Sectioner::contour`] is `Ok`),
+    /// without making the ring of it: for searches that only ask.
+    pub fn has_contour<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+    ) -> Result<(), SectionFault> {
+        self.outline(field, plane).map(|_| ())
+    }
+
+    /// The alpha-shape outline of the lumen component at the plane origin
+    /// (plane coordinates, mm), and whether the image's border closes it.
+    fn outline<F: LumenField + ?Sized>(
+        &mut self,
+        field: &F,
+        plane: &Plane,
+    ) -> Result<(Vec<[f64; 2]>, bool), SectionFault> {
+        self.region(field, plane, 3)?;
+        self.check_border()?;
+        let border = self.region.border_wall > 0;
+        self.points.clear();
+        self.points.extend_from_slice(&self.region.pixels_mm);
+        self.points.extend_from_slice(&self.region.wall_mm);
+        let outline = contour::alpha_shape_boundary(&self.points, self.alpha_mm)
+            .map_err(SectionFault::Contour)?;
+        Ok((outline, border))
+    }
+
     /// The contour of the lumen component at the plane origin.
     pub fn contour<F: LumenField + ?Sized>(
         &mut self,
         field: &F,
         plane: &Plane,
     ) -> Result<PlaneContour, SectionFault> {
-        self.region(field, plane, 3)?;
-        self.check_border()?;
-        let border = self.region.border_wall;
-        self.points.clear();
-        self.points.extend_from_slice(&self.region.pixels_mm);
-        self.points.extend_from_slice(&self.region.wall_mm);
-        let outline = contour::alpha_shape_boundary(&self.points, self.alpha_mm)
-            .map_err(SectionFault::Contour)?;
+        let (outline, border) = self.outline(field, plane)?;
         let n = self.nodes_per_ring;
         let mut nodes = contour::resample_closed(&outline, n);
         if self.correct && self.sigma_mm > 0.0 {
@@ -223,7 +244,7 @@ impl Sectioner {
             centroid: contour::centroid(&nodes),
             caliper_mm: contour::caliper_of(&nodes),
             nodes,
-            cut_by_border: border > 0,
+            cut_by_border: border,
         })
     }
 }

@@ -155,7 +155,7 @@ impl Tracker {
         let (mut whole, mut cut) = if entering { (1.0, 0.0) } else { (0.0, 1.0) };
         for _ in 0..EDGE_BISECTIONS {
             let mid = 0.5 * (whole + cut);
-            match self.sectioner.contour(win, &plane_at(mid)) {
+            match self.sectioner.has_contour(win, &plane_at(mid)) {
                 Ok(_) => whole = mid,
                 Err(SectionFault::NotReady) => return Err(NotReady),
                 Err(_) => cut = mid,
