@@ -368,19 +368,22 @@ mod tests {
         assert_eq!(out, [0, FULL, 0]);
     }
 
-    /// The arithmetic decode gives the table's membership for all 65,536
-    /// stored values (and a remainder past the 16-value groups) on the
-    /// thresholds and ramps a study uses, one-sided, windows, fractional,
-    /// signed and unsigned; where it would not, the table serves.
+    /// The arithmetic decode gives each stored value's membership
+    /// ([`membership`], the definition the table is made of) for all
+    /// 65,536 bit patterns, and three more so that the length is no
+    /// multiple of a vector, on the thresholds and ramps a study uses:
+    /// one-sided, windows, fractional, signed and unsigned. It is checked
+    /// as [`Ramp16::new`] makes it, before the decoder's own check against
+    /// the table (which keeps a form that fails it from serving, and so
+    /// would hide its errors here); the decoder is checked to serve by it.
     #[test]
-    fn the_arithmetic_decode_gives_the_tables_values() {
+    fn the_arithmetic_decode_gives_each_values_membership() {
         let mut bits: Vec<u16> = (0..=u16::MAX).collect();
         bits.extend([7, 165, 0x8000]);
         let bytes: Vec<u8> = bits.iter().flat_map(|v| v.to_le_bytes()).collect();
         let one = |lo| Some(Threshold::above(lo));
         let window = |lo, hi| Threshold::new(lo, hi).ok();
-        // (…, whether the arithmetic serves: every ramp it takes, 2 to
-        // 16,384 units, must pass its check against the table)
+        // (…, whether the arithmetic serves: a ramp of 2 to 16,384 units)
         let cases = [
             (Dtype::I16, one(165.0), 200.0, true),
             (Dtype::I16, window(150.0, 900.0), 200.0, true),
@@ -400,20 +403,27 @@ mod tests {
             (Dtype::I16, one(165.0), 20000.0, false),
         ];
         for (dtype, threshold, ramp, arithmetic) in cases {
-            let d = Decoder::new(dtype, threshold, ramp);
+            let t = threshold.expect("a threshold");
+            let made = Ramp16::new(dtype, t, ramp);
+            assert_eq!(made.is_some(), arithmetic, "{dtype:?} {t:?} ramp {ramp}");
             assert_eq!(
-                d.by_arithmetic(),
+                Decoder::new(dtype, threshold, ramp).by_arithmetic(),
                 arithmetic,
-                "{dtype:?} {threshold:?} ramp {ramp}"
+                "{dtype:?} {t:?} ramp {ramp}"
             );
-            // all values in one call past a group of 16 (a remainder of 3)
-            let (mut fast, mut table) = (vec![1u8; bits.len()], vec![2u8; bits.len()]);
-            d.decode(&bytes, &mut fast);
-            d.decode_by_table(&bytes, &mut table);
-            if let Some(k) = (0..bits.len()).find(|&k| fast[k] != table[k]) {
-                panic!(
-                    "{dtype:?} {threshold:?} ramp {ramp}: bits {:#06x} gave {} against the table's {}",
-                    bits[k], fast[k], table[k]
+            let Some(r) = made else { continue };
+            let mut out = vec![1u8; bits.len()];
+            r.decode(&bytes, &mut out);
+            for (k, &b) in bits.iter().enumerate() {
+                let v = match dtype {
+                    Dtype::I16 => f64::from(b as i16),
+                    _ => f64::from(b),
+                };
+                let want = membership(v, threshold, ramp);
+                assert_eq!(
+                    out[k], want,
+                    "{dtype:?} {t:?} ramp {ramp}: value {v} gave {} against {want}",
+                    out[k]
                 );
             }
         }
