@@ -406,26 +406,27 @@ mod tests {
             let t = threshold.expect("a threshold");
             let made = Ramp16::new(dtype, t, ramp);
             assert_eq!(made.is_some(), arithmetic, "{dtype:?} {t:?} ramp {ramp}");
+            if let Some(r) = made {
+                let mut out = vec![1u8; bits.len()];
+                r.decode(&bytes, &mut out);
+                for (k, &b) in bits.iter().enumerate() {
+                    let v = match dtype {
+                        Dtype::I16 => f64::from(b as i16),
+                        _ => f64::from(b),
+                    };
+                    let want = membership(v, threshold, ramp);
+                    assert_eq!(
+                        out[k], want,
+                        "{dtype:?} {t:?} ramp {ramp}: value {v} gave {} against {want}",
+                        out[k]
+                    );
+                }
+            }
             assert_eq!(
                 Decoder::new(dtype, threshold, ramp).by_arithmetic(),
                 arithmetic,
                 "{dtype:?} {t:?} ramp {ramp}"
             );
-            let Some(r) = made else { continue };
-            let mut out = vec![1u8; bits.len()];
-            r.decode(&bytes, &mut out);
-            for (k, &b) in bits.iter().enumerate() {
-                let v = match dtype {
-                    Dtype::I16 => f64::from(b as i16),
-                    _ => f64::from(b),
-                };
-                let want = membership(v, threshold, ramp);
-                assert_eq!(
-                    out[k], want,
-                    "{dtype:?} {t:?} ramp {ramp}: value {v} gave {} against {want}",
-                    out[k]
-                );
-            }
         }
     }
 }
