@@ -52,19 +52,15 @@ fn write_atomic(dir: &Path, name: &str, data: &SliceData) -> Result<()> {
     let fin = dir.join(name);
     match data {
         SliceData::Bytes(bytes) => std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?,
-        // copy_file_range on Linux: page cache to page cache
         SliceData::File(src) => {
-            // a temporary file left by an interrupted run may be read-only
-            // (the copy takes the source's permissions): removed, once
-            // more, only when the copy fails
-            std::fs::copy(src, &tmp)
-                .or_else(|_| {
-                    let _ = std::fs::remove_file(&tmp);
-                    std::fs::copy(src, &tmp)
-                })
-                .map_err(|e| {
-                    Error::bad_file(&tmp, format!("cannot copy {} here: {e}", src.display()))
-                })?;
+            let mut from = std::fs::File::open(src).map_err(|e| Error::io(src, e))?;
+            // a new file of the default mode, as a scanner writes it (not
+            // the source's, which `fs::copy` would give)
+            let mut to = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+            // copy_file_range on Linux: page cache to page cache
+            std::io::copy(&mut from, &mut to).map_err(|e| {
+                Error::bad_file(&tmp, format!("cannot copy {} here: {e}", src.display()))
+            })?;
         }
     }
     std::fs::rename(&tmp, &fin).map_err(|e| Error::io(&fin, e))
