@@ -67,9 +67,10 @@ pub(crate) struct IntakeStats {
 struct Arrivals {
     rx: crossbeam_channel::Receiver<Sighting>,
     seen: std::collections::HashMap<std::ffi::OsString, Instant>,
-    /// Slices read before their event came (at most [`LATE_HELD`]: an
-    /// event comes within milliseconds or not at all).
-    late: std::collections::HashSet<std::ffi::OsString>,
+    /// Slices read before their event came, oldest first (at most
+    /// [`LATE_HELD`]: an event comes within milliseconds or not at all, so
+    /// the oldest are the ones whose event was lost).
+    late: std::collections::VecDeque<std::ffi::OsString>,
     /// Sightings dropped because `seen` was full, or lost by the file
     /// system (its queue overflowed).
     dropped: usize,
@@ -156,7 +157,7 @@ impl Arrivals {
         Arrivals {
             rx,
             seen: std::collections::HashMap::new(),
-            late: std::collections::HashSet::new(),
+            late: std::collections::VecDeque::new(),
             dropped: 0,
             watcher,
         }
@@ -169,8 +170,9 @@ impl Arrivals {
     fn note(&mut self, s: Sighting) {
         match s {
             Sighting::Into(name, t) => {
-                if self.late.remove(&name) {
+                if let Some(k) = self.late.iter().position(|n| *n == name) {
                     // read already: the polling loop saw it first
+                    self.late.remove(k);
                 } else if self.seen.len() < ARRIVALS_HELD || self.seen.contains_key(&name) {
                     self.seen.entry(name).or_insert(t);
                 } else {
@@ -210,9 +212,9 @@ impl Arrivals {
         }
         // its event has not come, or was dropped: not to be held if it comes
         if self.late.len() >= LATE_HELD {
-            self.late.clear();
+            self.late.pop_front();
         }
-        self.late.insert(name.to_owned());
+        self.late.push_back(name.to_owned());
         (self.dropped == 0).then(Instant::now)
     }
 
@@ -573,7 +575,7 @@ mod tests {
         Arrivals {
             rx: crossbeam_channel::never(),
             seen: std::collections::HashMap::new(),
-            late: std::collections::HashSet::new(),
+            late: std::collections::VecDeque::new(),
             dropped: 0,
             watcher: None,
         }
@@ -664,6 +666,29 @@ mod tests {
         }
         assert_eq!(arrivals.held(), 0);
         assert_eq!(arrivals.dropped, 0);
-        assert!(arrivals.late.len() <= LATE_HELD);
+    }
+
+    /// Slices whose events were lost fill the names read before their
+    /// event; past [`LATE_HELD`] the oldest are forgotten, not those
+    /// whose event is still on its way (which, forgotten, would be held
+    /// for good once it came).
+    #[test]
+    fn the_names_read_early_forget_the_oldest_first() {
+        let mut arrivals = without_events();
+        let name = |k: usize| format!("slice_{k:05}.raw");
+        // read, their events lost
+        for k in 0..LATE_HELD - 2 {
+            arrivals.visible(Path::new(&name(k)));
+        }
+        // read, their events on their way
+        let pending: Vec<String> = (LATE_HELD..LATE_HELD + 5).map(name).collect();
+        for n in &pending {
+            arrivals.visible(Path::new(n));
+        }
+        assert_eq!(arrivals.late.len(), LATE_HELD);
+        for n in pending {
+            arrivals.note(Sighting::Into(n.into(), Instant::now()));
+        }
+        assert_eq!(arrivals.held(), 0);
     }
 }
