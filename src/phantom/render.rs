@@ -134,6 +134,7 @@ pub fn render_slice(spec: &PhantomSpec, truth: &TubeTruth, k: usize, out: &mut V
 /// The raw little-endian bytes of one rendered slice in the spec's dtype.
 pub fn encode(spec: &PhantomSpec, vals: &[f64], bytes: &mut Vec<u8>) {
     bytes.clear();
+    bytes.reserve(vals.len() * spec.dtype.bytes());
     for v in vals {
         match spec.dtype {
             Dtype::U8 => bytes.push(v.round().clamp(0.0, 255.0) as u8),

@@ -149,8 +149,9 @@ fn series_toml(source: &Source, n: usize) -> Result<String> {
     })
 }
 
-/// The producer thread: renders (or reads) the first `n` slices' bytes
-/// ahead of the writer, until the writer stops listening.
+/// The producer thread: renders the first `n` slices' bytes (or names a
+/// source series' slice files) ahead of the writer, until the writer
+/// stops listening.
 fn produce_slices(source: &Source, n: usize, tx: crossbeam_channel::Sender<Result<SliceData>>) {
     let truth = match source {
         Source::Phantom(spec) => Some(TubeTruth::new(spec)),

@@ -561,20 +561,16 @@ fn build_report(ctx: &ReportContext<'_>, ran: &mut Ran) -> Report {
             .collect(),
         gaps: std::mem::take(&mut st.summary.gaps),
         centerline_length_mm: crate::method::snake::length(&result.centerline),
-        // moved and mapped in place (the same layout: the allocation is
-        // reused) unless the caller keeps the result
+        // mapped in place (the same layout: the allocation is reused), of
+        // a copy where the caller keeps the result
         centerline: if ctx.keep_result {
-            result
-                .centerline
-                .iter()
-                .map(|p| frame.point(*p).to_array())
-                .collect()
+            result.centerline.clone()
         } else {
             std::mem::take(&mut result.centerline)
-                .into_iter()
-                .map(|p| frame.point(p).to_array())
-                .collect()
-        },
+        }
+        .into_iter()
+        .map(|p| frame.point(p).to_array())
+        .collect(),
         // the narrowest ring of the clean part (the live status line's
         // running minimum may have been an end cap)
         minimum_area: report::MinimumArea::of_log(
