@@ -81,35 +81,16 @@ pub fn check_crossing(
 /// stopped once it reaches the best so far. Ties go to the smallest shift.
 pub fn best_shift(prev: &[DVec3], cur: &[DVec3]) -> usize {
     let n = cur.len();
+    // two rings of one study have `ring.nodes_per_ring` nodes each
+    debug_assert_eq!(prev.len(), n);
     let mut best = (f64::INFINITY, 0);
     for s in 0..n {
         let mut sum = 0.0;
         // cur[(i + s) mod n] for i = 0, 1, …: the rotation read in order,
         // without a division per node
-        let rotated = cur[s..].iter().chain(&cur[..s]).cycle();
+        let rotated = cur[s..].iter().chain(&cur[..s]);
         for (p, c) in prev.iter().zip(rotated) {
             sum += (*p - *c).length();
-            if sum >= best.0 {
-                break;
-            }
-        }
-        if sum < best.0 {
-            best = (sum, s);
-        }
-    }
-    best.1
-}
-
-/// The plain form of [`best_shift`], a division per node, kept as its
-/// reference.
-#[cfg(test)]
-fn best_shift_reference(prev: &[DVec3], cur: &[DVec3]) -> usize {
-    let n = cur.len();
-    let mut best = (f64::INFINITY, 0);
-    for s in 0..n {
-        let mut sum = 0.0;
-        for (i, p) in prev.iter().enumerate() {
-            sum += (*p - cur[(i + s) % n]).length();
             if sum >= best.0 {
                 break;
             }
@@ -179,17 +160,22 @@ mod tests {
         }
     }
 
-    /// The shift read in order chooses the shift the plain form chooses,
-    /// ties included, on rings of many lengths and shapes (a shorter
-    /// previous ring too).
+    /// The shift chosen is the definition's: the smallest shift of least
+    /// total edge length, every sum taken whole (the search stops each sum
+    /// once it reaches the best so far), on rings of many lengths and
+    /// shapes, ties included.
     #[test]
-    fn best_shift_equals_its_reference() {
+    fn best_shift_is_the_least_total_length() {
         let mut state = 0x2545_f491_4f6c_dd1du64;
         let mut next = || {
             state ^= state << 13;
             state ^= state >> 7;
             state ^= state << 17;
             (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let total = |prev: &[DVec3], cur: &[DVec3], s: usize| -> f64 {
+            let n = cur.len();
+            (0..n).map(|i| (prev[i] - cur[(i + s) % n]).length()).sum()
         };
         for n in [1usize, 2, 3, 4, 5, 7, 8, 9, 31, 100, 101] {
             for case in 0..20 {
@@ -204,17 +190,13 @@ mod tests {
                     // every shift ties: shift 0
                     cur = vec![DVec3::ONE; n];
                 }
-                assert_eq!(
-                    best_shift(&prev, &cur),
-                    best_shift_reference(&prev, &cur),
-                    "n {n}, case {case}"
-                );
-                let short = &prev[..n / 2];
-                assert_eq!(
-                    best_shift(short, &cur),
-                    best_shift_reference(short, &cur),
-                    "n {n}, case {case}, a shorter previous ring"
-                );
+                let least = (0..n)
+                    .map(|s| total(&prev, &cur, s))
+                    .fold(f64::INFINITY, f64::min);
+                let want = (0..n)
+                    .find(|&s| total(&prev, &cur, s) == least)
+                    .expect("a least shift");
+                assert_eq!(best_shift(&prev, &cur), want, "n {n}, case {case}");
             }
         }
     }
