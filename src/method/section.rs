@@ -340,4 +340,77 @@ mod tests {
             SectionMiss::NoLumen
         );
     }
+
+    /// The search past a lumen's end skips the blocks the field's upper
+    /// bound rules out, and finds what a search that samples every pixel
+    /// finds: the same outcome, region and wall, on a window whose tube
+    /// ends part way, for planes on the tube, past its end, beside it and
+    /// tilted, at narrow and wide seed searches.
+    #[test]
+    fn skipping_blocks_finds_what_sampling_every_pixel_finds() {
+        use crate::core::membership::FULL;
+        use crate::field::volume::{LumenField, NotReady};
+        use crate::field::window::SliceWindow;
+        /// The window's values, without its bound: every pixel sampled.
+        struct EveryPixel<'a>(&'a SliceWindow);
+        impl LumenField for EveryPixel<'_> {
+            fn value(&self, p_mm: DVec3) -> Result<f64, NotReady> {
+                self.0.value(p_mm)
+            }
+        }
+        let (nx, ny, nz) = (64, 60, 40);
+        let sp = DVec3::new(0.6, 0.6, 1.0);
+        let mut w = SliceWindow::new(nx, ny, sp, 0.7, 64);
+        for k in 0..nz {
+            let mut m = vec![0u8; nx * ny];
+            // a tube drifting in x that ends at slice 25
+            if k < 25 {
+                for j in 0..ny {
+                    for i in 0..nx {
+                        let (x, y) = (i as f64 * sp.x, j as f64 * sp.y);
+                        let r = ((x - 12.0 - 0.3 * k as f64).powi(2) + (y - 18.0).powi(2)).sqrt();
+                        m[j * nx + i] = if r < 2.5 { FULL } else { 0 };
+                    }
+                }
+            }
+            w.push(&m);
+        }
+        w.finish();
+        let every = EveryPixel(&w);
+        let (mut fast, mut slow) = (
+            SectionSampler::new(0.2, 12.0),
+            SectionSampler::new(0.2, 12.0),
+        );
+        let (mut a, mut b) = (Region::default(), Region::default());
+        let mut compared = (0, 0);
+        // at 24.4–24.8 mm the section cuts the tube's closing end
+        for z in [5.0, 20.0, 24.0, 24.4, 24.6, 24.8, 26.0, 30.0, 36.0] {
+            for x in [8.0, 15.0, 19.0, 26.0] {
+                for tilt in [0.0, 0.4] {
+                    let normal = DVec3::new(tilt, 0.0, 1.0).normalize();
+                    let plane = Plane::normal_to(DVec3::new(x, 18.0, z), normal);
+                    for seed_px in [4, 8, 20, 40] {
+                        let ra = fast.grow_near(&w, &plane, 0.5, seed_px, &mut a);
+                        let rb = slow.grow_near(&every, &plane, 0.5, seed_px, &mut b);
+                        let at = format!("z {z}, x {x}, tilt {tilt}, seed {seed_px}");
+                        assert_eq!(ra, rb, "{at}");
+                        assert_eq!(a.pixels_mm, b.pixels_mm, "{at}");
+                        assert_eq!(a.wall_mm, b.wall_mm, "{at}");
+                        assert_eq!(
+                            (a.truncated, a.border_wall, a.at_extent),
+                            (b.truncated, b.border_wall, b.at_extent),
+                            "{at}"
+                        );
+                        if ra.is_ok() {
+                            compared.0 += 1
+                        } else {
+                            compared.1 += 1
+                        }
+                    }
+                }
+            }
+        }
+        // both outcomes were met: lumen found, and none near
+        assert!(compared.0 > 20 && compared.1 > 20, "{compared:?}");
+    }
 }
