@@ -33,8 +33,9 @@ impl Drop for Pinned {
 /// the CPU to pin it to ([`pin_to`]) and to keep a second thread off
 /// ([`pin_away_from`]). `None` where the thread may use one CPU only,
 /// where the system does not say, or off Linux. (A thread inherits its
-/// parent's affinity: pin the parent only after the second thread is
-/// spawned, or the second one starts queued behind it.)
+/// parent's affinity, and may start queued on its parent's core: pin the
+/// parent only once the second thread has pinned itself away, or the
+/// second one waits behind it for the parent's time slice.)
 pub fn shared_cpu() -> Option<usize> {
     #[cfg(target_os = "linux")]
     {

@@ -280,7 +280,12 @@ impl Chooser {
     }
 
     /// Does every step the arrived data allows.
-    pub fn advance(&mut self, win: &SliceWindow, now_ms: &dyn Fn() -> f64, out: &mut Vec<Output>) {
+    pub fn advance(
+        &mut self,
+        win: &SliceWindow,
+        now_ms: &(dyn Fn() -> f64 + Sync),
+        out: &mut Vec<Output>,
+    ) {
         if let Some(i) = self.chosen {
             let c = &mut self.candidates[i];
             if let Some(t) = c.tracker.as_mut() {

@@ -159,7 +159,7 @@ impl Mesher {
 
     /// Advances the tracking; once the choice is made, the window lets go
     /// of the levels it held for it.
-    fn advance(&mut self, now_ms: &dyn Fn() -> f64) {
+    fn advance(&mut self, now_ms: &(dyn Fn() -> f64 + Sync)) {
         self.tracker
             .advance(&self.window, now_ms, &mut self.scratch);
         if !self.wants_levels() {
@@ -193,7 +193,7 @@ impl Mesher {
         &mut self,
         membership: &[u8],
         levels: Option<&[u8]>,
-        now_ms: &dyn Fn() -> f64,
+        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) -> Result<()> {
         if membership.len() != self.slice_len {
@@ -235,7 +235,7 @@ impl Mesher {
         &mut self,
         arrived: usize,
         (layers, levels): (Vec<Layer>, Option<Vec<u8>>),
-        now_ms: &dyn Fn() -> f64,
+        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) {
         let t1 = Instant::now();
@@ -253,7 +253,7 @@ impl Mesher {
         &mut self,
         total: usize,
         layers: Vec<Layer>,
-        now_ms: &dyn Fn() -> f64,
+        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) {
         let t1 = Instant::now();
@@ -272,7 +272,7 @@ impl Mesher {
     }
 
     /// The acquisition has ended: flushes every remaining ring.
-    pub fn finish(&mut self, now_ms: &dyn Fn() -> f64, out: &mut Vec<Output>) {
+    pub fn finish(&mut self, now_ms: &(dyn Fn() -> f64 + Sync), out: &mut Vec<Output>) {
         let t0 = Instant::now();
         self.window.finish();
         let t1 = Instant::now();

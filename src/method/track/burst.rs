@@ -1,12 +1,17 @@
 //! A burst pipelined over two cores: when one slice lets the tracker place
 //! node after node (a tube lying along the slices, the end of a study),
 //! this thread goes on placing nodes while a second worker contours the
-//! rings that became ready, and the rings are checked, aligned and emitted
-//! here in ring order as their contours come back.
+//! rings that became ready and, in ring order, checks, aligns and emits
+//! them (`chain`); their outputs come back here, in order, to go out with
+//! the gaps.
 //!
 //! The nodes form a chain (each is predicted from the one before), and so
 //! do the rings' checks and alignment; the contours in between depend only
-//! on the slice window and each ring's plane. The result is the one of
+//! on the slice window and each ring's plane. The worker runs the rings'
+//! chain from where this thread left it, and sends back with each ring the
+//! chain as that ring left it: this thread always holds the chain as of
+//! the last ring back (the state the plain loop retries from, should a
+//! ring wait for a slice or the worker fail). The result is the one of
 //! the plain loop in [`Tracker::advance`] bit for bit, because a ring's
 //! fate reaches back to the placing of nodes in two ways only, and the
 //! burst never lets either happen while a ring is still out:
@@ -36,8 +41,7 @@ use crossbeam_channel::{Receiver, Sender};
 use crate::core::affinity;
 use crate::field::window::SliceWindow;
 use crate::method::sectioner::Sectioner;
-use crate::method::track::emit::{Contour, Planned};
-use crate::method::track::growth::LOST_AFTER_DISCARDS;
+use crate::method::track::chain::{LOST_AFTER_DISCARDS, Planned, RingChain};
 use crate::method::track::{Output, State, Tracker};
 
 /// Nodes one call of [`Tracker::advance`] places before the rest of its
@@ -49,12 +53,26 @@ use crate::method::track::{Output, State, Tracker};
 /// ms).
 const BURST_AFTER_NODES: usize = 2;
 
-/// The two ends of the worker's queues, and the rings sent down them whose
-/// contours have not come back yet (in order: one worker, first in first
-/// out).
+/// What the worker made of a planned ring.
+enum Made {
+    /// The ring (or its discard, and the edge ring before it) made: its
+    /// outputs, the chain as it left it, and whether it lost the lumen.
+    Emitted {
+        outputs: Vec<Output>,
+        chain: Box<RingChain>,
+        lost: bool,
+    },
+    /// A slice it needs is not final: the chain as before it.
+    NotReady,
+    /// Not tried: a ring before it was not ready.
+    Skipped,
+}
+
+/// The two ends of the worker's queues, and the rings sent down them that
+/// have not come back yet (in order: one worker, first in first out).
 struct Queue<'a> {
     planes: Sender<Planned>,
-    contours: &'a Receiver<Contour>,
+    made: &'a Receiver<Made>,
     out: VecDeque<Planned>,
     /// A ring could not be made yet (a slice it needs is not final): no
     /// further ring is planned in this burst; the plain loop retries it.
@@ -80,7 +98,7 @@ impl Tracker {
     fn may_pipeline_at_all(&self) -> bool {
         self.cfg.stream.ring_workers >= 2
             && self.confirmed
-            && self.rings_out > 0
+            && self.chain.rings_out > 0
             && self.state == State::Tracking
     }
 
@@ -91,7 +109,7 @@ impl Tracker {
     pub(super) fn track_burst(
         &mut self,
         win: &SliceWindow,
-        now_ms: &dyn Fn() -> f64,
+        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) {
         let mut helper = self
@@ -99,27 +117,29 @@ impl Tracker {
             .take()
             .unwrap_or_else(|| Sectioner::new(&self.cfg, self.spacing_mm));
         let (plan_tx, plan_rx) = crossbeam_channel::unbounded::<Planned>();
-        let (done_tx, done_rx) = crossbeam_channel::unbounded::<Contour>();
+        let (done_tx, done_rx) = crossbeam_channel::unbounded::<Made>();
+        let chain = self.chain.clone();
         // this thread pinned to its core, the worker kept off it, while the
         // burst lasts (`core::affinity`); this one pinned only once the
-        // worker is spawned, which would inherit its pin
+        // worker has moved off its core (see `wait_until_off`)
         let here = affinity::shared_cpu();
+        let (off_tx, off_rx) = crossbeam_channel::bounded::<()>(0);
         let mut pinned = None;
         let joined = std::thread::scope(|s| {
             let worker = s.spawn(move || {
                 let _span = tracing::debug_span!("burst_worker").entered();
                 let _pinned = here.and_then(affinity::pin_away_from);
-                for p in plan_rx {
-                    if done_tx.send(helper.contour(win, &p.plane)).is_err() {
-                        break;
-                    }
-                }
+                drop(off_tx);
+                ring_worker(&mut helper, chain, win, now_ms, (plan_rx, done_tx));
                 helper
             });
-            pinned = here.and_then(affinity::pin_to);
+            if here.is_some() {
+                wait_until_off(&off_rx);
+                pinned = here.and_then(affinity::pin_to);
+            }
             let mut queue = Queue {
                 planes: plan_tx,
-                contours: &done_rx,
+                made: &done_rx,
                 out: VecDeque::new(),
                 blocked: false,
             };
@@ -136,30 +156,32 @@ impl Tracker {
     fn burst_loop(
         &mut self,
         win: &SliceWindow,
-        now_ms: &dyn Fn() -> f64,
+        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
         queue: &mut Queue<'_>,
     ) {
         loop {
-            self.emit_returned(win, now_ms, out, queue, false);
+            while self.take_returned(win, now_ms, out, queue, false) {}
             // ended: the last rings all at once, in the plain loop
             if self.state == State::Tracking && !queue.blocked {
                 self.send_ready_rings(queue);
             }
-            if self.discards_in_row + 2 * queue.out.len() >= LOST_AFTER_DISCARDS {
-                self.emit_returned(win, now_ms, out, queue, true);
-            }
+            // the rings out could complete a run of discards: taken in, one
+            // at a time, until they cannot
+            while self.chain.discards_in_row + 2 * queue.out.len() >= LOST_AFTER_DISCARDS
+                && self.take_returned(win, now_ms, out, queue, true)
+            {}
             let before = self.nodes.len();
             if self.state != State::Tracking || !self.place_next(win) {
                 break;
             }
             self.stats.pipelined_nodes += self.nodes.len().saturating_sub(before);
             if !self.new_gaps.is_empty() {
-                self.emit_returned(win, now_ms, out, queue, true);
+                while self.take_returned(win, now_ms, out, queue, true) {}
                 self.flush_gaps(out);
             }
         }
-        self.emit_returned(win, now_ms, out, queue, true);
+        while self.take_returned(win, now_ms, out, queue, true) {}
     }
 
     /// Plans the rings the placed nodes made ready that are not planned
@@ -175,45 +197,107 @@ impl Tracker {
         };
         for p in self.plan_rings_from(from, frame, ready_end) {
             queue.out.push_back(p.clone());
-            // a failed send: the worker is gone, and `emit_returned`
+            // a failed send: the worker is gone, and `take_returned`
             // makes this ring's contour here
             let _gone = queue.planes.send(p).is_err();
         }
     }
 
-    /// Emits, in order, the rings whose contours have come back (`wait`:
-    /// every ring still out, waiting for each). A ring that cannot be made
-    /// yet blocks the burst's rings: the contours of the ones after it are
-    /// dropped, to be made again.
-    fn emit_returned(
+    /// Takes in the next ring back, if one is out (`wait`: waiting for
+    /// it; else only if it is back). Returns whether one came in. A ring
+    /// that cannot be made yet blocks the burst's rings: the ones after it
+    /// come back untried, to be made again.
+    fn take_returned(
         &mut self,
         win: &SliceWindow,
-        now_ms: &dyn Fn() -> f64,
+        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
         queue: &mut Queue<'_>,
         wait: bool,
-    ) {
-        while !queue.out.is_empty() {
-            let contour = if wait {
-                queue.contours.recv().ok()
-            } else {
-                match queue.contours.try_recv() {
-                    Ok(c) => Some(c),
-                    Err(crossbeam_channel::TryRecvError::Empty) => return,
-                    Err(crossbeam_channel::TryRecvError::Disconnected) => None,
+    ) -> bool {
+        if queue.out.is_empty() {
+            return false;
+        }
+        let made = if wait {
+            queue.made.recv().ok()
+        } else {
+            match queue.made.try_recv() {
+                Ok(m) => Some(m),
+                Err(crossbeam_channel::TryRecvError::Empty) => return false,
+                Err(crossbeam_channel::TryRecvError::Disconnected) => None,
+            }
+        };
+        let Some(p) = queue.out.pop_front() else {
+            return false;
+        };
+        match made {
+            Some(Made::Emitted {
+                outputs,
+                chain,
+                lost,
+            }) => {
+                out.extend(outputs);
+                self.chain = *chain;
+                self.ring_emitted(&p, lost);
+            }
+            Some(Made::NotReady) => queue.blocked = true,
+            Some(Made::Skipped) => {}
+            // the worker gone (it panicked): the ring made here, from the
+            // chain as of the last ring back
+            None if !queue.blocked => {
+                let contour = self.sectioner.contour(win, &p.plane);
+                if self.emit_ring(win, p, contour, now_ms, out).is_err() {
+                    queue.blocked = true;
                 }
-            };
-            let Some(p) = queue.out.pop_front() else {
-                return;
-            };
-            if queue.blocked {
-                continue;
             }
-            // the worker gone (it panicked): the contour made here
-            let contour = contour.unwrap_or_else(|| self.sectioner.contour(win, &p.plane));
-            if self.emit_ring(win, p, contour, now_ms, out).is_err() {
-                queue.blocked = true;
+            None => {}
+        }
+        true
+    }
+}
+
+/// Waits until the worker, just spawned, has pinned itself off this
+/// thread's core (it drops its end of `off` then, or when it fails).
+/// A new thread may be queued on its parent's core; had this thread gone
+/// on (or pinned itself) first, the worker would have waited there for
+/// this thread's time slice to end: 1.2–2.3 ms, in one burst of two on
+/// the burst study. Blocking here lets it run at once; where it started
+/// on the other core, this costs its start-up, 0.03–0.1 ms.
+fn wait_until_off(off: &Receiver<()>) {
+    let _ = off.recv();
+}
+
+/// The worker of a burst: contours each planned ring that comes down
+/// `planned` and runs the rings' chain on it, from `chain` on, sending back
+/// what it made; after a ring that waits for a slice, the rest untried.
+fn ring_worker(
+    sectioner: &mut Sectioner,
+    mut chain: RingChain,
+    win: &SliceWindow,
+    now_ms: &(dyn Fn() -> f64 + Sync),
+    (planned, made): (Receiver<Planned>, Sender<Made>),
+) {
+    let mut blocked = false;
+    for p in planned {
+        let m = if blocked {
+            Made::Skipped
+        } else {
+            let contour = sectioner.contour(win, &p.plane);
+            let mut outputs = Vec::new();
+            match chain.emit(sectioner, win, &p, contour, now_ms, &mut outputs) {
+                Ok(lost) => Made::Emitted {
+                    outputs,
+                    chain: Box::new(chain.clone()),
+                    lost,
+                },
+                Err(_) => {
+                    blocked = true;
+                    Made::NotReady
+                }
             }
+        };
+        if made.send(m).is_err() {
+            break;
         }
     }
 }

@@ -13,20 +13,10 @@ use glam::DVec3;
 use crate::core::geometry::{Plane, any_perpendicular};
 use crate::field::volume::NotReady;
 use crate::field::window::SliceWindow;
-use crate::method::sectioner::{Discard, PlaneContour, SectionFault, Sectioner};
+use crate::method::sectioner::Sectioner;
 use crate::method::snake;
-use crate::method::track::{LastNode, Output, State, Tracker};
-
-/// A ready node's ring to be: its index, node, tangent and plane.
-#[derive(Debug, Clone)]
-pub(super) struct Planned {
-    pub(super) index: usize,
-    pub(super) node: DVec3,
-    pub(super) tangent: DVec3,
-    pub(super) plane: Plane,
-}
-
-pub(super) type Contour = Result<PlaneContour, SectionFault>;
+use crate::method::track::chain::{Contour, LOST_AFTER_DISCARDS, Planned};
+use crate::method::track::{Output, State, Tracker};
 
 impl Tracker {
     /// Makes the rings of every node whose neighbours
@@ -35,7 +25,7 @@ impl Tracker {
     pub(super) fn emit_rings(
         &mut self,
         win: &SliceWindow,
-        now_ms: &dyn Fn() -> f64,
+        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) -> bool {
         let half_width = self.cfg.snake.tangent_half_width;
@@ -84,10 +74,16 @@ impl Tracker {
                     }
                 };
                 frame = Some((e1, tangent, node));
+                let step_mm = if index > 0 {
+                    (node - self.nodes[index - 1]).length()
+                } else {
+                    0.0
+                };
                 Planned {
                     index,
                     node,
                     tangent,
+                    step_mm,
                     plane: Plane {
                         origin: node,
                         normal: tangent,
@@ -135,56 +131,35 @@ impl Tracker {
 
     /// Makes the ring of planned node `p` from its `contour` (or its
     /// discard), and before it the extra ring at the volume's edge where
-    /// one goes. `Err`: a slice it needs is not final; nothing changed.
+    /// one goes (`chain::RingChain::emit`). `Err`: a slice it needs is not
+    /// final; nothing changed.
     pub(super) fn emit_ring(
         &mut self,
         win: &SliceWindow,
         p: Planned,
         contour: Contour,
-        now_ms: &dyn Fn() -> f64,
+        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) -> Result<(), NotReady> {
-        if matches!(contour, Err(SectionFault::NotReady)) {
-            return Err(NotReady);
-        }
-        let Planned {
-            index,
-            node,
-            tangent,
-            plane,
-        } = p;
-        let step_mm = if index > 0 {
-            (node - self.nodes[index - 1]).length()
-        } else {
-            0.0
-        };
-        self.ring_at_last_whole_section(win, &contour, (node, tangent), now_ms, out)?;
-        if index > 0 {
-            self.ring_arc_mm += step_mm;
-        }
-        self.forget_uncentred(index);
-        self.ring_frame = Some((plane.e1, tangent, node));
-        self.next_ring += 1;
-        let truncated = matches!(contour, Err(SectionFault::Truncated));
-        let accepted = match contour {
-            Ok(contour) => self.accept_contour(win, plane, contour, self.ring_arc_mm, now_ms, out),
-            Err(fault) => {
-                out.push(Output::Discard(Discard {
-                    center: node,
-                    reason: fault.reason(),
-                }));
-                self.note_discard();
-                false
-            }
-        };
-        self.last_tried = Some(LastNode {
-            position: node,
-            tangent,
-            e1: plane.e1,
-            truncated,
-            accepted,
-        });
+        let lost = self
+            .chain
+            .emit(&mut self.sectioner, win, &p, contour, now_ms, out)?;
+        self.ring_emitted(&p, lost);
         Ok(())
+    }
+
+    /// The tracker's side of a ring the chain has made (or discarded): the
+    /// next ring's frame turns on from this one's, the uncentred nodes
+    /// behind it are forgotten, and a lost lumen ends the tracking.
+    pub(super) fn ring_emitted(&mut self, p: &Planned, lost: bool) {
+        self.forget_uncentred(p.index);
+        self.ring_frame = Some((p.plane.e1, p.tangent, p.node));
+        self.next_ring += 1;
+        if lost && self.state == State::Tracking {
+            self.end(format!(
+                "lost the lumen: {LOST_AFTER_DISCARDS} sections in a row discarded"
+            ));
+        }
     }
 
     /// The centred tangent of ring `index`: over the nodes within

@@ -1,7 +1,6 @@
 //! The snake's growth, node by node: predicting the next node, settling it
-//! by the GVF snake, centring it on its section, finding the lumen again
-//! across a gap, and accepting the rings of the placed nodes' contours
-//! (`emit` makes them).
+//! by the GVF snake, centring it on its section, and finding the lumen
+//! again across a gap.
 
 use glam::DVec3;
 
@@ -9,13 +8,10 @@ use crate::core::geometry::Plane;
 use crate::field::volume::{LumenField, NotReady};
 use crate::field::window::SliceWindow;
 use crate::method::gvf;
-use crate::method::ring::{self, Ring};
-use crate::method::sectioner::{Discard, PlaneContour, SectionFault};
+use crate::method::sectioner::SectionFault;
 use crate::method::snake::{self, Settling};
-use crate::method::track::{Gap, Output, State, Tracker};
+use crate::method::track::{Gap, Output, Tracker};
 
-/// Sections in a row discarded after which the tracking has lost the lumen.
-pub(super) const LOST_AFTER_DISCARDS: usize = 12;
 /// Nodes in the fit that predicts the direction ahead of the last node.
 const TANGENT_FIT_NODES: usize = 6;
 /// Placement directions kept (of the last nodes): far more than the rings
@@ -446,67 +442,6 @@ impl Tracker {
     pub(super) fn flush_gaps(&mut self, out: &mut Vec<Output>) {
         self.gaps_out += self.new_gaps.len();
         out.extend(self.new_gaps.drain(..).map(Output::Gap));
-    }
-
-    /// Counts a discarded section; too many in a row means the lumen is lost
-    /// (no ring can follow), and the tracking ends there.
-    pub(super) fn note_discard(&mut self) {
-        self.discards_in_row += 1;
-        if self.discards_in_row >= LOST_AFTER_DISCARDS && self.state == State::Tracking {
-            self.end(format!(
-                "lost the lumen: {LOST_AFTER_DISCARDS} sections in a row discarded"
-            ));
-        }
-    }
-
-    /// Orients, checks (eq. 8), aligns and emits the ring of a contour.
-    /// Returns whether it was accepted.
-    pub(super) fn accept_contour(
-        &mut self,
-        win: &SliceWindow,
-        plane: Plane,
-        contour: PlaneContour,
-        arc_mm: f64,
-        now_ms: &dyn Fn() -> f64,
-        out: &mut Vec<Output>,
-    ) -> bool {
-        let mut world: Vec<DVec3> = contour
-            .nodes
-            .iter()
-            .map(|xy| plane.to_world(xy[0], xy[1]))
-            .collect();
-        let center = plane.to_world(contour.centroid[0], contour.centroid[1]);
-        if let Some(prev) = &self.prev_ring {
-            if let Some(crossing) = ring::check_crossing(&prev.plane, &prev.nodes, &plane, &world) {
-                out.push(Output::Discard(Discard {
-                    center,
-                    reason: crossing.reason().into(),
-                }));
-                self.note_discard();
-                return false;
-            }
-            ring::align(&prev.nodes, &mut world);
-        }
-        let (min_diameter_mm, max_diameter_mm) = contour.caliper_mm;
-        let made = Ring {
-            index: self.rings_out,
-            plane,
-            nodes: world,
-            center,
-            area_mm2: contour.area_mm2,
-            perimeter_mm: contour.perimeter_mm,
-            min_diameter_mm,
-            max_diameter_mm,
-            arc_length_mm: arc_mm,
-            finalized_by_slice: win.arrived().saturating_sub(1),
-            emitted_ms: now_ms(),
-            cut_by_border: contour.cut_by_border,
-        };
-        self.rings_out += 1;
-        self.discards_in_row = 0;
-        self.prev_ring = Some(made.clone());
-        out.push(Output::Ring(made));
-        true
     }
 }
 

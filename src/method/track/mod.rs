@@ -18,9 +18,12 @@
 //!
 //! The files: `start` finds where the lumen starts and judges whether it
 //! is the tube or a blob, `growth` places the nodes (and finds the lumen
-//! again across gaps) and accepts the rings, `emit` makes the rings of
-//! the ready nodes (on two workers in a burst), `edges` handles the
-//! volume's edges and the end of the tracking.
+//! again across gaps), `emit` plans the rings of the ready nodes and
+//! makes their contours (on two workers when a slice makes several
+//! final), `chain` checks, aligns and emits them in order (with the extra
+//! ring at the volume's edge), `burst` runs contours and chain on a second
+//! worker beside the node placing, `edges` handles the volume's edges and
+//! the end of the tracking.
 
 use glam::DVec3;
 
@@ -29,8 +32,10 @@ use crate::field::window::SliceWindow;
 use crate::method::gvf;
 use crate::method::ring::Ring;
 use crate::method::sectioner::{Discard, Sectioner};
+use crate::method::track::chain::RingChain;
 
 mod burst;
+mod chain;
 mod edges;
 mod emit;
 mod growth;
@@ -117,19 +122,12 @@ pub struct Tracker {
     next_ring: usize,
     /// Frame at the last ring node (e1, tangent, position).
     ring_frame: Option<(DVec3, DVec3, DVec3)>,
-    /// The last ring output: the next is checked against it and aligned
-    /// to it.
-    prev_ring: Option<Ring>,
-    /// Arc length of the centerline at the last ring node, mm.
-    ring_arc_mm: f64,
     /// Largest section radius seen lately (mm): sizes the GVF box.
     radius_mm: f64,
-    /// Rings output so far.
-    rings_out: usize,
-    /// Sections discarded since the last accepted ring.
-    discards_in_row: usize,
-    /// The last node whose section was tried.
-    last_tried: Option<LastNode>,
+    /// What each ring's checks and alignment take from the rings before
+    /// it: the previous ring, the rings out, the discards in a row (in a
+    /// burst, as of the last ring the worker sent back).
+    chain: RingChain,
     /// The last GVF box: the warm start of the next.
     last_gvf: Option<gvf::GvfField>,
     pub stats: TrackStats,
@@ -192,12 +190,8 @@ impl Tracker {
             new_gaps: Vec::new(),
             next_ring: 0,
             ring_frame: None,
-            prev_ring: None,
-            ring_arc_mm: 0.0,
             radius_mm: 3.0,
-            rings_out: 0,
-            discards_in_row: 0,
-            last_tried: None,
+            chain: RingChain::default(),
             last_gvf: None,
             stats: TrackStats::default(),
             why_ended: None,
@@ -278,7 +272,12 @@ impl Tracker {
     }
 
     /// Does every step the arrived data allows; `now_ms()` stamps rings.
-    pub fn advance(&mut self, win: &SliceWindow, now_ms: &dyn Fn() -> f64, out: &mut Vec<Output>) {
+    pub fn advance(
+        &mut self,
+        win: &SliceWindow,
+        now_ms: &(dyn Fn() -> f64 + Sync),
+        out: &mut Vec<Output>,
+    ) {
         let mut placed_here = 0;
         loop {
             let progressed = match self.state {
@@ -333,17 +332,4 @@ impl Tracker {
             }
         }
     }
-}
-
-/// The last node whose section was tried, for the edge rings.
-#[derive(Debug, Clone, Copy)]
-struct LastNode {
-    /// Its position (mm), its ring's tangent and frame axis.
-    position: DVec3,
-    tangent: DVec3,
-    e1: DVec3,
-    /// Whether the volume's edge cut its section, and whether its ring
-    /// went out.
-    truncated: bool,
-    accepted: bool,
 }
