@@ -102,10 +102,11 @@ impl Tracker {
             && self.state == State::Tracking
     }
 
-    /// Places every node the data allows, each ready ring's contour made on
-    /// a second worker meanwhile, and emits those rings in order. Returns
-    /// with no ring out, when no node can be placed or the tracking ended
-    /// (the plain loop then flushes the last rings).
+    /// Places every node the data allows while a second worker contours
+    /// and emits, in order, the rings they make ready, and puts those
+    /// rings' outputs out in order. Returns with no ring out, when no node
+    /// can be placed or the tracking ended (the plain loop then flushes
+    /// the last rings).
     pub(super) fn track_burst(
         &mut self,
         win: &SliceWindow,
