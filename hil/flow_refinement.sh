@@ -20,7 +20,7 @@
 set -euo pipefail
 
 here=$(cd "$(dirname "$0")/.." && pwd)
-bin=${LUMENMESH:-$here/target/release/lumenmesh}
+bin=${LUMENMESH:-${CARGO_TARGET_DIR:-$here/target}/release/lumenmesh}
 q=${FLOW_ML_S:-2}
 model=${FLOW_MODEL:-auto}
 [ -x "$bin" ] || {

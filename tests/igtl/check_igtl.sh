@@ -17,7 +17,7 @@
 # target/release/lumenmesh).
 set -euo pipefail
 here=$(cd "$(dirname "$0")/../.." && pwd)
-bin=${LUMENMESH:-$here/target/release/lumenmesh}
+bin=${LUMENMESH:-${CARGO_TARGET_DIR:-$here/target}/release/lumenmesh}
 out=${1:-$(mktemp -d)}
 mkdir -p "$out"
 inc=/usr/include/openigtlink

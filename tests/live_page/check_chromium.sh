@@ -9,10 +9,11 @@
 #   tests/live_page/check_chromium.sh [OUT_DIR]
 #
 # Needs: Debian's chromium (apt-get install -y chromium), python3, and the
-# lumenmesh binary ($LUMENMESH, else target/release/lumenmesh).
+# lumenmesh binary ($LUMENMESH, else target/release/lumenmesh under
+# $CARGO_TARGET_DIR or the checkout).
 set -euo pipefail
 here=$(cd "$(dirname "$0")/../.." && pwd)
-bin=${LUMENMESH:-$here/target/release/lumenmesh}
+bin=${LUMENMESH:-${CARGO_TARGET_DIR:-$here/target}/release/lumenmesh}
 out=${1:-$(mktemp -d)}
 mkdir -p "$out"
 browser=$(command -v chromium || command -v chromium-browser || true)
