@@ -68,6 +68,7 @@ fn gradient(f: &[f32], d: [usize; 3], h: DVec3) -> [Vec<f32>; 3] {
 /// The central-difference gradient (per mm) of `f`, clamped borders, written
 /// into `out`, row `(j, k)` of the box starting at
 /// `out`'s index `row_at(j, k)` (another layout, such as [`Ghosted`]).
+#[inline(always)]
 fn gradient_into(
     f: &[f32],
     d: [usize; 3],
@@ -88,7 +89,7 @@ fn gradient_into(
 
 /// The gradient along row `j` of plane `k` into `(ox, oy, oz)`: the
 /// interior of the row is one vectorisable run.
-#[inline]
+#[inline(always)]
 fn gradient_row(
     f: &[f32],
     d: [usize; 3],
@@ -224,6 +225,7 @@ impl Ghosted {
     }
 
     /// The box layout of a ghosted field.
+    #[inline(always)]
     fn unpad(self, src: &[f32]) -> Vec<f32> {
         let nx = self.d[0];
         let mut out = Vec::with_capacity(nx * self.d[1] * self.d[2]);
@@ -238,6 +240,7 @@ impl Ghosted {
 
     /// Sets every face ghost to the voxel inside it (the step reads no
     /// edge or corner ghost).
+    #[inline(always)]
     fn refresh(self, u: &mut [f32]) {
         let [nx, ny, nz] = self.d;
         if nx == 0 || ny == 0 || nz == 0 {
@@ -247,8 +250,9 @@ impl Ghosted {
         for k in 0..nz {
             for j in 0..ny {
                 let first = self.at(0, j, k);
-                u[first - 1] = u[first];
-                u[first + nx] = u[first + nx - 1];
+                let row = &mut u[first - 1..first + nx + 1];
+                row[0] = row[1];
+                row[nx + 1] = row[nx];
             }
             let (bottom, top) = (self.at(0, 0, k), self.at(0, ny - 1, k));
             u.copy_within(bottom..bottom + nx, bottom - row);
@@ -265,6 +269,7 @@ impl Ghosted {
 /// one flat run over the box's planes (it vectorises; the ghosts it
 /// computes on the way are garbage), then the ghosts of `out` refreshed.
 /// [`step_reference`] is the plain version a test holds it equal to.
+#[inline(always)]
 fn step(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
@@ -351,6 +356,7 @@ fn step_reference(
 /// largest `|∇S|²` a step smoothed by `sigma_mm` can have (so that boxes
 /// of one study share one scale, which the warm start needs), or by the
 /// box's own maximum.
+#[inline(always)]
 fn edge_map(s: &[f32], d: [usize; 3], h: DVec3, sigma_mm: Option<f64>) -> Vec<f32> {
     let nx = d[0];
     let mut f = vec![0f32; s.len()];
@@ -378,6 +384,7 @@ fn edge_map(s: &[f32], d: [usize; 3], h: DVec3, sigma_mm: Option<f64>) -> Vec<f3
 /// Copies the field `warm` (over another box of the same study) into `cur`
 /// (box voxel `(i, j, k)` at index `at(i, j, k)`) where the two boxes
 /// overlap, a row's overlap at a time.
+#[inline(always)]
 fn warm_start(
     cur: &mut [Vec<f32>; 3],
     lumen: &Field3,
@@ -412,6 +419,52 @@ fn warm_start(
     }
 }
 
+/// The larger of `m` and `x`, a NaN `x` passed over (as `f32::max` and
+/// `f64::max` do when `m` is a number).
+#[inline(always)]
+fn pick<T: PartialOrd>(m: T, x: T) -> T {
+    if x > m { x } else { m }
+}
+
+/// The largest of 0 and `values`, NaNs passed over: what a fold with
+/// `f32::max` from 0 gives, taken in eight lanes that vectorise (the
+/// largest of a set does not depend on the order it is taken in).
+#[inline(always)]
+fn largest(values: &[f32]) -> f32 {
+    let mut lanes = [0f32; 8];
+    let chunks = values.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (l, x) in lanes.iter_mut().zip(c) {
+            *l = pick(*l, *x);
+        }
+    }
+    rest.iter()
+        .copied()
+        .fold(lanes.into_iter().fold(0f32, pick), pick)
+}
+
+/// The largest squared length (in f64) of the vectors `(u, v, w)[i]`, and
+/// 0: as [`largest`], in eight lanes.
+#[inline(always)]
+fn largest_norm2([u, v, w]: &[Vec<f32>; 3]) -> f64 {
+    let norm2 =
+        |a: f32, b: f32, c: f32| (a as f64).powi(2) + (b as f64).powi(2) + (c as f64).powi(2);
+    let mut lanes = [0f64; 8];
+    let (cu, cv, cw) = (u.chunks_exact(8), v.chunks_exact(8), w.chunks_exact(8));
+    let rest = (cu.remainder(), cv.remainder(), cw.remainder());
+    for ((a, b), c) in cu.zip(cv).zip(cw) {
+        for l in 0..8 {
+            lanes[l] = pick(lanes[l], norm2(a[l], b[l], c[l]));
+        }
+    }
+    let mut m = lanes.into_iter().fold(0f64, pick);
+    for ((a, b), c) in rest.0.iter().zip(rest.1).zip(rest.2) {
+        m = pick(m, norm2(*a, *b, *c));
+    }
+    m
+}
+
 /// Computes the GVF of the smoothed lumen field `lumen` (values in [0, 1]).
 pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
     compute_from(lumen, cfg, cfg.iterations, None, None)
@@ -423,6 +476,39 @@ pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
 /// `sigma_mm`, the smoothing of the field, fixes the edge map's scale (one
 /// for every box of a study); `None` scales each box by its own maximum.
 pub fn compute_from(
+    lumen: &Field3,
+    cfg: &GvfConfig,
+    iterations: u32,
+    warm: Option<&GvfField>,
+    sigma_mm: Option<f64>,
+) -> GvfField {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above), the only thing
+        // `compute_from_avx2` requires beyond what the portable build does.
+        return unsafe { compute_from_avx2(lumen, cfg, iterations, warm, sigma_mm) };
+    }
+    compute_box(lumen, cfg, iterations, warm, sigma_mm)
+}
+
+/// [`compute_box`] compiled for AVX2, the edge map, gradients, copies and
+/// reductions around the steps too: the same operations in the same order
+/// (no fused multiply-add), so bit for bit the same field.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn compute_from_avx2(
+    lumen: &Field3,
+    cfg: &GvfConfig,
+    iterations: u32,
+    warm: Option<&GvfField>,
+    sigma_mm: Option<f64>,
+) -> GvfField {
+    compute_box(lumen, cfg, iterations, warm, sigma_mm)
+}
+
+/// The body of [`compute_from`], inlined into each of its compilations.
+#[inline(always)]
+fn compute_box(
     lumen: &Field3,
     cfg: &GvfConfig,
     iterations: u32,
@@ -445,10 +531,11 @@ pub fn compute_from(
     let layout = Ghosted { d };
     let mut gp = [0; 3].map(|_| vec![0f32; layout.len()]);
     gradient_into(&f, d, h, &mut gp, |j, k| layout.at(0, j, k));
-    let bp: Vec<f32> = (0..layout.len())
-        .map(|c| gp[0][c] * gp[0][c] + gp[1][c] * gp[1][c] + gp[2][c] * gp[2][c])
-        .collect();
-    let bmax = bp.iter().cloned().fold(0f32, f32::max) as f64;
+    let mut bp = vec![0f32; layout.len()];
+    for (((b, x), y), z) in bp.iter_mut().zip(&gp[0]).zip(&gp[1]).zip(&gp[2]) {
+        *b = x * x + y * y + z * z;
+    }
+    let bmax = largest(&bp) as f64;
     let inv_h2 = [1.0 / (h.x * h.x), 1.0 / (h.y * h.y), 1.0 / (h.z * h.z)];
     let diffusion_bound = 1.0 / (2.0 * cfg.mu * (inv_h2[0] + inv_h2[1] + inv_h2[2]));
     let reaction_bound = if bmax > 0.0 {
@@ -492,13 +579,7 @@ pub fn compute_from(
         std::mem::swap(&mut cur, &mut next);
     }
     let cur = cur.map(|c| layout.unpad(&c));
-    let max_mag = cur[0]
-        .iter()
-        .zip(&cur[1])
-        .zip(&cur[2])
-        .map(|((a, b), c)| (*a as f64).powi(2) + (*b as f64).powi(2) + (*c as f64).powi(2))
-        .fold(0f64, f64::max)
-        .sqrt();
+    let max_mag = largest_norm2(&cur).sqrt();
     let shape = (d[2], d[1], d[0]);
     let [cu, cv, cw] = cur;
     let wrap = |data: Vec<f32>| Field3 {
@@ -566,6 +647,35 @@ mod tests {
                 slow = next;
                 assert_eq!(layout.unpad(&fast), slow, "dims {d:?}");
             }
+        }
+    }
+
+    #[test]
+    fn lane_maxima_equal_the_plain_folds() {
+        // every length up to three rounds of lanes, with NaNs, negatives
+        // and ties, against the folds they replace
+        for n in 0..27 {
+            let v: Vec<f32> = (0..n)
+                .map(|i| match i % 7 {
+                    3 => f32::NAN,
+                    5 => -((i * 13) as f32),
+                    _ => ((i * 37) % 11) as f32 / 3.0,
+                })
+                .collect();
+            let plain = v.iter().cloned().fold(0f32, f32::max);
+            assert_eq!(largest(&v).to_bits(), plain.to_bits(), "{n} values");
+            let w: [Vec<f32>; 3] = [
+                v.clone(),
+                v.iter().rev().copied().collect(),
+                v.iter().map(|x| x * 0.5 - 1.0).collect(),
+            ];
+            let norm2 = w[0]
+                .iter()
+                .zip(&w[1])
+                .zip(&w[2])
+                .map(|((a, b), c)| (*a as f64).powi(2) + (*b as f64).powi(2) + (*c as f64).powi(2))
+                .fold(0f64, f64::max);
+            assert_eq!(largest_norm2(&w).to_bits(), norm2.to_bits(), "{n} vectors");
         }
     }
 
