@@ -1,5 +1,6 @@
-//! The slice window (smoothing as slices arrive) and the GVF on a box
-//! around the lumen, cold and warm-started, on the paper-size urethra.
+//! The slice window (smoothing as slices arrive, a box read out of it) and
+//! the GVF on a box around the lumen, cold and warm-started, on the
+//! paper-size urethra.
 use criterion::{Criterion, criterion_group, criterion_main};
 use lumenmesh::gvf;
 
@@ -46,6 +47,10 @@ fn bench(c: &mut Criterion) {
                 Some(cfg.field.sigma_mm),
             )
         })
+    });
+    // the box as the tracker takes it from the window (the tiled slices)
+    g.bench_function("window_extract_box", |b| {
+        b.iter(|| box_at(res.centerline[21]))
     });
     g.finish();
 }

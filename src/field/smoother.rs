@@ -52,6 +52,33 @@ impl Tiles {
         }
     }
 
+    /// The values at `(i0 + n, j)` for each `n` of `out`, as [`Tiles::get`]
+    /// reads them, copied a tile's run at a time.
+    pub(crate) fn read_row(&self, i0: usize, j: usize, out: &mut [f32]) {
+        let tj = j / TILE;
+        let mut i = i0;
+        let mut rest = out;
+        while !rest.is_empty() {
+            let ti = i / TILE;
+            let run = (TILE - i % TILE).min(rest.len());
+            let (here, after) = rest.split_at_mut(run);
+            let slot = if ti < self.nx && tj < self.ny {
+                self.slot[tj * self.nx + ti]
+            } else {
+                0
+            };
+            match slot {
+                0 => here.fill(0.0),
+                s => {
+                    let at = (s as usize - 1) * TILE_PX + (j % TILE) * TILE + i % TILE;
+                    here.copy_from_slice(&self.data[at..at + run]);
+                }
+            }
+            i += run;
+            rest = after;
+        }
+    }
+
     /// The values at `(i[0..4], j)`, as [`Tiles::get`] reads them, with one
     /// tile look-up when the four lie in one tile (the common case of the
     /// cubic sampling's rows).
@@ -338,5 +365,36 @@ impl Smoother {
 
     pub fn arrived(&self) -> usize {
         self.arrived
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_row_read_is_the_values_get_reads() {
+        // 3 × 2 tiles, two absent, every value distinct; rows that start
+        // anywhere, cross tiles and run past the last tile or row
+        let (nx, ny) = (3, 2);
+        let slot = vec![1, 0, 2, 3, 4, 0];
+        let data = (0..4 * TILE_PX).map(|v| v as f32 + 0.5).collect();
+        let tiles = Tiles { nx, ny, slot, data };
+        for j in [0, 5, TILE, 2 * TILE - 1, 2 * TILE + 3] {
+            for i0 in 0..3 * TILE + 4 {
+                for len in [0, 1, 7, TILE, TILE + 9, 2 * TILE + 5] {
+                    let mut row = vec![f32::NAN; len];
+                    tiles.read_row(i0, j, &mut row);
+                    for (n, v) in row.iter().enumerate() {
+                        assert_eq!(
+                            v.to_bits(),
+                            tiles.get(i0 + n, j).to_bits(),
+                            "({}, {j}) read from {i0}",
+                            i0 + n
+                        );
+                    }
+                }
+            }
+        }
     }
 }

@@ -179,13 +179,14 @@ impl SliceWindow {
         }
         let dims = [hi[0] - lo[0] + 1, hi[1] - lo[1] + 1, hi[2] - lo[2] + 1];
         let mut data = ndarray::Array3::<f32>::zeros((dims[2], dims[1], dims[0]));
-        for k in 0..dims[2] {
+        let rows = data
+            .as_slice_mut()
+            .expect("a new array is in standard layout")
+            .chunks_exact_mut(dims[0]);
+        for (n, row) in rows.enumerate() {
+            let (j, k) = (n % dims[1], n / dims[1]);
             if let Some(r) = self.layer(lo[2] + k) {
-                for j in 0..dims[1] {
-                    for i in 0..dims[0] {
-                        data[[k, j, i]] = r.get(lo[0] + i, lo[1] + j);
-                    }
-                }
+                r.read_row(lo[0], lo[1] + j, row);
             }
         }
         let nz = self.total.unwrap_or(usize::MAX / 2);
