@@ -3,8 +3,8 @@
 //! `burst_50`): the time from the last slice's arrival to the last ring,
 //! which is that slice's latency in a live run. Every node left is placed
 //! then, one after the other; with `stream.ring_workers` 2 their rings are
-//! contoured beside them on a second worker. In memory, one thread feeding
-//! the window (no intake or smoothing thread).
+//! contoured and emitted beside them on a second worker. In memory, one
+//! thread feeding the window (no intake or smoothing thread).
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};

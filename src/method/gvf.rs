@@ -428,7 +428,9 @@ fn pick<T: PartialOrd>(m: T, x: T) -> T {
 
 /// The largest of 0 and `values`, NaNs passed over: what a fold with
 /// `f32::max` from 0 gives, taken in eight lanes that vectorise (the
-/// largest of a set does not depend on the order it is taken in).
+/// largest of a set does not depend on the order it is taken in). (Where
+/// the largest is a zero, this gives +0 and the fold either zero; the
+/// values here, sums of squares, are never −0.)
 #[inline(always)]
 fn largest(values: &[f32]) -> f32 {
     let mut lanes = [0f32; 8];

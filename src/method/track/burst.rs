@@ -23,11 +23,12 @@
 //!   from a tube: the burst starts only after a ring went out.
 //!
 //! (Planning reads the nodes the volume's edge left uncentred, which
-//! emitting prunes; planning ahead of the pruning changes nothing, for a
-//! pruned node lies behind every ring still to be planned.)
+//! taking a ring back prunes; planning ahead of the pruning changes
+//! nothing, for a pruned node lies behind every ring still to be planned.)
 //!
 //! Gaps go into the output in order with the rings: the rings still out
-//! are emitted before a gap that a new node found.
+//! are taken back, their outputs put out, before a gap that a new node
+//! found.
 //!
 //! While the burst lasts, this thread is pinned to its core and the worker
 //! kept off it (`core::affinity`): on the burst study, unpinned, the worker was
@@ -199,7 +200,7 @@ impl Tracker {
         for p in self.plan_rings_from(from, frame, ready_end) {
             queue.out.push_back(p.clone());
             // a failed send: the worker is gone, and `take_returned`
-            // makes this ring's contour here
+            // makes this ring here, contour and chain
             let _gone = queue.planes.send(p).is_err();
         }
     }

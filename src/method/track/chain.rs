@@ -7,7 +7,7 @@
 //! [`RingChain`] holds that state and nothing of the node placing, so the
 //! chain can run on another thread than the nodes: in a burst
 //! (`track::burst`) the second worker contours *and* emits the rings, in
-//! order, while this thread places the next nodes. Its result is the
+//! order, while the placing thread places the next nodes. Its result is the
 //! plain loop's bit for bit: the same steps on the same contours in the
 //! same order.
 

@@ -1,8 +1,10 @@
 //! Making the rings of the placed nodes: each ready node's plane (centred
 //! tangent, rotation-minimising frame) in order, their contours — on two
 //! workers when a slice makes several rings final at once, for the
-//! sections are independent — and then, in order again, the checks and
-//! the alignment that each ring takes from the one before it.
+//! sections are independent — and then, in order again, the rings' chain
+//! (`chain`: the checks and the alignment that each ring takes from the
+//! one before it), here; in a burst (`burst`) the second worker runs the
+//! chain too.
 //!
 //! The contours depend only on the slice window and the plane, so the
 //! rings are the same whether one worker or two made them: the live mesh
@@ -50,7 +52,7 @@ impl Tracker {
     }
 
     /// The planes of the rings `next_ring..end`, each frame turned on from
-    /// the one before (as [`Tracker::emit_ring`] will keep them).
+    /// the one before (as [`Tracker::ring_emitted`] will keep them).
     fn plan_rings(&self, end: usize) -> Vec<Planned> {
         self.plan_rings_from(self.next_ring, self.ring_frame, end)
     }

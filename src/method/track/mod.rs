@@ -88,8 +88,8 @@ pub struct TrackStats {
     pub snake_iterations: u64,
     pub gvf_boxes: usize,
     pub gvf_voxels: u64,
-    /// Nodes placed in a burst while a second worker contoured the rings
-    /// before them (`stream.ring_workers` 2; see `track::burst`).
+    /// Nodes placed in a burst while a second worker contoured and emitted
+    /// the rings before them (`stream.ring_workers` 2; see `track::burst`).
     pub pipelined_nodes: usize,
 }
 
