@@ -484,13 +484,30 @@ pub fn compute_from(
     warm: Option<&GvfField>,
     sigma_mm: Option<f64>,
 ) -> GvfField {
+    let run = BoxRun {
+        lumen,
+        cfg,
+        iterations,
+        warm,
+        sigma_mm,
+    };
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above), the only thing
         // `compute_from_avx2` requires beyond what the portable build does.
-        return unsafe { compute_from_avx2(lumen, cfg, iterations, warm, sigma_mm) };
+        return unsafe { compute_from_avx2(run) };
     }
-    compute_box(lumen, cfg, iterations, warm, sigma_mm)
+    compute_box(run)
+}
+
+/// The arguments of [`compute_from`], for its compilations.
+#[derive(Clone, Copy)]
+struct BoxRun<'a> {
+    lumen: &'a Field3,
+    cfg: &'a GvfConfig,
+    iterations: u32,
+    warm: Option<&'a GvfField>,
+    sigma_mm: Option<f64>,
 }
 
 /// [`compute_box`] compiled for AVX2, the edge map, gradients, copies and
@@ -498,25 +515,20 @@ pub fn compute_from(
 /// (no fused multiply-add), so bit for bit the same field.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn compute_from_avx2(
-    lumen: &Field3,
-    cfg: &GvfConfig,
-    iterations: u32,
-    warm: Option<&GvfField>,
-    sigma_mm: Option<f64>,
-) -> GvfField {
-    compute_box(lumen, cfg, iterations, warm, sigma_mm)
+unsafe fn compute_from_avx2(run: BoxRun) -> GvfField {
+    compute_box(run)
 }
 
 /// The body of [`compute_from`], inlined into each of its compilations.
 #[inline(always)]
-fn compute_box(
-    lumen: &Field3,
-    cfg: &GvfConfig,
-    iterations: u32,
-    warm: Option<&GvfField>,
-    sigma_mm: Option<f64>,
-) -> GvfField {
+fn compute_box(run: BoxRun) -> GvfField {
+    let BoxRun {
+        lumen,
+        cfg,
+        iterations,
+        warm,
+        sigma_mm,
+    } = run;
     let d = lumen.dims();
     let h = lumen.spacing_mm;
     let copied: Vec<f32>;
