@@ -72,6 +72,10 @@ pub struct Sectioner {
     sigma_mm: f64,
     correct: bool,
     nodes_per_ring: usize,
+    /// Tests only: panic in the contour after this many more, setting the
+    /// flag first (a failing ring worker).
+    #[cfg(test)]
+    pub(crate) fail_after: Option<(usize, std::sync::Arc<std::sync::atomic::AtomicBool>)>,
 }
 
 /// The σ the contour's smoothing correction takes (mm): the smoothing's,
@@ -104,6 +108,8 @@ impl Sectioner {
             sigma_mm: correction_sigma_mm(cfg, spacing_mm),
             correct: cfg.contour.curvature_correction,
             nodes_per_ring: cfg.ring.nodes_per_ring,
+            #[cfg(test)]
+            fail_after: None,
         }
     }
 
@@ -231,6 +237,14 @@ impl Sectioner {
         field: &F,
         plane: &Plane,
     ) -> Result<PlaneContour, SectionFault> {
+        #[cfg(test)]
+        if let Some((left, failed)) = &mut self.fail_after {
+            if *left == 0 {
+                failed.store(true, std::sync::atomic::Ordering::Relaxed);
+                panic!("a ring worker's fault, injected by a test");
+            }
+            *left -= 1;
+        }
         let (outline, border) = self.outline(field, plane)?;
         let n = self.nodes_per_ring;
         let mut nodes = contour::resample_closed(&outline, n);

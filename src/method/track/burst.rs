@@ -118,6 +118,10 @@ impl Tracker {
             .helper_sectioner
             .take()
             .unwrap_or_else(|| Sectioner::new(&self.cfg, self.spacing_mm));
+        #[cfg(test)]
+        if let Some(fault) = self.fail_burst_worker.take() {
+            helper.fail_after = Some(fault);
+        }
         let (plan_tx, plan_rx) = crossbeam_channel::unbounded::<Planned>();
         let (done_tx, done_rx) = crossbeam_channel::unbounded::<Made>();
         let chain = self.chain.clone();

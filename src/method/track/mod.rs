@@ -100,6 +100,10 @@ pub struct Tracker {
     sectioner: Sectioner,
     /// The second ring worker's own sectioner (made at the first burst).
     helper_sectioner: Option<Sectioner>,
+    /// Tests only: the next burst's worker fails after this many contours
+    /// (`Sectioner::fail_after`).
+    #[cfg(test)]
+    fail_burst_worker: Option<(usize, std::sync::Arc<std::sync::atomic::AtomicBool>)>,
     /// Placed centerline nodes and their tangent estimate at placement.
     nodes: Vec<DVec3>,
     /// The largest z of the nodes placed, mm.
@@ -180,6 +184,8 @@ impl Tracker {
             state: State::Searching { next_slice: 0 },
             sectioner: Sectioner::new(cfg, spacing_mm),
             helper_sectioner: None,
+            #[cfg(test)]
+            fail_burst_worker: None,
             nodes: Vec::new(),
             max_node_z_mm: f64::NEG_INFINITY,
             placed_tangents: std::collections::VecDeque::new(),
