@@ -45,7 +45,7 @@ fn all_but_last(study: &Study, cfg: &Config) -> (SliceWindow, Tracker) {
     let mut out = Vec::new();
     for k in 0..nz - 1 {
         w.push(slice(study, k));
-        t.advance(&w, &|| 0.0, &mut out);
+        t.advance(&w, &mut out);
     }
     (w, t)
 }
@@ -56,9 +56,9 @@ fn last_slice(study: &Study, w: &mut SliceWindow, t: &mut Tracker) -> usize {
     let nz = study.dims()[2];
     let mut out = Vec::new();
     w.push(slice(study, nz - 1));
-    t.advance(w, &|| 0.0, &mut out);
+    t.advance(w, &mut out);
     w.finish();
-    t.advance(w, &|| 0.0, &mut out);
+    t.advance(w, &mut out);
     out.iter().filter(|o| matches!(o, Output::Ring(_))).count()
 }
 

@@ -805,7 +805,7 @@ fn two_ring_workers_emit_the_outputs_of_one_in_order() {
     let run = |cfg: &Config| {
         let mut win = SliceWindow::new(nx, ny, sp, cfg.field.sigma_mm, cfg.stream.window_slices);
         let mut tracker = Tracker::new(cfg, sp);
-        let (mut out, clock) = (Vec::new(), || 0.0);
+        let mut out = Vec::new();
         for k in 0..nz {
             let slice: Vec<u8> = study
                 .mask
@@ -814,10 +814,10 @@ fn two_ring_workers_emit_the_outputs_of_one_in_order() {
                 .copied()
                 .collect();
             win.push(&slice);
-            tracker.advance(&win, &clock, &mut out);
+            tracker.advance(&win, &mut out);
         }
         win.finish();
-        tracker.advance(&win, &clock, &mut out);
+        tracker.advance(&win, &mut out);
         (out, tracker.stats.pipelined_nodes)
     };
     let (a, pipelined_a) = run(&one);

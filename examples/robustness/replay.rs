@@ -98,7 +98,6 @@ fn run_tracker(c: &Case, series: &Path) -> Result<(Tracker, Vec<Output>), String
         cfg.stream.window_slices,
     );
     let mut tracker = Tracker::new(&cfg, sp);
-    let clock = || 0.0;
     let mut out = Vec::new();
     let mut membership = vec![0u8; info.width * info.height];
     for k in 0..n {
@@ -106,14 +105,14 @@ fn run_tracker(c: &Case, series: &Path) -> Result<(Tracker, Vec<Output>), String
             .map_err(|e| e.to_string())?;
         let seen = out.len();
         win.push(&membership);
-        tracker.advance(&win, &clock, &mut out);
+        tracker.advance(&win, &mut out);
         if trace {
             trace_line(c, k, &tracker, &out, seen);
         }
     }
     let seen = out.len();
     win.finish();
-    tracker.advance(&win, &clock, &mut out);
+    tracker.advance(&win, &mut out);
     if trace {
         trace_line(c, n, &tracker, &out, seen);
     }

@@ -280,16 +280,11 @@ impl Chooser {
     }
 
     /// Does every step the arrived data allows.
-    pub fn advance(
-        &mut self,
-        win: &SliceWindow,
-        now_ms: &(dyn Fn() -> f64 + Sync),
-        out: &mut Vec<Output>,
-    ) {
+    pub fn advance(&mut self, win: &SliceWindow, out: &mut Vec<Output>) {
         if let Some(i) = self.chosen {
             let c = &mut self.candidates[i];
             if let Some(t) = c.tracker.as_mut() {
-                t.advance(win, now_ms, &mut c.held);
+                t.advance(win, &mut c.held);
                 if let Some(z) = t.farthest_z_mm() {
                     c.info.last_slice = (z / self.spacing_mm.z).round().max(0.0) as usize;
                 }
@@ -307,7 +302,7 @@ impl Chooser {
                 continue;
             }
             if let Some(t) = c.tracker.as_mut() {
-                t.advance(win, now_ms, &mut c.held);
+                t.advance(win, &mut c.held);
             }
             self.judge(i);
             if self.chosen.is_some() {

@@ -26,7 +26,9 @@ pub struct Ring {
     pub arc_length_mm: f64,
     /// The last slice whose data this ring depends on.
     pub finalized_by_slice: usize,
-    /// Milliseconds since the run started when the ring was emitted.
+    /// Milliseconds since the run started when the ring was emitted: into
+    /// the ring log, whose writer stamps it (`stream::sink`); 0 for a ring
+    /// the method made in memory and nothing has logged yet.
     pub emitted_ms: f64,
     /// The section runs past the image's side border and its contour is
     /// closed along it: the part the image shows, not the whole lumen.

@@ -159,9 +159,8 @@ impl Mesher {
 
     /// Advances the tracking; once the choice is made, the window lets go
     /// of the levels it held for it.
-    fn advance(&mut self, now_ms: &(dyn Fn() -> f64 + Sync)) {
-        self.tracker
-            .advance(&self.window, now_ms, &mut self.scratch);
+    fn advance(&mut self) {
+        self.tracker.advance(&self.window, &mut self.scratch);
         if !self.wants_levels() {
             self.window.clear_levels();
         }
@@ -193,7 +192,6 @@ impl Mesher {
         &mut self,
         membership: &[u8],
         levels: Option<&[u8]>,
-        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) -> Result<()> {
         if membership.len() != self.slice_len {
@@ -209,7 +207,7 @@ impl Mesher {
         self.take_levels(self.window.arrived(), levels);
         self.window.push(membership);
         let t1 = Instant::now();
-        self.advance(now_ms);
+        self.advance();
         let (dw, dt) = (
             (t1 - t0).as_secs_f64() * 1e3,
             t1.elapsed().as_secs_f64() * 1e3,
@@ -235,13 +233,12 @@ impl Mesher {
         &mut self,
         arrived: usize,
         (layers, levels): (Vec<Layer>, Option<Vec<u8>>),
-        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) {
         let t1 = Instant::now();
         self.take_levels(arrived - 1, levels);
         self.window.accept(arrived, layers);
-        self.advance(now_ms);
+        self.advance();
         let dt = t1.elapsed().as_secs_f64() * 1e3;
         self.times.track_ms += dt;
         self.times.per_slice_ms.push((0.0, dt as f32));
@@ -249,16 +246,10 @@ impl Mesher {
     }
 
     /// The acquisition ended with `total` slices, `layers` the last final.
-    pub fn finish_layers(
-        &mut self,
-        total: usize,
-        layers: Vec<Layer>,
-        now_ms: &(dyn Fn() -> f64 + Sync),
-        out: &mut Vec<Output>,
-    ) {
+    pub fn finish_layers(&mut self, total: usize, layers: Vec<Layer>, out: &mut Vec<Output>) {
         let t1 = Instant::now();
         self.window.accept_end(total, layers);
-        self.advance(now_ms);
+        self.advance();
         self.times.track_ms += t1.elapsed().as_secs_f64() * 1e3;
         self.collect(out);
     }
@@ -272,11 +263,11 @@ impl Mesher {
     }
 
     /// The acquisition has ended: flushes every remaining ring.
-    pub fn finish(&mut self, now_ms: &(dyn Fn() -> f64 + Sync), out: &mut Vec<Output>) {
+    pub fn finish(&mut self, out: &mut Vec<Output>) {
         let t0 = Instant::now();
         self.window.finish();
         let t1 = Instant::now();
-        self.advance(now_ms);
+        self.advance();
         self.times.window_ms += (t1 - t0).as_secs_f64() * 1e3;
         self.times.track_ms += t1.elapsed().as_secs_f64() * 1e3;
         self.collect(out);
@@ -349,7 +340,6 @@ pub fn mesh_study(study: &Study, cfg: &Config) -> Result<MeshResult> {
         study.levels.as_ref().map(|l| l.1),
     );
     let mut out = Vec::new();
-    let clock = || 0.0;
     for k in 0..nz {
         let slice = study.mask.index_axis(ndarray::Axis(0), k);
         let owned;
@@ -364,14 +354,9 @@ pub fn mesh_study(study: &Study, cfg: &Config) -> Result<MeshResult> {
             .levels
             .as_ref()
             .map(|(l, _)| l.index_axis(ndarray::Axis(0), k));
-        m.push_slice(
-            data,
-            levels.as_ref().and_then(|l| l.to_slice()),
-            &clock,
-            &mut out,
-        )?;
+        m.push_slice(data, levels.as_ref().and_then(|l| l.to_slice()), &mut out)?;
         out.clear();
     }
-    m.finish(&clock, &mut out);
+    m.finish(&mut out);
     m.into_result()
 }

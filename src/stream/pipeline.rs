@@ -320,14 +320,7 @@ fn run_stages(
         });
         let mesher_h = spawn("mesher").spawn_scoped(s, move || {
             let chans = (field_rx, sink_tx);
-            run_mesher(
-                info,
-                (spacing, cfg),
-                (keep, levels_wanted),
-                clock,
-                chans,
-                live,
-            )
+            run_mesher(info, (spacing, cfg), (keep, levels_wanted), chans, live)
         });
         let sink_h = spawn("sink").spawn_scoped(s, move || run_sink(sink_rx, log, setup));
         let failed = |e: &str| Error::Study(format!("the {e} thread failed"));
@@ -406,7 +399,6 @@ fn run_mesher(
     info: &SeriesInfo,
     (spacing, cfg): (DVec3, &Config),
     (keep, levels_wanted): (bool, &AtomicBool),
-    clock: RunClock,
     (rx, tx): (Receiver<FieldMsg>, Sender<SinkMsg>),
     live: Option<Arc<LiveMetrics>>,
 ) -> Mesher {
@@ -420,7 +412,6 @@ fn run_mesher(
     );
     m.keep_rings(keep);
     m.reserve_slices(super::per_slice_capacity(info.slices));
-    let now_ms = || clock.now_ms();
     let mut out = Vec::new();
     for msg in rx {
         match msg {
@@ -435,13 +426,13 @@ fn run_mesher(
                     break;
                 }
                 let ts = Instant::now();
-                m.push_layers(k + 1, (layers, levels), &now_ms, &mut out);
+                m.push_layers(k + 1, (layers, levels), &mut out);
                 levels_wanted.store(m.wants_levels(), Ordering::Relaxed);
                 if let Some(live) = &live {
                     live.busy(metrics::Stage::Tracking, ts.elapsed().as_secs_f64() * 1e3);
                 }
             }
-            FieldMsg::End { total, layers } => m.finish_layers(total, layers, &now_ms, &mut out),
+            FieldMsg::End { total, layers } => m.finish_layers(total, layers, &mut out),
         }
         for o in out.drain(..) {
             if tx.send(SinkMsg::Out(o)).is_err() {

@@ -108,12 +108,7 @@ impl Tracker {
     /// rings' outputs out in order. Returns with no ring out, when no node
     /// can be placed or the tracking ended (the plain loop then flushes
     /// the last rings).
-    pub(super) fn track_burst(
-        &mut self,
-        win: &SliceWindow,
-        now_ms: &(dyn Fn() -> f64 + Sync),
-        out: &mut Vec<Output>,
-    ) {
+    pub(super) fn track_burst(&mut self, win: &SliceWindow, out: &mut Vec<Output>) {
         let mut helper = self
             .helper_sectioner
             .take()
@@ -136,7 +131,7 @@ impl Tracker {
                 let _span = tracing::debug_span!("burst_worker").entered();
                 let _pinned = here.and_then(affinity::pin_away_from);
                 drop(off_tx);
-                ring_worker(&mut helper, chain, win, now_ms, (plan_rx, done_tx));
+                ring_worker(&mut helper, chain, win, (plan_rx, done_tx));
                 helper
             });
             if here.is_some() {
@@ -149,7 +144,7 @@ impl Tracker {
                 out: VecDeque::new(),
                 blocked: false,
             };
-            self.burst_loop(win, now_ms, out, &mut queue);
+            self.burst_loop(win, out, &mut queue);
             drop(queue);
             worker.join()
         });
@@ -159,15 +154,9 @@ impl Tracker {
         self.helper_sectioner = joined.ok();
     }
 
-    fn burst_loop(
-        &mut self,
-        win: &SliceWindow,
-        now_ms: &(dyn Fn() -> f64 + Sync),
-        out: &mut Vec<Output>,
-        queue: &mut Queue<'_>,
-    ) {
+    fn burst_loop(&mut self, win: &SliceWindow, out: &mut Vec<Output>, queue: &mut Queue<'_>) {
         loop {
-            while self.take_returned(win, now_ms, out, queue, false) {}
+            while self.take_returned(win, out, queue, false) {}
             // ended: the last rings all at once, in the plain loop
             if self.state == State::Tracking && !queue.blocked {
                 self.send_ready_rings(queue);
@@ -175,7 +164,7 @@ impl Tracker {
             // the rings out could complete a run of discards: taken in, one
             // at a time, until they cannot
             while self.chain.discards_in_row + 2 * queue.out.len() >= LOST_AFTER_DISCARDS
-                && self.take_returned(win, now_ms, out, queue, true)
+                && self.take_returned(win, out, queue, true)
             {}
             let before = self.nodes.len();
             if self.state != State::Tracking || !self.place_next(win) {
@@ -183,11 +172,11 @@ impl Tracker {
             }
             self.stats.pipelined_nodes += self.nodes.len().saturating_sub(before);
             if !self.new_gaps.is_empty() {
-                while self.take_returned(win, now_ms, out, queue, true) {}
+                while self.take_returned(win, out, queue, true) {}
                 self.flush_gaps(out);
             }
         }
-        while self.take_returned(win, now_ms, out, queue, true) {}
+        while self.take_returned(win, out, queue, true) {}
     }
 
     /// Plans the rings the placed nodes made ready that are not planned
@@ -216,7 +205,6 @@ impl Tracker {
     fn take_returned(
         &mut self,
         win: &SliceWindow,
-        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
         queue: &mut Queue<'_>,
         wait: bool,
@@ -252,7 +240,7 @@ impl Tracker {
             // chain as of the last ring back
             None if !queue.blocked => {
                 let contour = self.sectioner.contour(win, &p.plane);
-                if self.emit_ring(win, p, contour, now_ms, out).is_err() {
+                if self.emit_ring(win, p, contour, out).is_err() {
                     queue.blocked = true;
                 }
             }
@@ -280,7 +268,6 @@ fn ring_worker(
     sectioner: &mut Sectioner,
     mut chain: RingChain,
     win: &SliceWindow,
-    now_ms: &(dyn Fn() -> f64 + Sync),
     (planned, made): (Receiver<Planned>, Sender<Made>),
 ) {
     let mut blocked = false;
@@ -290,7 +277,7 @@ fn ring_worker(
         } else {
             let contour = sectioner.contour(win, &p.plane);
             let mut outputs = Vec::new();
-            match chain.emit(sectioner, win, &p, contour, now_ms, &mut outputs) {
+            match chain.emit(sectioner, win, &p, contour, &mut outputs) {
                 Ok(lost) => Made::Emitted {
                     outputs,
                     chain: Box::new(chain.clone()),

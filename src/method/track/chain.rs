@@ -84,14 +84,13 @@ impl RingChain {
         win: &SliceWindow,
         p: &Planned,
         contour: Contour,
-        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) -> Result<bool, NotReady> {
         if matches!(contour, Err(SectionFault::NotReady)) {
             return Err(NotReady);
         }
         let edge = (sectioner, win);
-        let mut lost = self.ring_at_last_whole_section(edge, &contour, p, now_ms, out)?;
+        let mut lost = self.ring_at_last_whole_section(edge, &contour, p, out)?;
         if p.index > 0 {
             self.ring_arc_mm += p.step_mm;
         }
@@ -99,7 +98,7 @@ impl RingChain {
         let accepted = match contour {
             Ok(contour) => {
                 let (accepted, lost_here) =
-                    self.accept_contour(win, p.plane, contour, self.ring_arc_mm, now_ms, out);
+                    self.accept_contour(win, p.plane, contour, self.ring_arc_mm, out);
                 lost |= lost_here;
                 accepted
             }
@@ -139,7 +138,6 @@ impl RingChain {
         plane: Plane,
         contour: PlaneContour,
         arc_mm: f64,
-        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) -> (bool, bool) {
         let mut world: Vec<DVec3> = contour
@@ -170,7 +168,8 @@ impl RingChain {
             max_diameter_mm,
             arc_length_mm: arc_mm,
             finalized_by_slice: win.arrived().saturating_sub(1),
-            emitted_ms: now_ms(),
+            // stamped by the ring log's writer when the ring reaches it
+            emitted_ms: 0.0,
             cut_by_border: contour.cut_by_border,
         };
         self.rings_out += 1;
@@ -191,7 +190,6 @@ impl RingChain {
         (sectioner, win): (&mut Sectioner, &SliceWindow),
         contour: &Contour,
         p: &Planned,
-        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) -> Result<bool, NotReady> {
         let (last, entering) = match (contour, self.last_tried) {
@@ -206,10 +204,7 @@ impl RingChain {
         let arc_mm = self.ring_arc_mm + past_last_mm;
         // contoured and accepted only if whole and crossing nothing
         Ok(match sectioner.contour(win, &plane) {
-            Ok(contour) => {
-                self.accept_contour(win, plane, contour, arc_mm, now_ms, out)
-                    .1
-            }
+            Ok(contour) => self.accept_contour(win, plane, contour, arc_mm, out).1,
             Err(_) => false,
         })
     }

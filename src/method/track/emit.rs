@@ -24,12 +24,7 @@ impl Tracker {
     /// Makes the rings of every node whose neighbours
     /// `snake.tangent_half_width` ahead exist (of every node, once the
     /// tracking has ended). Returns whether it made any.
-    pub(super) fn emit_rings(
-        &mut self,
-        win: &SliceWindow,
-        now_ms: &(dyn Fn() -> f64 + Sync),
-        out: &mut Vec<Output>,
-    ) -> bool {
+    pub(super) fn emit_rings(&mut self, win: &SliceWindow, out: &mut Vec<Output>) -> bool {
         let half_width = self.cfg.snake.tangent_half_width;
         let ready_end = if self.state == State::Ended {
             self.nodes.len()
@@ -43,7 +38,7 @@ impl Tracker {
         let contours = self.contours_of(win, &planned);
         let mut any = false;
         for (p, contour) in planned.into_iter().zip(contours) {
-            if self.emit_ring(win, p, contour, now_ms, out).is_err() {
+            if self.emit_ring(win, p, contour, out).is_err() {
                 break;
             }
             any = true;
@@ -140,12 +135,11 @@ impl Tracker {
         win: &SliceWindow,
         p: Planned,
         contour: Contour,
-        now_ms: &(dyn Fn() -> f64 + Sync),
         out: &mut Vec<Output>,
     ) -> Result<(), NotReady> {
         let lost = self
             .chain
-            .emit(&mut self.sectioner, win, &p, contour, now_ms, out)?;
+            .emit(&mut self.sectioner, win, &p, contour, out)?;
         self.ring_emitted(&p, lost);
         Ok(())
     }

@@ -277,13 +277,8 @@ impl Tracker {
         self.why_ended.as_deref()
     }
 
-    /// Does every step the arrived data allows; `now_ms()` stamps rings.
-    pub fn advance(
-        &mut self,
-        win: &SliceWindow,
-        now_ms: &(dyn Fn() -> f64 + Sync),
-        out: &mut Vec<Output>,
-    ) {
+    /// Does every step the arrived data allows.
+    pub fn advance(&mut self, win: &SliceWindow, out: &mut Vec<Output>) {
         let mut placed_here = 0;
         loop {
             let progressed = match self.state {
@@ -298,7 +293,7 @@ impl Tracker {
                         placed_here += usize::from(placed);
                         if placed && self.may_pipeline(win, placed_here) {
                             // the ready rings too go to the second worker
-                            self.track_burst(win, now_ms, out);
+                            self.track_burst(win, out);
                             if self.state == State::Tracking {
                                 // no node can be placed, every ready ring
                                 // is out (or waits for a slice)
@@ -306,7 +301,7 @@ impl Tracker {
                             }
                             true
                         } else {
-                            let emitted = self.emit_rings(win, now_ms, out);
+                            let emitted = self.emit_rings(win, out);
                             placed || emitted
                         }
                     }
@@ -316,7 +311,7 @@ impl Tracker {
                     true
                 }
                 State::Ended => {
-                    let emitted = self.emit_rings(win, now_ms, out);
+                    let emitted = self.emit_rings(win, out);
                     if self.next_ring >= self.nodes.len() {
                         self.state = State::Done;
                     }

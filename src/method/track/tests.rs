@@ -95,10 +95,10 @@ fn a_failing_ring_worker_leaves_the_outputs_of_one() {
         let mut out = Vec::new();
         for s in &slices {
             win.push(s);
-            tracker.advance(&win, &|| 0.0, &mut out);
+            tracker.advance(&win, &mut out);
         }
         win.finish();
-        tracker.advance(&win, &|| 0.0, &mut out);
+        tracker.advance(&win, &mut out);
         let rings: Vec<_> = out
             .iter()
             .map(|o| match o {
