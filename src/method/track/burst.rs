@@ -57,11 +57,10 @@ const BURST_AFTER_NODES: usize = 2;
 /// What the worker made of a planned ring.
 enum Made {
     /// The ring (or its discard, and the edge ring before it) made: its
-    /// outputs, the chain as it left it, and whether it lost the lumen.
+    /// outputs and the chain as it left it.
     Emitted {
         outputs: Vec<Output>,
         chain: Box<RingChain>,
-        lost: bool,
     },
     /// A slice it needs is not final: the chain as before it.
     NotReady,
@@ -225,14 +224,10 @@ impl Tracker {
             return false;
         };
         match made {
-            Some(Made::Emitted {
-                outputs,
-                chain,
-                lost,
-            }) => {
+            Some(Made::Emitted { outputs, chain }) => {
                 out.extend(outputs);
                 self.chain = *chain;
-                self.ring_emitted(&p, lost);
+                self.ring_emitted(&p);
             }
             Some(Made::NotReady) => queue.blocked = true,
             Some(Made::Skipped) => {}
@@ -278,10 +273,9 @@ fn ring_worker(
             let contour = sectioner.contour(win, &p.plane);
             let mut outputs = Vec::new();
             match chain.emit(sectioner, win, &p, contour, &mut outputs) {
-                Ok(lost) => Made::Emitted {
+                Ok(()) => Made::Emitted {
                     outputs,
                     chain: Box::new(chain.clone()),
-                    lost,
                 },
                 Err(_) => {
                     blocked = true;

@@ -74,10 +74,8 @@ pub(super) struct RingChain {
 impl RingChain {
     /// Makes the ring of planned node `p` from its `contour` (or its
     /// discard), and before it the extra ring at the volume's edge where
-    /// one goes, `sectioner` cutting the edge ring's sections. Returns
-    /// whether a discard completed a run of [`LOST_AFTER_DISCARDS`] (the
-    /// lumen is lost: the tracking ends). `Err`: a slice it needs is not
-    /// final; nothing changed.
+    /// one goes, `sectioner` cutting the edge ring's sections. `Err`: a
+    /// slice it needs is not final; nothing changed.
     pub(super) fn emit(
         &mut self,
         sectioner: &mut Sectioner,
@@ -85,29 +83,21 @@ impl RingChain {
         p: &Planned,
         contour: Contour,
         out: &mut Vec<Output>,
-    ) -> Result<bool, NotReady> {
+    ) -> Result<(), NotReady> {
         if matches!(contour, Err(SectionFault::NotReady)) {
             return Err(NotReady);
         }
-        let edge = (sectioner, win);
-        let mut lost = self.ring_at_last_whole_section(edge, &contour, p, out)?;
-        if p.index > 0 {
-            self.ring_arc_mm += p.step_mm;
-        }
+        self.ring_at_last_whole_section((sectioner, win), &contour, p, out)?;
+        self.ring_arc_mm += p.step_mm;
         let truncated = matches!(contour, Err(SectionFault::Truncated));
         let accepted = match contour {
-            Ok(contour) => {
-                let (accepted, lost_here) =
-                    self.accept_contour(win, p.plane, contour, self.ring_arc_mm, out);
-                lost |= lost_here;
-                accepted
-            }
+            Ok(contour) => self.accept_contour(win, p.plane, contour, self.ring_arc_mm, out),
             Err(fault) => {
                 out.push(Output::Discard(Discard {
                     center: p.node,
                     reason: fault.reason(),
                 }));
-                lost |= self.note_discard();
+                self.discards_in_row += 1;
                 false
             }
         };
@@ -118,20 +108,20 @@ impl RingChain {
             truncated,
             accepted,
         });
-        Ok(lost)
+        Ok(())
     }
 
-    /// Counts a discarded section. Returns whether the run of discards has
-    /// reached [`LOST_AFTER_DISCARDS`]: the lumen is lost (no ring can
-    /// follow).
-    fn note_discard(&mut self) -> bool {
-        self.discards_in_row += 1;
+    /// Whether the sections discarded in a row since the last ring reached
+    /// [`LOST_AFTER_DISCARDS`]: the lumen is lost (no ring can follow).
+    /// (Only a ring's own discard can complete the run: the extra ring at
+    /// the volume's edge is discarded only after an accepted ring, the
+    /// first of a run.)
+    pub(super) fn lost_the_lumen(&self) -> bool {
         self.discards_in_row >= LOST_AFTER_DISCARDS
     }
 
     /// Orients, checks (eq. 8), aligns and emits the ring of a contour.
-    /// Returns whether it was accepted, and whether its discard completed
-    /// a run of [`LOST_AFTER_DISCARDS`].
+    /// Returns whether it was accepted.
     fn accept_contour(
         &mut self,
         win: &SliceWindow,
@@ -139,7 +129,7 @@ impl RingChain {
         contour: PlaneContour,
         arc_mm: f64,
         out: &mut Vec<Output>,
-    ) -> (bool, bool) {
+    ) -> bool {
         let mut world: Vec<DVec3> = contour
             .nodes
             .iter()
@@ -152,7 +142,8 @@ impl RingChain {
                     center,
                     reason: crossing.reason().into(),
                 }));
-                return (false, self.note_discard());
+                self.discards_in_row += 1;
+                return false;
             }
             ring::align(&prev.nodes, &mut world);
         }
@@ -176,37 +167,35 @@ impl RingChain {
         self.discards_in_row = 0;
         self.prev_ring = Some(made.clone());
         out.push(Output::Ring(made));
-        (true, false)
+        true
     }
 
     /// Where the sections start or stop being whole (the volume's edge
     /// cuts them), one more ring at the last whole position between the
     /// last node tried and planned node `p`, whose section gave `contour`,
     /// found by bisection: the mesh reaches as close to the edge as the
-    /// data allows. Returns whether its discard completed a run of
-    /// [`LOST_AFTER_DISCARDS`].
+    /// data allows.
     fn ring_at_last_whole_section(
         &mut self,
         (sectioner, win): (&mut Sectioner, &SliceWindow),
         contour: &Contour,
         p: &Planned,
         out: &mut Vec<Output>,
-    ) -> Result<bool, NotReady> {
+    ) -> Result<(), NotReady> {
         let (last, entering) = match (contour, self.last_tried) {
             (Ok(_), Some(last)) if self.prev_ring.is_none() && last.truncated => (last, true),
             (Err(SectionFault::Truncated), Some(last)) if last.accepted => (last, false),
-            _ => return Ok(false),
+            _ => return Ok(()),
         };
         let found = edge_ring(sectioner, win, last, (p.node, p.tangent), entering)?;
-        let Some((past_last_mm, plane)) = found else {
-            return Ok(false);
-        };
-        let arc_mm = self.ring_arc_mm + past_last_mm;
-        // contoured and accepted only if whole and crossing nothing
-        Ok(match sectioner.contour(win, &plane) {
-            Ok(contour) => self.accept_contour(win, plane, contour, arc_mm, out).1,
-            Err(_) => false,
-        })
+        if let Some((past_last_mm, plane)) = found {
+            let arc_mm = self.ring_arc_mm + past_last_mm;
+            // contoured and accepted only if whole and crossing nothing
+            if let Ok(contour) = sectioner.contour(win, &plane) {
+                self.accept_contour(win, plane, contour, arc_mm, out);
+            }
+        }
+        Ok(())
     }
 }
 

@@ -137,21 +137,20 @@ impl Tracker {
         contour: Contour,
         out: &mut Vec<Output>,
     ) -> Result<(), NotReady> {
-        let lost = self
-            .chain
+        self.chain
             .emit(&mut self.sectioner, win, &p, contour, out)?;
-        self.ring_emitted(&p, lost);
+        self.ring_emitted(&p);
         Ok(())
     }
 
     /// The tracker's side of a ring the chain has made (or discarded): the
     /// next ring's frame turns on from this one's, the uncentred nodes
     /// behind it are forgotten, and a lost lumen ends the tracking.
-    pub(super) fn ring_emitted(&mut self, p: &Planned, lost: bool) {
+    pub(super) fn ring_emitted(&mut self, p: &Planned) {
         self.forget_uncentred(p.index);
         self.ring_frame = Some((p.plane.e1, p.tangent, p.node));
         self.next_ring += 1;
-        if lost && self.state == State::Tracking {
+        if self.chain.lost_the_lumen() && self.state == State::Tracking {
             self.end(format!(
                 "lost the lumen: {LOST_AFTER_DISCARDS} sections in a row discarded"
             ));
