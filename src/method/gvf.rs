@@ -268,18 +268,12 @@ impl Ghosted {
 /// with mirrored (Neumann) borders, on fields in the [`Ghosted`] layout:
 /// one flat run over the box's planes (it vectorises; the ghosts it
 /// computes on the way are garbage), then the ghosts of `out` refreshed.
-/// [`step_reference`] is the plain version a test holds it equal to.
+/// Inlined into each compilation of [`compute_from`] (for the baseline CPU
+/// and for AVX2). [`step_reference`] is the plain version a test holds it
+/// equal to.
 #[inline(always)]
 fn step(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (checked just above), the only thing
-        // `step_avx2` requires beyond what `step_portable` does.
-        unsafe { step_avx2(s, c, out) };
-        s.layout.refresh(out);
-        return;
-    }
-    step_portable(s, c, out);
+    step_run(s, c, out);
     s.layout.refresh(out);
 }
 
@@ -294,19 +288,9 @@ struct StepInput<'a> {
     layout: Ghosted,
 }
 
-/// [`step_portable`] compiled for AVX2: the same operations in the same
-/// order (no fused multiply-add), eight lanes wide, so bit for bit the
-/// same result.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn step_avx2(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
-    step_portable(s, c, out)
-}
-
-/// The body of [`step`] but the ghosts' refresh, inlined into each of its
-/// compilations (for the baseline CPU and for AVX2).
+/// The body of [`step`] but the ghosts' refresh.
 #[inline(always)]
-fn step_portable(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
+fn step_run(s: StepInput, c: StepCoefficients, out: &mut [f32]) {
     let StepInput { u, g, b, layout } = s;
     let (row, plane) = layout.strides();
     // planes 1..=nz whole: every neighbour of every voxel of the run lies
@@ -826,6 +810,62 @@ mod tests {
 
     /// A box shifted along the tube, warm-started from the previous box,
     /// agrees with a cold computation after a few iterations.
+    /// The AVX2 compilation of the box (where the CPU has it) against the
+    /// baseline one, bit for bit, cold and warm, on boxes whose rows are
+    /// no multiple of the eight lanes.
+    #[test]
+    fn the_avx2_box_is_the_portable_box() {
+        let sp = DVec3::new(0.6, 0.7, 1.1);
+        let (nx, ny, nz) = (21, 19, 13);
+        let mut full = Array3::<f32>::zeros((nz, ny, nx));
+        for ((k, j, i), v) in full.indexed_iter_mut() {
+            let p = DVec3::new(i as f64 - 9.3, j as f64 - 8.1, k as f64 - 5.7) * sp;
+            *v = (p.x * p.x / 16.0 + p.y * p.y / 9.0 + p.z * p.z / 30.0 <= 1.0) as u8 as f32;
+        }
+        gaussian_blur(&mut full, sp, 0.6);
+        let field = |k0: usize, n: usize| Field3 {
+            data: full.slice(ndarray::s![k0..k0 + n, .., ..]).to_owned(),
+            spacing_mm: sp,
+            origin: [0, 0, k0],
+            study_dims: [nx, ny, nz],
+        };
+        let cfg = GvfConfig {
+            mu: 0.2,
+            iterations: 40,
+            warm_iterations: 8,
+            time_step_fraction: 0.9,
+        };
+        let (a, b) = (field(0, 11), field(2, 11));
+        let cold = compute_from(&a, &cfg, 40, None, Some(0.6));
+        let runs = [(&a, 40, None), (&b, 8, Some(&cold))];
+        for (lumen, iterations, warm) in runs {
+            let run = BoxRun {
+                lumen,
+                cfg: &cfg,
+                iterations,
+                warm,
+                sigma_mm: Some(0.6),
+            };
+            let (dispatched, portable) = (
+                compute_from(lumen, &cfg, iterations, warm, Some(0.6)),
+                compute_box(run),
+            );
+            for (x, y) in [
+                (&dispatched.u, &portable.u),
+                (&dispatched.v, &portable.v),
+                (&dispatched.w, &portable.w),
+            ] {
+                let bits = |f: &Field3| f.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(x), bits(y), "{iterations} iterations");
+            }
+            assert_eq!(dispatched.time_step.to_bits(), portable.time_step.to_bits());
+            assert_eq!(
+                dispatched.max_magnitude.to_bits(),
+                portable.max_magnitude.to_bits()
+            );
+        }
+    }
+
     #[test]
     fn warm_start_from_a_shifted_box_matches_a_cold_start() {
         let sp = DVec3::new(0.5, 0.5, 1.0);
