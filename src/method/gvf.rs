@@ -810,6 +810,17 @@ mod tests {
 
     /// A box shifted along the tube, warm-started from the previous box,
     /// agrees with a cold computation after a few iterations.
+    /// Slices `k0..k0 + n` of the study `full` (spacing `sp`), as a box.
+    fn slab(full: &Array3<f32>, sp: DVec3, k0: usize, n: usize) -> Field3 {
+        let (nz, ny, nx) = full.dim();
+        Field3 {
+            data: full.slice(ndarray::s![k0..k0 + n, .., ..]).to_owned(),
+            spacing_mm: sp,
+            origin: [0, 0, k0],
+            study_dims: [nx, ny, nz],
+        }
+    }
+
     /// The AVX2 compilation of the box (where the CPU has it) against the
     /// baseline one, bit for bit, cold and warm, on boxes whose rows are
     /// no multiple of the eight lanes.
@@ -823,12 +834,7 @@ mod tests {
             *v = (p.x * p.x / 16.0 + p.y * p.y / 9.0 + p.z * p.z / 30.0 <= 1.0) as u8 as f32;
         }
         gaussian_blur(&mut full, sp, 0.6);
-        let field = |k0: usize, n: usize| Field3 {
-            data: full.slice(ndarray::s![k0..k0 + n, .., ..]).to_owned(),
-            spacing_mm: sp,
-            origin: [0, 0, k0],
-            study_dims: [nx, ny, nz],
-        };
+        let field = |k0: usize, n: usize| slab(&full, sp, k0, n);
         let cfg = GvfConfig {
             mu: 0.2,
             iterations: 40,
@@ -877,12 +883,7 @@ mod tests {
             *v = (((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt() <= 4.0) as u8 as f32;
         }
         gaussian_blur(&mut full, sp, 0.5);
-        let boxed = |k0: usize| Field3 {
-            data: full.slice(ndarray::s![k0..k0 + 8, .., ..]).to_owned(),
-            spacing_mm: sp,
-            origin: [0, 0, k0],
-            study_dims: [nx, ny, nz],
-        };
+        let boxed = |k0: usize| slab(&full, sp, k0, 8);
         let cfg = GvfConfig {
             mu: 0.2,
             iterations: 80,
