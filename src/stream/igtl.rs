@@ -10,8 +10,11 @@
 //! - `STRING` `lumenmesh_status`: slices in, rings out, lag, latency p50 /
 //!   p99 and the narrowest ring so far.
 //!
-//! The sink appends each ring to a shared surface (cheap); a broadcaster
-//! thread encodes a fresh snapshot at most `viewer.max_hz` times a second
+//! The sink appends each ring to a shared list of what is new (cheap); a
+//! broadcaster thread moves that into its own copy of the whole surface,
+//! so the lock the sink shares with it is held for the new rings only,
+//! never for an encoding that grows with the mesh; it then encodes a fresh
+//! snapshot, outside the lock, at most `viewer.max_hz` times a second
 //! (and once at the end) and hands it to each client's writer thread
 //! through a one-message slot: the latest snapshot wins, one not yet taken
 //! is replaced and counted as dropped. A client that connects late gets
@@ -151,7 +154,20 @@ pub fn string_body(text: &str) -> Vec<u8> {
     b
 }
 
-/// The surface so far, as the sink appends it.
+/// What the sink appended since the broadcaster last took it (the rings'
+/// points, areas and centres), and the status text.
+#[derive(Default)]
+struct Shared {
+    points: Vec<[f32; 3]>,
+    area: Vec<f32>,
+    centres: Vec<[f32; 3]>,
+    status: String,
+    /// Bumped on every change: the broadcaster encodes only what changed.
+    version: u64,
+}
+
+/// The whole surface so far: the broadcaster's own, encoded outside the
+/// lock.
 #[derive(Default)]
 struct Surface {
     nodes_per_ring: usize,
@@ -159,8 +175,24 @@ struct Surface {
     area: Vec<f32>,
     centres: Vec<[f32; 3]>,
     status: String,
-    /// Bumped on every change: the broadcaster encodes only what changed.
-    version: u64,
+}
+
+impl Surface {
+    /// Moves what is new in `s` into this surface; whether it changed
+    /// since version `seen` (which it then becomes).
+    fn take_new(&mut self, s: &mut Shared, seen: &mut u64) -> bool {
+        if s.version == *seen {
+            return false;
+        }
+        *seen = s.version;
+        self.points.append(&mut s.points);
+        self.area.append(&mut s.area);
+        self.centres.append(&mut s.centres);
+        if self.status != s.status {
+            self.status.clone_from(&s.status);
+        }
+        true
+    }
 }
 
 /// One client's slot: the latest snapshot not yet written.
@@ -186,7 +218,7 @@ pub struct ViewerStats {
 
 /// The running OpenIGTLink server.
 pub struct IgtlServer {
-    surface: Arc<Mutex<Surface>>,
+    shared: Arc<Mutex<Shared>>,
     stop: Arc<AtomicBool>,
     threads: Vec<JoinHandle<()>>,
     counters: Arc<[AtomicU64; 3]>,
@@ -215,10 +247,7 @@ impl IgtlServer {
         listener
             .set_nonblocking(true)
             .map_err(|e| Error::Config(format!("--igtl {address}: {e}")))?;
-        let surface = Arc::new(Mutex::new(Surface {
-            nodes_per_ring,
-            ..Surface::default()
-        }));
+        let shared = Arc::new(Mutex::new(Shared::default()));
         let stop = Arc::new(AtomicBool::new(false));
         let counters: Arc<[AtomicU64; 3]> = Arc::new(Default::default());
         let clients: Arc<Mutex<Vec<Arc<Client>>>> = Arc::new(Mutex::new(Vec::new()));
@@ -236,8 +265,8 @@ impl IgtlServer {
             }));
         }
         {
-            let (surface, stop, clients, latest, counters) = (
-                surface.clone(),
+            let (shared, stop, clients, latest, counters) = (
+                shared.clone(),
                 stop.clone(),
                 clients.clone(),
                 latest.clone(),
@@ -245,11 +274,15 @@ impl IgtlServer {
             );
             let period = Duration::from_secs_f64(1.0 / max_hz.max(0.01));
             threads.push(std::thread::spawn(move || {
-                broadcast_loop(&surface, &stop, &clients, &latest, &counters, period)
+                let whole = Surface {
+                    nodes_per_ring,
+                    ..Surface::default()
+                };
+                broadcast_loop(whole, &shared, &stop, &clients, &latest, &counters, period)
             }));
         }
         Ok(IgtlServer {
-            surface,
+            shared,
             stop,
             threads,
             counters,
@@ -260,7 +293,7 @@ impl IgtlServer {
 
     /// A ring is out: its nodes and centre (output frame, mm) and area.
     pub fn add_ring(&self, nodes: &[[f64; 3]], centre: [f64; 3], area_mm2: f64) {
-        if let Ok(mut s) = self.surface.lock() {
+        if let Ok(mut s) = self.shared.lock() {
             let f = |p: &[f64; 3]| [p[0] as f32, p[1] as f32, p[2] as f32];
             s.points.extend(nodes.iter().map(f));
             s.area
@@ -272,7 +305,7 @@ impl IgtlServer {
 
     /// The status text the next snapshot carries.
     pub fn set_status(&self, text: String) {
-        if let Ok(mut s) = self.surface.lock()
+        if let Ok(mut s) = self.shared.lock()
             && s.status != text
         {
             s.status = text;
@@ -399,25 +432,23 @@ fn publish(clients: &Mutex<Vec<Arc<Client>>>, snap: &Arc<Vec<u8>>, counters: &[A
 }
 
 fn broadcast_loop(
-    surface: &Mutex<Surface>,
+    mut whole: Surface,
+    shared: &Mutex<Shared>,
     stop: &AtomicBool,
     clients: &Mutex<Vec<Arc<Client>>>,
     latest: &Mutex<Option<Arc<Vec<u8>>>>,
     counters: &[AtomicU64; 3],
     period: Duration,
 ) {
-    let mut sent = u64::MAX;
+    let mut seen = 0;
     loop {
         let last_round = stop.load(Ordering::Relaxed);
-        let snap = surface
+        // the lock held for the move of what is new, the encoding after it
+        let changed = shared
             .lock()
-            .ok()
-            .filter(|s| s.version != sent && !s.points.is_empty())
-            .map(|s| {
-                sent = s.version;
-                Arc::new(snapshot(&s))
-            });
-        if let Some(snap) = snap {
+            .is_ok_and(|mut s| whole.take_new(&mut s, &mut seen));
+        if changed && !whole.points.is_empty() {
+            let snap = Arc::new(snapshot(&whole));
             if let Ok(mut l) = latest.lock() {
                 *l = Some(snap.clone());
             }
@@ -520,6 +551,100 @@ mod tests {
             surface_body(&points, n, &area),
             polydata_body(&points, &[], &quads, &[("area_mm2", &area)])
         );
+    }
+
+    /// Every message a client read, as (type, device, body).
+    fn read_messages(mut stream: TcpStream) -> Vec<(String, String, Vec<u8>)> {
+        use std::io::Read;
+        let mut all = Vec::new();
+        stream.read_to_end(&mut all).unwrap();
+        let mut out = Vec::new();
+        let mut at = 0;
+        while at + 58 <= all.len() {
+            let text = |r: std::ops::Range<usize>| {
+                String::from_utf8_lossy(&all[r])
+                    .trim_end_matches('\0')
+                    .to_string()
+            };
+            let size = u64::from_be_bytes(all[at + 42..at + 50].try_into().unwrap()) as usize;
+            let crc = u64::from_be_bytes(all[at + 50..at + 58].try_into().unwrap());
+            let body = all[at + 58..at + 58 + size].to_vec();
+            assert_eq!(
+                crc64_ecma182(&body),
+                crc,
+                "the CRC of message {}",
+                out.len()
+            );
+            out.push((text(at + 2..at + 14), text(at + 14..at + 34), body));
+            at += 58 + size;
+        }
+        assert_eq!(at, all.len(), "a torn message at the end");
+        out
+    }
+
+    /// Rings added over several broadcast rounds (the sink's appends
+    /// moved into the broadcaster's own copy each round) reach a client
+    /// whole and in order: the last surface holds every ring's points
+    /// and areas as added, the last status is the last one set.
+    #[test]
+    fn the_rings_added_between_rounds_all_reach_a_client_in_order() {
+        let n = 4;
+        let server = IgtlServer::start("127.0.0.1:0", n, 100.0).unwrap();
+        let client = TcpStream::connect(&server.address).unwrap();
+        let ring = |k: usize| -> Vec<[f64; 3]> {
+            (0..n)
+                .map(|i| [k as f64, i as f64, 0.25 * (k * n + i) as f64])
+                .collect()
+        };
+        let rings = 12;
+        for k in 0..rings {
+            server.add_ring(&ring(k), [k as f64, 0.0, 0.0], 1.0 + k as f64);
+            server.set_status(format!("rings out {}", k + 1));
+            if k % 4 == 3 {
+                std::thread::sleep(Duration::from_millis(40));
+            }
+        }
+        let stats = server.finish(Duration::from_secs(5));
+        let msgs = read_messages(client);
+        let surfaces: Vec<&Vec<u8>> = msgs
+            .iter()
+            .filter(|(_, d, _)| d == "lumenmesh_surface")
+            .map(|(_, _, b)| b)
+            .collect();
+        assert!(surfaces.len() >= 2, "{} surfaces", surfaces.len());
+        assert_eq!(
+            stats.snapshots as usize,
+            surfaces.len() + stats.dropped as usize
+        );
+        let last = surfaces[surfaces.len() - 1];
+        let be = |at: usize| u32::from_be_bytes(last[at..at + 4].try_into().unwrap()) as usize;
+        assert_eq!(be(0), rings * n, "points");
+        for k in 0..rings {
+            for (i, p) in ring(k).iter().enumerate() {
+                let at = 40 + 12 * (k * n + i);
+                for (a, &v) in p.iter().enumerate() {
+                    let got =
+                        f32::from_be_bytes(last[at + 4 * a..at + 4 * a + 4].try_into().unwrap());
+                    assert_eq!(got, v as f32, "ring {k} node {i} axis {a}");
+                }
+            }
+        }
+        let quads = be(20);
+        assert_eq!(quads, (rings - 1) * n);
+        let areas_at = 40 + 12 * rings * n + 20 * quads + 6 + 10;
+        for k in 0..rings {
+            for i in 0..n {
+                let at = areas_at + 4 * (k * n + i);
+                let got = f32::from_be_bytes(last[at..at + 4].try_into().unwrap());
+                assert_eq!(got, 1.0 + k as f32, "ring {k}'s area");
+            }
+        }
+        let status = msgs
+            .iter()
+            .rev()
+            .find(|(_, d, _)| d == "lumenmesh_status")
+            .map(|(_, _, b)| String::from_utf8_lossy(&b[4..]).to_string());
+        assert_eq!(status.as_deref(), Some("rings out 12"));
     }
 
     #[test]
