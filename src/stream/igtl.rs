@@ -64,16 +64,26 @@ pub fn crc64_ecma182(data: &[u8]) -> u64 {
 }
 
 /// A whole OpenIGTLink (version 1 header) message of `kind` for `device`.
+#[cfg(test)]
 pub fn message(kind: &str, device: &str, body: &[u8]) -> Vec<u8> {
     let mut m = Vec::with_capacity(58 + body.len());
+    push_message(&mut m, kind, device, |b| b.extend_from_slice(body));
+    m
+}
+
+/// Appends to `m` a whole message of `kind` for `device` whose body
+/// `body` writes straight after the header (its size and CRC are then
+/// filled in): no copy of the body.
+fn push_message(m: &mut Vec<u8>, kind: &str, device: &str, body: impl FnOnce(&mut Vec<u8>)) {
+    let start = m.len();
     m.extend_from_slice(&1u16.to_be_bytes());
     let field = |s: &str, n: usize, m: &mut Vec<u8>| {
         let mut b = s.as_bytes()[..s.len().min(n)].to_vec();
         b.resize(n, 0);
         m.extend_from_slice(&b);
     };
-    field(kind, 12, &mut m);
-    field(device, 20, &mut m);
+    field(kind, 12, m);
+    field(device, 20, m);
     // time stamp: seconds since 1970 in the high 32 bits, the fraction in
     // the low 32
     let t = SystemTime::now()
@@ -81,10 +91,14 @@ pub fn message(kind: &str, device: &str, body: &[u8]) -> Vec<u8> {
         .unwrap_or_default();
     let frac = ((t.subsec_nanos() as u64) << 32) / 1_000_000_000;
     m.extend_from_slice(&((t.as_secs() << 32) | frac).to_be_bytes());
-    m.extend_from_slice(&(body.len() as u64).to_be_bytes());
-    m.extend_from_slice(&crc64_ecma182(body).to_be_bytes());
-    m.extend_from_slice(body);
-    m
+    // body size and CRC, filled in once the body is written
+    m.extend_from_slice(&[0; 16]);
+    let at = m.len();
+    body(m);
+    let size = (m.len() - at) as u64;
+    let crc = crc64_ecma182(&m[at..]);
+    m[start + 42..start + 50].copy_from_slice(&size.to_be_bytes());
+    m[start + 50..start + 58].copy_from_slice(&crc.to_be_bytes());
 }
 
 /// A POLYDATA body: `points` (mm), cells of `lines` and `polygons` (each a
@@ -351,18 +365,32 @@ impl IgtlServer {
     }
 }
 
-/// The POLYDATA body of the quad surface of `points` (`n` nodes a ring,
-/// ring after ring): a quad per ring pair and node, written straight
-/// into the buffer (no cell lists: the snapshot is encoded several times
-/// a second beside the pipeline), and per-point `area`.
+/// [`push_surface_body`] as a buffer of its own.
+#[cfg(test)]
 pub fn surface_body(points: &[[f32; 3]], n: usize, area: &[f32]) -> Vec<u8> {
+    let mut b = Vec::with_capacity(surface_body_len(points.len(), n, area.len()));
+    push_surface_body(&mut b, points, n, area);
+    b
+}
+
+/// The size of the surface body of `points` points, `n` a ring, and
+/// `areas` areas.
+fn surface_body_len(points: usize, n: usize, areas: usize) -> usize {
+    let quads = (points / n.max(1)).saturating_sub(1) * n.max(1);
+    40 + 12 * points + 20 * quads + 16 + 4 * areas
+}
+
+/// Appends to `b` the POLYDATA body of the quad surface of `points` (`n`
+/// nodes a ring, ring after ring): a quad per ring pair and node, written
+/// straight into the buffer (no cell lists: the snapshot is encoded
+/// several times a second beside the pipeline), and per-point `area`.
+fn push_surface_body(b: &mut Vec<u8>, points: &[[f32; 3]], n: usize, area: &[f32]) {
     let n = n.max(1);
     let rings = points.len() / n;
     let quads = rings.saturating_sub(1) * n;
-    let mut b = Vec::with_capacity(40 + 12 * points.len() + 20 * quads + 16 + 4 * area.len());
     let u32s = |v: usize, b: &mut Vec<u8>| b.extend_from_slice(&(v as u32).to_be_bytes());
     for v in [points.len(), 0, 0, 0, 0, quads, 20 * quads, 0, 0, 1] {
-        u32s(v, &mut b);
+        u32s(v, b);
     }
     for p in points {
         for v in p {
@@ -373,44 +401,68 @@ pub fn surface_body(points: &[[f32; 3]], n: usize, area: &[f32]) -> Vec<u8> {
         for i in 0..n {
             let (a, c) = (r * n + i, r * n + (i + 1) % n);
             for v in [4, a, c, c + n, a + n] {
-                u32s(v, &mut b);
+                u32s(v, b);
             }
         }
     }
     b.push(0x00); // POINT_DATA scalars
     b.push(1);
-    u32s(area.len(), &mut b);
+    u32s(area.len(), b);
     b.extend_from_slice(b"area_mm2\0\0"); // name, padded to an even length
     for v in area {
         b.extend_from_slice(&v.to_be_bytes());
     }
-    b
 }
 
 /// The snapshot of `s`: the surface, the centre line and the status, one
-/// buffer of three messages.
-fn snapshot(s: &Surface) -> Vec<u8> {
+/// buffer of three messages, written into `out` (emptied first; an old
+/// snapshot's buffer no client holds any more, so that a snapshot costs
+/// no allocation once the buffers have grown to the surface's size).
+fn snapshot_into(s: &Surface, out: &mut Vec<u8>) {
     let line: Vec<Vec<u32>> = if s.centres.len() >= 2 {
         vec![(0..s.centres.len() as u32).collect()]
     } else {
         Vec::new()
     };
-    let mut out = message(
-        "POLYDATA",
-        "lumenmesh_surface",
-        &surface_body(&s.points, s.nodes_per_ring, &s.area),
-    );
-    out.extend(message(
-        "POLYDATA",
-        "lumenmesh_centerline",
-        &polydata_body(&s.centres, &line, &[], &[]),
-    ));
-    out.extend(message(
-        "STRING",
-        "lumenmesh_status",
-        &string_body(&s.status),
-    ));
-    out
+    let centreline = polydata_body(&s.centres, &line, &[], &[]);
+    let status = string_body(&s.status);
+    let len = 3 * 58
+        + surface_body_len(s.points.len(), s.nodes_per_ring, s.area.len())
+        + centreline.len()
+        + status.len();
+    out.clear();
+    out.reserve_exact(len);
+    push_message(out, "POLYDATA", "lumenmesh_surface", |b| {
+        push_surface_body(b, &s.points, s.nodes_per_ring, &s.area)
+    });
+    push_message(out, "POLYDATA", "lumenmesh_centerline", |b| {
+        b.extend_from_slice(&centreline)
+    });
+    push_message(out, "STRING", "lumenmesh_status", |b| {
+        b.extend_from_slice(&status)
+    });
+}
+
+/// The buffers of the snapshots the broadcaster made: each goes back into
+/// use once no client and no late-client slot holds it.
+#[derive(Default)]
+struct Buffers {
+    made: Vec<Arc<Vec<u8>>>,
+}
+
+impl Buffers {
+    /// The snapshot of `s`, in the buffer of an old snapshot no one holds
+    /// any more (else a new one).
+    fn snapshot(&mut self, s: &Surface) -> Arc<Vec<u8>> {
+        let mut buf = match self.made.iter().position(|a| Arc::strong_count(a) == 1) {
+            Some(i) => Arc::try_unwrap(self.made.swap_remove(i)).unwrap_or_default(),
+            None => Vec::new(),
+        };
+        snapshot_into(s, &mut buf);
+        let snap = Arc::new(buf);
+        self.made.push(snap.clone());
+        snap
+    }
 }
 
 /// Hands `snap` to every client (replacing what it had not taken).
@@ -441,6 +493,7 @@ fn broadcast_loop(
     period: Duration,
 ) {
     let mut seen = 0;
+    let mut buffers = Buffers::default();
     loop {
         let last_round = stop.load(Ordering::Relaxed);
         // the lock held for the move of what is new, the encoding after it
@@ -448,7 +501,7 @@ fn broadcast_loop(
             .lock()
             .is_ok_and(|mut s| whole.take_new(&mut s, &mut seen));
         if changed && !whole.points.is_empty() {
-            let snap = Arc::new(snapshot(&whole));
+            let snap = buffers.snapshot(&whole);
             if let Ok(mut l) = latest.lock() {
                 *l = Some(snap.clone());
             }
