@@ -315,6 +315,20 @@ def run_scenario(sc, out_root, rate=None, keep=False):
     # emitted (at full speed the arrivals are the simulator's pace, not this).
     last_emit = max((r["emitted_ms"] for r in rep["rings"]), default=None)
     mesh_span_s = (last_emit - min(arrived)) / 1e3 if arrived and last_emit is not None else 0
+    # The mesher's pace over the steady part, the slices from 10 % to 90 %
+    # of the acquisition: the time from the first's result to the last's.
+    # Latency counts from arrival, so a mesher that keeps up finishes them
+    # at the arrivals' pace and one that falls behind at its own, slower
+    # one (its queue, and the latency, growing all along); start-up and
+    # the last slices' burst of rings are left out.
+    done_at = sorted((arrivals[k] + v, k) for k, v in enumerate(lat)
+                     if v is not None and arrivals[k] is not None)
+    steady = [(t, k) for t, k in done_at if 0.1 * len(arrivals) <= k <= 0.9 * len(arrivals)]
+    steady_mesh = None
+    if len(steady) > 1:
+        first, last = min(steady, key=lambda x: x[1]), max(steady, key=lambda x: x[1])
+        if last[0] > first[0]:
+            steady_mesh = (last[1] - first[1]) / ((last[0] - first[0]) / 1e3)
     sim_line = sim.stderr.strip().splitlines()[-1] if sim.stderr.strip() else ""
     m = re.match(r"simulate: (\d+) slices in ([\d.]+) ms \(([\d.]+) slices/s\)", sim_line)
     sim_written = int(m.group(1)) if m else None
@@ -334,6 +348,7 @@ def run_scenario(sc, out_root, rate=None, keep=False):
         "steady_lag_slices": rep.get("steady_lag_slices"),
         "throughput_slices_per_s": (len(arrived) - 1) / span_s if span_s > 0 else None,
         "mesh_throughput_slices_per_s": len(arrived) / mesh_span_s if mesh_span_s > 0 else None,
+        "steady_mesh_throughput_slices_per_s": steady_mesh,
         "simulator_slices_per_s": float(m.group(3)) if m else None,
         "tail_ms": rep["tail_ms"],
         "stage_total_ms": rep["stage_ms"],
@@ -440,9 +455,15 @@ def main():
             sim_rate = s.get("simulator_slices_per_s") or 0.0
             if sim_rate < PACE_KEPT * rate:
                 fails.append(f"the simulator wrote {sim_rate:.0f} slices/s, not {rate}")
+            # keeping up: the p99 bound alone passes a mesher whose queue
+            # grows all along a run too short to reach it
+            steady = s.get("steady_mesh_throughput_slices_per_s") or 0.0
+            if steady < PACE_KEPT * sim_rate:
+                fails.append(f"watch finished the steady slices at {steady:.0f}/s, "
+                             f"behind the {sim_rate:.0f}/s they arrived at")
             ok = not fails
             print(f"pace {rate}/s: p99 {s['latency_ms']['p99']:.1f} ms, simulator {sim_rate:.0f}/s, "
-                  f"throughput {s['throughput_slices_per_s']:.0f}/s, "
+                  f"throughput {s['throughput_slices_per_s']:.0f}/s, steady mesh {steady:.0f}/s, "
                   f"{'holds' if ok else 'falls behind: ' + '; '.join(fails)}", file=sys.stderr)
             if not ok:
                 break
