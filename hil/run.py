@@ -410,6 +410,11 @@ def check(sc, s, done):
         else:
             print(f"{sc['name']}: warning: baseline {exp['rss_within_of']} not run, RSS ratio not checked",
                   file=sys.stderr)
+    if "rss_slope_max_mib_per_1000_rings" in exp:
+        slope = (s["rss_over_time"] or {}).get("mib_per_1000_rings")
+        if slope is None or slope > exp["rss_slope_max_mib_per_1000_rings"]:
+            fails.append(f"RSS grew {slope} MiB per 1,000 rings over the steady part "
+                         f"(max {exp['rss_slope_max_mib_per_1000_rings']})")
     if exp.get("complete"):
         fails += s["complete"]["problems"]
     return fails
