@@ -205,20 +205,20 @@ impl Smoother {
         let mut out = Tiles::empty(w, h);
         let (nx, ny) = (out.nx, out.ny);
         let mut occupied = vec![false; nx * ny];
-        // a tile's largest membership, a row at a time: whole tiles as
-        // arrays (whose max vectorises), then the row's ragged end
-        let lumen_in = |chunk: &[u8]| chunk.iter().fold(0u8, |a, &m| a.max(m)) >= HALF;
-        for j in 0..h {
-            let row = &membership[j * w..(j + 1) * w];
-            let tiles = &mut occupied[(j / TILE) * nx..][..nx];
-            let mut whole = row.chunks_exact(TILE);
-            for (t, chunk) in tiles.iter_mut().zip(&mut whole) {
-                let chunk: &[u8; TILE] = chunk.try_into().expect("chunks_exact");
-                *t = *t || lumen_in(chunk);
+        // a tile's largest membership: the column maxima of a band of
+        // TILE rows (a vertical max, which vectorises), then one
+        // horizontal max per tile of the band
+        let mut band_max = vec![0u8; w];
+        for (tj, band) in membership.chunks(TILE * w).enumerate() {
+            band_max.fill(0);
+            for row in band.chunks_exact(w) {
+                for (m, &v) in band_max.iter_mut().zip(row) {
+                    *m = (*m).max(v);
+                }
             }
-            let rest = whole.remainder();
-            if !rest.is_empty() {
-                tiles[nx - 1] = tiles[nx - 1] || lumen_in(rest);
+            let tiles = &mut occupied[tj * nx..][..nx];
+            for (t, chunk) in tiles.iter_mut().zip(band_max.chunks(TILE)) {
+                *t = chunk.iter().fold(0u8, |a, &m| a.max(m)) >= HALF;
             }
         }
         let scale = 1.0 / FULL as f32;
@@ -248,30 +248,47 @@ impl Smoother {
                 }
                 let (x0, y0) = (ti * TILE, tj * TILE);
                 let (xpass, line) = tmp.split_at_mut(rows * TILE);
+                // the tile's columns and rx either side lie inside the
+                // image (no border to replicate): one contiguous run a row
+                let inside = x0 >= rx && x0 + TILE + rx <= w;
+                let line = &mut line[..TILE + 2 * rx];
                 for r in 0..rows {
                     let gj = ((y0 + r) as isize - ry as isize).clamp(0, h as isize - 1) as usize;
                     let src = &membership[gj * w..(gj + 1) * w];
-                    for (n, l) in line.iter_mut().enumerate() {
-                        let gi =
-                            ((x0 + n) as isize - rx as isize).clamp(0, w as isize - 1) as usize;
-                        *l = src[gi] as f32 * scale;
+                    if inside {
+                        let run = &src[x0 - rx..x0 + TILE + rx];
+                        for (l, &v) in line.iter_mut().zip(run) {
+                            *l = v as f32 * scale;
+                        }
+                    } else {
+                        for (n, l) in line.iter_mut().enumerate() {
+                            let gi =
+                                ((x0 + n) as isize - rx as isize).clamp(0, w as isize - 1) as usize;
+                            *l = src[gi] as f32 * scale;
+                        }
                     }
-                    let o = &mut xpass[r * TILE..(r + 1) * TILE];
-                    o.fill(0.0);
+                    // summed in a local row (registers), tap after tap:
+                    // the same sums in the same order as in place
+                    let mut acc = [0f32; TILE];
                     for (t, wt) in self.kx.iter().enumerate() {
-                        for (a, v) in o.iter_mut().zip(&line[t..t + TILE]) {
+                        for (a, v) in acc.iter_mut().zip(&line[t..t + TILE]) {
                             *a += wt * v;
                         }
                     }
+                    xpass[r * TILE..(r + 1) * TILE].copy_from_slice(&acc);
                 }
                 let tile = out.add(tj * nx + ti);
                 for j in 0..TILE {
-                    let o = &mut tile[j * TILE..(j + 1) * TILE];
+                    let mut acc = [0f32; TILE];
                     for (t, wt) in self.ky.iter().enumerate() {
-                        for (a, v) in o.iter_mut().zip(&xpass[(j + t) * TILE..(j + t + 1) * TILE]) {
+                        for (a, v) in acc
+                            .iter_mut()
+                            .zip(&xpass[(j + t) * TILE..(j + t + 1) * TILE])
+                        {
                             *a += wt * v;
                         }
                     }
+                    tile[j * TILE..(j + 1) * TILE].copy_from_slice(&acc);
                 }
             }
         }

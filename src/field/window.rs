@@ -636,6 +636,43 @@ mod tests {
         );
     }
 
+    /// The same on slices wide enough for tiles whose blur reaches no
+    /// image border (the smoother's contiguous path), beside tiles at the
+    /// borders: a tube in the middle that wanders across tile borders, a
+    /// blob in a corner.
+    #[test]
+    fn streamed_smoothing_equals_the_blur_inside_and_at_the_borders() {
+        let (nx, ny, nz) = (75, 53, 11);
+        let sp = DVec3::new(0.5, 0.45, 0.9);
+        let mut m = Array3::<u8>::zeros((nz, ny, nx));
+        for ((k, j, i), v) in m.indexed_iter_mut() {
+            let p = DVec3::new(i as f64, j as f64, k as f64) * sp;
+            let c = DVec3::new(14.0 + 0.4 * p.z, 11.0 + 0.2 * p.z, 0.0);
+            let r = ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt();
+            *v = if r < 4.0 || (i >= 72 && j <= 2) {
+                FULL
+            } else if r < 4.6 {
+                90 + (i % 7) as u8 * 20
+            } else {
+                0
+            };
+        }
+        let mut w = SliceWindow::new(nx, ny, sp, 0.8, 64);
+        for k in 0..nz {
+            w.push(m.index_axis(ndarray::Axis(0), k).as_slice().unwrap());
+        }
+        w.finish();
+        let mut reference = m.mapv(|v| v as f32 / FULL as f32);
+        gaussian_blur(&mut reference, sp, 0.8);
+        let mut inside = 0;
+        for ((k, j, i), want) in reference.indexed_iter() {
+            let got = w.layer(k).unwrap().get(i, j);
+            assert!((got - want).abs() < 1e-5, "({i},{j},{k}): {got} vs {want}");
+            inside += usize::from((20..55).contains(&i) && *want > 0.5);
+        }
+        assert!(inside > 500, "{inside} lumen voxels away from the borders");
+    }
+
     /// The window's streamed smoothing equals the whole-volume Gaussian blur
     /// (the plain reference) everywhere, borders included.
     #[test]
