@@ -636,6 +636,40 @@ mod tests {
         );
     }
 
+    /// A membership volume of `dims` (x, y, z) voxels of `sp`, `f` of each
+    /// voxel's position (mm) and its indices `(i, j)`.
+    fn membership_volume(
+        dims: (usize, usize, usize),
+        sp: DVec3,
+        f: impl Fn(DVec3, usize, usize) -> u8,
+    ) -> Array3<u8> {
+        let (nx, ny, nz) = dims;
+        Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| {
+            f(DVec3::new(i as f64, j as f64, k as f64) * sp, i, j)
+        })
+    }
+
+    /// The whole-volume Gaussian blur of `m` (the plain reference), each
+    /// voxel checked against the streamed smoothing `w` holds; `count` of
+    /// the voxels the count is asked of.
+    fn assert_equals_the_blur(
+        w: &SliceWindow,
+        m: &Array3<u8>,
+        sp: DVec3,
+        sigma_mm: f64,
+        count: impl Fn(usize, usize, f32) -> bool,
+    ) -> usize {
+        let mut reference = m.mapv(|v| v as f32 / FULL as f32);
+        gaussian_blur(&mut reference, sp, sigma_mm);
+        let mut counted = 0;
+        for ((k, j, i), &want) in reference.indexed_iter() {
+            let got = w.layer(k).unwrap().get(i, j);
+            assert!((got - want).abs() < 1e-5, "({i},{j},{k}): {got} vs {want}");
+            counted += usize::from(count(i, j, want));
+        }
+        counted
+    }
+
     /// The same on slices wide enough for tiles whose blur reaches no
     /// image border (the smoother's contiguous path), beside tiles at the
     /// borders: a tube in the middle that wanders across tile borders, a
@@ -644,32 +678,24 @@ mod tests {
     fn streamed_smoothing_equals_the_blur_inside_and_at_the_borders() {
         let (nx, ny, nz) = (75, 53, 11);
         let sp = DVec3::new(0.5, 0.45, 0.9);
-        let mut m = Array3::<u8>::zeros((nz, ny, nx));
-        for ((k, j, i), v) in m.indexed_iter_mut() {
-            let p = DVec3::new(i as f64, j as f64, k as f64) * sp;
+        let m = membership_volume((nx, ny, nz), sp, |p, i, j| {
             let c = DVec3::new(14.0 + 0.4 * p.z, 11.0 + 0.2 * p.z, 0.0);
             let r = ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt();
-            *v = if r < 4.0 || (i >= 72 && j <= 2) {
+            if r < 4.0 || (i >= 72 && j <= 2) {
                 FULL
             } else if r < 4.6 {
                 90 + (i % 7) as u8 * 20
             } else {
                 0
-            };
-        }
+            }
+        });
         let mut w = SliceWindow::new(nx, ny, sp, 0.8, 64);
         for k in 0..nz {
             w.push(m.index_axis(ndarray::Axis(0), k).as_slice().unwrap());
         }
         w.finish();
-        let mut reference = m.mapv(|v| v as f32 / FULL as f32);
-        gaussian_blur(&mut reference, sp, 0.8);
-        let mut inside = 0;
-        for ((k, j, i), want) in reference.indexed_iter() {
-            let got = w.layer(k).unwrap().get(i, j);
-            assert!((got - want).abs() < 1e-5, "({i},{j},{k}): {got} vs {want}");
-            inside += usize::from((20..55).contains(&i) && *want > 0.5);
-        }
+        let inside =
+            assert_equals_the_blur(&w, &m, sp, 0.8, |i, _, v| (20..55).contains(&i) && v > 0.5);
         assert!(inside > 500, "{inside} lumen voxels away from the borders");
     }
 
@@ -679,20 +705,18 @@ mod tests {
     fn streamed_smoothing_equals_whole_volume_blur() {
         let (nx, ny, nz) = (23, 19, 17);
         let sp = DVec3::new(0.6, 0.7, 1.1);
-        let mut m = Array3::<u8>::zeros((nz, ny, nx));
-        for ((k, j, i), v) in m.indexed_iter_mut() {
-            let p = DVec3::new(i as f64, j as f64, k as f64) * sp;
+        let m = membership_volume((nx, ny, nz), sp, |p, i, j| {
             let c = DVec3::new(6.0 + 0.3 * p.z, 6.5, 0.0);
             let r = ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt();
             // a tube touching the image's left border, and an isolated blob
-            *v = if r < 3.0 || p.x < 0.7 || (i == 20 && j == 15) {
+            if r < 3.0 || p.x < 0.7 || (i == 20 && j == 15) {
                 FULL
             } else if r < 3.5 {
                 100
             } else {
                 0
-            };
-        }
+            }
+        });
         let mut w = SliceWindow::new(nx, ny, sp, 0.7, 64);
         for k in 0..nz {
             w.push(m.index_axis(ndarray::Axis(0), k).as_slice().unwrap());
@@ -701,12 +725,7 @@ mod tests {
         }
         w.finish();
         assert_eq!(w.finalized(), nz);
-        let mut reference = m.mapv(|v| v as f32 / FULL as f32);
-        gaussian_blur(&mut reference, sp, 0.7);
-        for ((k, j, i), want) in reference.indexed_iter() {
-            let got = w.layer(k).unwrap().get(i, j);
-            assert!((got - want).abs() < 1e-5, "({i},{j},{k}): {got} vs {want}");
-        }
+        assert_equals_the_blur(&w, &m, sp, 0.7, |_, _, _| false);
         // Sampling answers NotReady for slices not final, values otherwise.
         let mut w2 = SliceWindow::new(nx, ny, sp, 0.7, 64);
         for k in 0..6 {
