@@ -4,7 +4,7 @@
 //! the tangent, CONTRACTS §3), the correction of the smoothing's inward bias,
 //! and arc-length resampling to N nodes. All in plane coordinates (mm).
 
-use spade::{DelaunayTriangulation, Point2, Triangulation};
+use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 
 /// Why no contour could be made.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,14 +26,7 @@ impl std::fmt::Display for ContourError {
 
 /// Signed area (mm², positive counter-clockwise) of a closed polygon.
 pub fn signed_area(poly: &[[f64; 2]]) -> f64 {
-    let n = poly.len();
-    let mut a = 0.0;
-    for i in 0..n {
-        let p = poly[i];
-        let q = poly[(i + 1) % n];
-        a += p[0] * q[1] - q[0] * p[1];
-    }
-    0.5 * a
+    signed_area_of(poly.iter().copied())
 }
 
 /// Perimeter (mm) of a closed polygon.
@@ -70,9 +63,41 @@ fn dist(p: [f64; 2], q: [f64; 2]) -> f64 {
 
 /// The outer boundary of the alpha shape of `points`: the union of Delaunay
 /// triangles whose circumradius is below `alpha_mm`. Returned
-/// counter-clockwise. Holes and smaller pieces are dropped.
+/// counter-clockwise, from its point that comes first in `points`. Holes
+/// and smaller pieces are dropped.
 pub fn alpha_shape_boundary(
     points: &[[f64; 2]],
+    alpha_mm: f64,
+) -> Result<Vec<[f64; 2]>, ContourError> {
+    let keys: Vec<u32> = (0..points.len() as u32).collect();
+    alpha_shape_boundary_keyed(points, &keys, alpha_mm)
+}
+
+/// A point to triangulate and its key (its place among all the points of
+/// the section, [`alpha_shape_boundary_keyed`]).
+struct Keyed {
+    at: Point2<f64>,
+    key: u32,
+}
+
+impl HasPosition for Keyed {
+    type Scalar = f64;
+    fn position(&self) -> Point2<f64> {
+        self.at
+    }
+}
+
+/// [`alpha_shape_boundary`] of a part of a section's points: `keys[i]` is
+/// point `i`'s place among all of them. Everything the result depends on
+/// goes by the keys, not by the order of the triangulation's making (each
+/// point's nudge, the order loops are followed in, the choice where two
+/// loops meet at a point, the boundary's first point), so that leaving
+/// out points the outer boundary does not depend on gives the same
+/// boundary to the bit (`Sectioner` leaves out the region's pixels deep
+/// inside it).
+pub fn alpha_shape_boundary_keyed(
+    points: &[[f64; 2]],
+    keys: &[u32],
     alpha_mm: f64,
 ) -> Result<Vec<[f64; 2]>, ContourError> {
     if points.len() < 3 {
@@ -84,15 +109,18 @@ pub fn alpha_shape_boundary(
     // would fall back to exact arithmetic for every square; nudged, the
     // fast floating-point test decides, and no triangle's circumradius
     // changes by more than the nudge.
-    let pts: Vec<Point2<f64>> = points
+    let pts: Vec<Keyed> = points
         .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let (dx, dy) = nudge_mm(i);
-            Point2::new(p[0] + dx, p[1] + dy)
+        .zip(keys)
+        .map(|(p, &key)| {
+            let (dx, dy) = nudge_mm(key as usize);
+            Keyed {
+                at: Point2::new(p[0] + dx, p[1] + dy),
+                key,
+            }
         })
         .collect();
-    let tri = DelaunayTriangulation::<Point2<f64>>::bulk_load(pts)
+    let tri = DelaunayTriangulation::<Keyed>::bulk_load(pts)
         .map_err(|e| ContourError::Triangulation(format!("{e:?}")))?;
     let alpha_2 = alpha_mm * alpha_mm;
     let mut kept = vec![false; tri.num_all_faces()];
@@ -100,6 +128,7 @@ pub fn alpha_shape_boundary(
         let (_, r2) = face.circumcircle();
         kept[face.fix().index()] = r2 < alpha_2;
     }
+    let key: Vec<u32> = tri.vertices().map(|v| v.data().key).collect();
     // Boundary edges, directed with the kept face on their left.
     let mut next: Vec<Vec<usize>> = vec![Vec::new(); tri.num_vertices()];
     let mut edges = 0usize;
@@ -119,6 +148,16 @@ pub fn alpha_shape_boundary(
     if edges < 3 {
         return Err(ContourError::NoBoundary);
     }
+    // where loops meet at a point, the one to the highest key goes first
+    // (taken from the end); loops are started from the lowest key up
+    let mut starts: Vec<usize> = Vec::new();
+    for (v, out) in next.iter_mut().enumerate() {
+        if !out.is_empty() {
+            out.sort_unstable_by_key(|&t| key[t]);
+            starts.push(v);
+        }
+    }
+    starts.sort_unstable_by_key(|&v| key[v]);
     let pos: Vec<[f64; 2]> = tri
         .vertices()
         .map(|v| {
@@ -126,13 +165,13 @@ pub fn alpha_shape_boundary(
             [p.x, p.y]
         })
         .collect();
-    let mut best: Option<(f64, Vec<[f64; 2]>)> = None;
-    for start in 0..next.len() {
+    let mut best: Option<(f64, Vec<usize>)> = None;
+    for start in starts {
         while let Some(mut cur) = next[start].pop() {
-            let mut lp = vec![pos[start]];
+            let mut lp = vec![start];
             let mut guard = 0;
             while cur != start && guard <= edges {
-                lp.push(pos[cur]);
+                lp.push(cur);
                 match next[cur].pop() {
                     Some(n) => cur = n,
                     None => break,
@@ -142,13 +181,34 @@ pub fn alpha_shape_boundary(
             if cur != start || lp.len() < 3 {
                 continue;
             }
-            let a = signed_area(&lp);
+            let a = signed_area_of(lp.iter().map(|&v| pos[v]));
             if a > 0.0 && best.as_ref().is_none_or(|b| a > b.0) {
                 best = Some((a, lp));
             }
         }
     }
-    best.map(|b| b.1).ok_or(ContourError::NoBoundary)
+    let (_, mut lp) = best.ok_or(ContourError::NoBoundary)?;
+    // from the point of the lowest key
+    if let Some(first) = (0..lp.len()).min_by_key(|&i| key[lp[i]]) {
+        lp.rotate_left(first);
+    }
+    Ok(lp.into_iter().map(|v| pos[v]).collect())
+}
+
+/// The signed area of the closed polygon of `points` (the sum taken edge
+/// after edge from the first point, the closing edge last).
+fn signed_area_of(points: impl Iterator<Item = [f64; 2]> + Clone) -> f64 {
+    let mut a = 0.0;
+    let mut it = points.clone();
+    let Some(first) = it.next() else {
+        return 0.0;
+    };
+    let mut p = first;
+    for q in it.chain(std::iter::once(first)) {
+        a += p[0] * q[1] - q[0] * p[1];
+        p = q;
+    }
+    0.5 * a
 }
 
 /// The largest nudge of a point before triangulation, mm.

@@ -13,6 +13,8 @@ use crate::field::volume::{LumenField, NotReady};
 pub struct Region {
     /// Plane coordinates (mm) of the region's pixel centres.
     pub pixels_mm: Vec<[f64; 2]>,
+    /// Each pixel's cell in the sampler's grid (beside `pixels_mm`).
+    pub(crate) cells: Vec<usize>,
     /// Sub-pixel wall points: where the field crosses the iso-level between
     /// a region pixel and a 4-neighbour outside it.
     pub wall_mm: Vec<[f64; 2]>,
@@ -62,6 +64,10 @@ const WIDE_SEARCH_PX: usize = 8;
 
 /// Pixels on a side of those blocks.
 const SEED_BLOCK_PX: usize = 8;
+
+/// How far around a region pixel the region must reach for the pixel to
+/// be deep inside it ([`SectionSampler::is_deep`]), pixels.
+const DEEP_PX: usize = 2;
 
 impl SectionSampler {
     /// A grid of `pixel_mm` pixels covering `[-half_extent_mm, half_extent_mm]²`.
@@ -160,6 +166,24 @@ impl SectionSampler {
         self.seedless.iter().all(|&s| s)
     }
 
+    /// Whether the pixels within [`DEEP_PX`] (Chebyshev) of `cell` all
+    /// belong to the region grown last: no wall point lies within two
+    /// pixels of it, and every Delaunay triangle at it has its eight
+    /// neighbours for corners (their circumcircles hold no other pixel),
+    /// so that the alpha shape's outer boundary does not depend on it
+    /// (when α exceeds a pixel's half diagonal).
+    pub(crate) fn is_deep(&self, cell: usize) -> bool {
+        let (a, b) = (cell % self.side, cell / self.side);
+        if a < DEEP_PX || b < DEEP_PX || a + DEEP_PX >= self.side || b + DEEP_PX >= self.side {
+            return false;
+        }
+        (b - DEEP_PX..=b + DEEP_PX).all(|bb| {
+            self.in_region[bb * self.side + a - DEEP_PX..=bb * self.side + a + DEEP_PX]
+                .iter()
+                .all(|&r| r)
+        })
+    }
+
     fn reset(&mut self) {
         for &n in &self.touched {
             self.sampled[n] = false;
@@ -195,6 +219,7 @@ impl SectionSampler {
     ) -> Result<(), SectionMiss> {
         self.reset();
         out.pixels_mm.clear();
+        out.cells.clear();
         out.wall_mm.clear();
         out.truncated = false;
         out.border_wall = 0;
@@ -242,6 +267,7 @@ impl SectionSampler {
             let (a, b) = (n % side, n / side);
             let here = self.values[n];
             out.pixels_mm.push(self.coords(a, b));
+            out.cells.push(n);
             let neighbours = [
                 (a as isize - 1, b as isize),
                 (a as isize + 1, b as isize),

@@ -67,6 +67,8 @@ pub struct Sectioner {
     sampler: SectionSampler,
     region: Region,
     points: Vec<[f64; 2]>,
+    /// Each of `points`' place among the region's pixels and wall points.
+    keys: Vec<u32>,
     iso: f64,
     alpha_mm: f64,
     sigma_mm: f64,
@@ -103,6 +105,7 @@ impl Sectioner {
             sampler: SectionSampler::new(px, cfg.section.half_extent_mm),
             region: Region::default(),
             points: Vec::new(),
+            keys: Vec::new(),
             iso: cfg.contour.iso_level,
             alpha_mm: cfg.contour.alpha_px * px,
             sigma_mm: correction_sigma_mm(cfg, spacing_mm),
@@ -223,10 +226,31 @@ impl Sectioner {
         self.region(field, plane, 3)?;
         self.check_border()?;
         let border = self.region.border_wall > 0;
+        // The pixels deep inside the region leave the outer boundary as it
+        // is (`SectionSampler::is_deep`; α above a pixel's half diagonal)
+        // and are most of the triangulation's work: they are left out,
+        // the rest keyed by their place among all the points.
+        let deep_ok = self.alpha_mm > self.sampler.pixel_mm();
         self.points.clear();
-        self.points.extend_from_slice(&self.region.pixels_mm);
-        self.points.extend_from_slice(&self.region.wall_mm);
-        let outline = contour::alpha_shape_boundary(&self.points, self.alpha_mm)
+        self.keys.clear();
+        for (i, (p, &cell)) in self
+            .region
+            .pixels_mm
+            .iter()
+            .zip(&self.region.cells)
+            .enumerate()
+        {
+            if !(deep_ok && self.sampler.is_deep(cell)) {
+                self.points.push(*p);
+                self.keys.push(i as u32);
+            }
+        }
+        let n = self.region.pixels_mm.len();
+        for (i, p) in self.region.wall_mm.iter().enumerate() {
+            self.points.push(*p);
+            self.keys.push((n + i) as u32);
+        }
+        let outline = contour::alpha_shape_boundary_keyed(&self.points, &self.keys, self.alpha_mm)
             .map_err(SectionFault::Contour)?;
         Ok((outline, border))
     }
@@ -260,5 +284,88 @@ impl Sectioner {
             nodes,
             cut_by_border: border,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::volume::Field3;
+    use ndarray::Array3;
+
+    /// A lumpy tube along z with a few pin-holes of tissue in it and beside
+    /// it: regions with wavy walls, holes and thin bridges.
+    fn lumpy_tube(sp: DVec3, n: usize) -> Field3 {
+        let c = n as f64 * sp.x / 2.0;
+        let data = Array3::from_shape_fn((n, n, n), |(k, j, i)| {
+            let p = DVec3::new(i as f64, j as f64, k as f64) * sp;
+            let (dx, dy) = (p.x - c, p.y - c);
+            let th = dy.atan2(dx);
+            let r = (dx * dx + dy * dy).sqrt();
+            let wall = 3.0 + 0.6 * (3.0 * th + 0.4 * p.z).sin() + 0.25 * (7.0 * th - p.z).cos();
+            let hole = ((i * 7 + j * 13 + k * 5) % 97 == 0) as u8 as f32;
+            let tube = (1.0 / (1.0 + ((r - wall) / 0.3).exp())) as f32;
+            (tube - 0.8 * hole).max(0.0)
+        });
+        Field3 {
+            data,
+            spacing_mm: sp,
+            origin: [0, 0, 0],
+            study_dims: [n, n, n],
+        }
+    }
+
+    /// Leaving out the region's deep pixels gives the outer boundary the
+    /// whole region gives, to the bit: oblique sections of a lumpy tube,
+    /// three α.
+    #[test]
+    fn the_deep_pixels_left_out_leave_the_outline_as_it_is() {
+        let sp = DVec3::new(0.5, 0.5, 0.6);
+        let f = lumpy_tube(sp, 36);
+        let (mut compared, mut left_out) = (0, 0);
+        for alpha_px in [1.2, 2.5, 4.0] {
+            let mut cfg = Config::default();
+            cfg.contour.alpha_px = alpha_px;
+            let mut s = Sectioner::new(&cfg, sp);
+            for t in 0..24 {
+                let a = t as f64 * 0.37;
+                let normal = DVec3::new(0.35 * a.cos(), 0.35 * a.sin(), 1.0).normalize();
+                let e1 = normal.cross(DVec3::Y).normalize();
+                let plane = Plane {
+                    origin: DVec3::new(9.0, 9.0, 5.0 + 0.4 * t as f64),
+                    normal,
+                    e1,
+                    e2: normal.cross(e1),
+                };
+                if s.region(&f, &plane, 3).is_err() {
+                    continue;
+                }
+                let reg = &s.region;
+                let all: Vec<[f64; 2]> =
+                    reg.pixels_mm.iter().chain(&reg.wall_mm).copied().collect();
+                let all_keys: Vec<u32> = (0..all.len() as u32).collect();
+                let (mut part, mut part_keys) = (Vec::new(), Vec::new());
+                for (k, p) in all.iter().enumerate() {
+                    let deep = k < reg.cells.len() && s.sampler.is_deep(reg.cells[k]);
+                    if !deep {
+                        part.push(*p);
+                        part_keys.push(k as u32);
+                    }
+                }
+                let whole = contour::alpha_shape_boundary_keyed(&all, &all_keys, s.alpha_mm);
+                let rim = contour::alpha_shape_boundary_keyed(&part, &part_keys, s.alpha_mm);
+                let bits = |r: &Result<Vec<[f64; 2]>, _>| {
+                    r.as_ref()
+                        .map(|v| v.iter().map(|p| p.map(f64::to_bits)).collect::<Vec<_>>())
+                        .ok()
+                };
+                assert_eq!(bits(&whole), bits(&rim), "α {alpha_px} px, section {t}");
+                assert!(whole.is_ok(), "α {alpha_px} px, section {t}");
+                compared += 1;
+                left_out += all.len() - part.len();
+            }
+        }
+        assert!(compared >= 60, "{compared} sections compared");
+        assert!(left_out > 20 * compared, "{left_out} points left out");
     }
 }
