@@ -26,7 +26,7 @@ impl std::fmt::Display for ContourError {
 
 /// Signed area (mm², positive counter-clockwise) of a closed polygon.
 pub fn signed_area(poly: &[[f64; 2]]) -> f64 {
-    signed_area_of(poly.iter().copied())
+    signed_area_by(poly.len(), |i| poly[i])
 }
 
 /// Perimeter (mm) of a closed polygon.
@@ -181,7 +181,7 @@ pub fn alpha_shape_boundary_keyed(
             if cur != start || lp.len() < 3 {
                 continue;
             }
-            let a = signed_area_of(lp.iter().map(|&v| pos[v]));
+            let a = signed_area_by(lp.len(), |i| pos[lp[i]]);
             if a > 0.0 && best.as_ref().is_none_or(|b| a > b.0) {
                 best = Some((a, lp));
             }
@@ -195,18 +195,13 @@ pub fn alpha_shape_boundary_keyed(
     Ok(lp.into_iter().map(|v| pos[v]).collect())
 }
 
-/// The signed area of the closed polygon of `points` (the sum taken edge
-/// after edge from the first point, the closing edge last).
-fn signed_area_of(points: impl Iterator<Item = [f64; 2]> + Clone) -> f64 {
+/// [`signed_area`] of the closed polygon of `n` points, point `i` at
+/// `at(i)`.
+fn signed_area_by(n: usize, at: impl Fn(usize) -> [f64; 2]) -> f64 {
     let mut a = 0.0;
-    let mut it = points.clone();
-    let Some(first) = it.next() else {
-        return 0.0;
-    };
-    let mut p = first;
-    for q in it.chain(std::iter::once(first)) {
+    for i in 0..n {
+        let (p, q) = (at(i), at((i + 1) % n));
         a += p[0] * q[1] - q[0] * p[1];
-        p = q;
     }
     0.5 * a
 }
