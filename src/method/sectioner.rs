@@ -69,6 +69,10 @@ pub struct Sectioner {
     points: Vec<[f64; 2]>,
     /// Each of `points`' place among the region's pixels and wall points.
     keys: Vec<u32>,
+    /// Whether the region's deep pixels are left out of the alpha shape:
+    /// where α exceeds a pixel (a pixel's half diagonal is what the
+    /// boundary's independence of them needs).
+    leave_out_deep: bool,
     iso: f64,
     alpha_mm: f64,
     sigma_mm: f64,
@@ -106,6 +110,7 @@ impl Sectioner {
             region: Region::default(),
             points: Vec::new(),
             keys: Vec::new(),
+            leave_out_deep: cfg.contour.alpha_px > 1.0,
             iso: cfg.contour.iso_level,
             alpha_mm: cfg.contour.alpha_px * px,
             sigma_mm: correction_sigma_mm(cfg, spacing_mm),
@@ -226,33 +231,32 @@ impl Sectioner {
         self.region(field, plane, 3)?;
         self.check_border()?;
         let border = self.region.border_wall > 0;
-        // The pixels deep inside the region leave the outer boundary as it
-        // is (`SectionSampler::is_deep`; α above a pixel's half diagonal)
-        // and are most of the triangulation's work: they are left out,
-        // the rest keyed by their place among all the points.
-        let deep_ok = self.alpha_mm > self.sampler.pixel_mm();
+        self.gather_points(self.leave_out_deep);
+        let outline = contour::alpha_shape_boundary_keyed(&self.points, &self.keys, self.alpha_mm)
+            .map_err(SectionFault::Contour)?;
+        Ok((outline, border))
+    }
+
+    /// The region's pixels and wall points to triangulate into `points`,
+    /// each keyed by its place among all of them; with `leave_out_deep`,
+    /// not the pixels deep inside the region (`SectionSampler::is_deep`):
+    /// they leave the outer boundary as it is and are most of the
+    /// triangulation's work.
+    fn gather_points(&mut self, leave_out_deep: bool) {
         self.points.clear();
         self.keys.clear();
-        for (i, (p, &cell)) in self
-            .region
-            .pixels_mm
-            .iter()
-            .zip(&self.region.cells)
-            .enumerate()
-        {
-            if !(deep_ok && self.sampler.is_deep(cell)) {
+        let reg = &self.region;
+        for (i, (p, &cell)) in reg.pixels_mm.iter().zip(&reg.cells).enumerate() {
+            if !(leave_out_deep && self.sampler.is_deep(cell)) {
                 self.points.push(*p);
                 self.keys.push(i as u32);
             }
         }
-        let n = self.region.pixels_mm.len();
-        for (i, p) in self.region.wall_mm.iter().enumerate() {
+        let n = reg.pixels_mm.len();
+        for (i, p) in reg.wall_mm.iter().enumerate() {
             self.points.push(*p);
             self.keys.push((n + i) as u32);
         }
-        let outline = contour::alpha_shape_boundary_keyed(&self.points, &self.keys, self.alpha_mm)
-            .map_err(SectionFault::Contour)?;
-        Ok((outline, border))
     }
 
     /// The contour of the lumen component at the plane origin.
@@ -340,18 +344,12 @@ mod tests {
                 if s.region(&f, &plane, 3).is_err() {
                     continue;
                 }
-                let reg = &s.region;
-                let all: Vec<[f64; 2]> =
-                    reg.pixels_mm.iter().chain(&reg.wall_mm).copied().collect();
-                let all_keys: Vec<u32> = (0..all.len() as u32).collect();
-                let (mut part, mut part_keys) = (Vec::new(), Vec::new());
-                for (k, p) in all.iter().enumerate() {
-                    let deep = k < reg.cells.len() && s.sampler.is_deep(reg.cells[k]);
-                    if !deep {
-                        part.push(*p);
-                        part_keys.push(k as u32);
-                    }
-                }
+                // the points `outline` triangulates, and all of them
+                s.gather_points(true);
+                let (part, part_keys) = (s.points.clone(), s.keys.clone());
+                s.gather_points(false);
+                let (all, all_keys) = (s.points.clone(), s.keys.clone());
+                assert!(all_keys.iter().copied().eq(0..all.len() as u32));
                 let whole = contour::alpha_shape_boundary_keyed(&all, &all_keys, s.alpha_mm);
                 let rim = contour::alpha_shape_boundary_keyed(&part, &part_keys, s.alpha_mm);
                 let bits = |r: &Result<Vec<[f64; 2]>, _>| {
