@@ -415,9 +415,10 @@ fn push_surface_body(b: &mut Vec<u8>, points: &[[f32; 3]], n: usize, area: &[f32
 }
 
 /// The snapshot of `s`: the surface, the centre line and the status, one
-/// buffer of three messages, written into `out` (emptied first; an old
-/// snapshot's buffer no client holds any more, so that a snapshot costs
-/// no allocation once the buffers have grown to the surface's size).
+/// buffer of three messages, written into `out` (emptied first, then
+/// grown to the snapshot's size: an old snapshot's buffer no client holds
+/// any more, which the allocator can grow in place, instead of three
+/// fresh ones).
 fn snapshot_into(s: &Surface, out: &mut Vec<u8>) {
     let line: Vec<Vec<u32>> = if s.centres.len() >= 2 {
         vec![(0..s.centres.len() as u32).collect()]
@@ -443,21 +444,27 @@ fn snapshot_into(s: &Surface, out: &mut Vec<u8>) {
     });
 }
 
-/// The buffers of the snapshots the broadcaster made: each goes back into
-/// use once no client and no late-client slot holds it.
+/// The buffers of the snapshots the broadcaster made and someone still
+/// holds (a client's slot or writer, the late clients' latest one).
 #[derive(Default)]
 struct Buffers {
     made: Vec<Arc<Vec<u8>>>,
 }
 
 impl Buffers {
-    /// The snapshot of `s`, in the buffer of an old snapshot no one holds
-    /// any more (else a new one).
+    /// The snapshot of `s`, in the largest buffer of an old snapshot no
+    /// one holds any more (else a new one); the other such buffers are
+    /// let go, so that no more are kept than are held, and one.
     fn snapshot(&mut self, s: &Surface) -> Arc<Vec<u8>> {
-        let mut buf = match self.made.iter().position(|a| Arc::strong_count(a) == 1) {
-            Some(i) => Arc::try_unwrap(self.made.swap_remove(i)).unwrap_or_default(),
-            None => Vec::new(),
-        };
+        let (held, free): (Vec<_>, Vec<_>) = std::mem::take(&mut self.made)
+            .into_iter()
+            .partition(|a| Arc::strong_count(a) > 1);
+        self.made = held;
+        let mut buf = free
+            .into_iter()
+            .max_by_key(|a| a.capacity())
+            .and_then(|a| Arc::try_unwrap(a).ok())
+            .unwrap_or_default();
         snapshot_into(s, &mut buf);
         let snap = Arc::new(buf);
         self.made.push(snap.clone());
@@ -633,6 +640,52 @@ mod tests {
         }
         assert_eq!(at, all.len(), "a torn message at the end");
         out
+    }
+
+    /// A snapshot goes into the buffer of one no one holds any more, and
+    /// no more buffers are kept than are held, and the new one.
+    #[test]
+    fn a_snapshot_reuses_a_buffer_let_go_and_keeps_no_spare() {
+        let mut surface = Surface {
+            nodes_per_ring: 2,
+            points: vec![[1.0, 2.0, 3.0]; 4],
+            area: vec![1.0; 4],
+            centres: vec![[0.0; 3]; 2],
+            status: "rings out 2".into(),
+        };
+        let mut buffers = Buffers::default();
+        let a = buffers.snapshot(&surface);
+        let b = buffers.snapshot(&surface);
+        assert_eq!(buffers.made.len(), 2, "both held");
+        let (at_a, at_b) = (a.as_ptr(), b.as_ptr());
+        drop((a, b));
+        let c = buffers.snapshot(&surface);
+        assert!(
+            c.as_ptr() == at_a || c.as_ptr() == at_b,
+            "a buffer let go is used again"
+        );
+        assert_eq!(buffers.made.len(), 1, "the other one is not kept");
+        // a grown surface, in the buffer let go (grown in its turn)
+        drop(c);
+        surface.points.extend([[4.0, 5.0, 6.0]; 2]);
+        surface.area.extend([2.0; 2]);
+        let c = buffers.snapshot(&surface);
+        assert_eq!(buffers.made.len(), 1);
+        // and it is the snapshot of the grown surface, as a fresh one is
+        let mut fresh = Vec::new();
+        snapshot_into(&surface, &mut fresh);
+        let skip_stamps = |m: &[u8]| {
+            let mut at = 0;
+            let mut out = Vec::new();
+            while at < m.len() {
+                let size = u64::from_be_bytes(m[at + 42..at + 50].try_into().unwrap()) as usize;
+                out.extend_from_slice(&m[at..at + 34]);
+                out.extend_from_slice(&m[at + 42..at + 58 + size]);
+                at += 58 + size;
+            }
+            out
+        };
+        assert_eq!(skip_stamps(&c), skip_stamps(&fresh));
     }
 
     /// Rings added over several broadcast rounds (the sink's appends
