@@ -321,14 +321,14 @@ def run_scenario(sc, out_root, rate=None, keep=False):
     # at the arrivals' pace and one that falls behind at its own, slower
     # one (its queue, and the latency, growing all along); start-up and
     # the last slices' burst of rings are left out.
-    done_at = sorted((arrivals[k] + v, k) for k, v in enumerate(lat)
-                     if v is not None and arrivals[k] is not None)
-    steady = [(t, k) for t, k in done_at if 0.1 * len(arrivals) <= k <= 0.9 * len(arrivals)]
+    steady = [k for k, v in enumerate(lat) if v is not None and arrivals[k] is not None
+              and 0.1 * len(arrivals) <= k <= 0.9 * len(arrivals)]
     steady_mesh = None
     if len(steady) > 1:
-        first, last = min(steady, key=lambda x: x[1]), max(steady, key=lambda x: x[1])
-        if last[0] > first[0]:
-            steady_mesh = (last[1] - first[1]) / ((last[0] - first[0]) / 1e3)
+        first, last = steady[0], steady[-1]
+        span_ms = (arrivals[last] + lat[last]) - (arrivals[first] + lat[first])
+        if span_ms > 0:
+            steady_mesh = (last - first) / (span_ms / 1e3)
     sim_line = sim.stderr.strip().splitlines()[-1] if sim.stderr.strip() else ""
     m = re.match(r"simulate: (\d+) slices in ([\d.]+) ms \(([\d.]+) slices/s\)", sim_line)
     sim_written = int(m.group(1)) if m else None
