@@ -316,21 +316,39 @@ pub fn correct_smoothing_bias(ring: &mut [[f64; 2]], sigma_mm: f64, span: usize)
     }
 }
 
+/// Directions [`caliper_of`] measures the width along, 2° apart.
+const CALIPER_DIRECTIONS: usize = 90;
+
 /// Min and max caliper width of a closed polygon (mm), over 90 directions.
+/// Each node is projected on all the directions at once (a loop over the
+/// directions, which vectorises), each direction's extremes kept as it
+/// goes: the same projections as one direction at a time, so the same
+/// widths.
 pub fn caliper_of(nodes: &[[f64; 2]]) -> (f64, f64) {
+    let mut cos = [0f64; CALIPER_DIRECTIONS];
+    let mut sin = [0f64; CALIPER_DIRECTIONS];
+    for (d, (c, s)) in cos.iter_mut().zip(&mut sin).enumerate() {
+        let angle = std::f64::consts::PI * d as f64 / CALIPER_DIRECTIONS as f64;
+        (*c, *s) = (angle.cos(), angle.sin());
+    }
+    let mut lowest = [f64::INFINITY; CALIPER_DIRECTIONS];
+    let mut highest = [f64::NEG_INFINITY; CALIPER_DIRECTIONS];
+    for node in nodes {
+        for d in 0..CALIPER_DIRECTIONS {
+            let along = node[0] * cos[d] + node[1] * sin[d];
+            lowest[d] = if along < lowest[d] { along } else { lowest[d] };
+            highest[d] = if along > highest[d] {
+                along
+            } else {
+                highest[d]
+            };
+        }
+    }
     let mut min_width_mm = f64::INFINITY;
     let mut max_width_mm = 0f64;
-    for direction in 0..90 {
-        let angle = std::f64::consts::PI * direction as f64 / 90.0;
-        let (cos, sin) = (angle.cos(), angle.sin());
-        let (mut lowest, mut highest) = (f64::INFINITY, f64::NEG_INFINITY);
-        for node in nodes {
-            let along = node[0] * cos + node[1] * sin;
-            lowest = lowest.min(along);
-            highest = highest.max(along);
-        }
-        min_width_mm = min_width_mm.min(highest - lowest);
-        max_width_mm = max_width_mm.max(highest - lowest);
+    for (hi, lo) in highest.iter().zip(&lowest) {
+        min_width_mm = min_width_mm.min(hi - lo);
+        max_width_mm = max_width_mm.max(hi - lo);
     }
     (min_width_mm, max_width_mm)
 }
@@ -426,5 +444,38 @@ mod tests {
             let r = (p[0] * p[0] + p[1] * p[1]).sqrt();
             assert!((r - r_true).abs() < 0.01, "r = {r}");
         }
+    }
+
+    /// The caliper widths of a tilted ellipse: 2b and 2a within the 2°
+    /// directions' reach, and bit for bit those of one direction at a time.
+    #[test]
+    fn caliper_widths_of_an_ellipse() {
+        let (a, b, tilt): (f64, f64, f64) = (4.0, 1.5, 0.3);
+        let nodes: Vec<[f64; 2]> = (0..100)
+            .map(|k| {
+                let t = 2.0 * PI * k as f64 / 100.0;
+                let (x, y) = (a * t.cos(), b * t.sin());
+                [
+                    x * tilt.cos() - y * tilt.sin() + 7.0,
+                    x * tilt.sin() + y * tilt.cos() - 2.0,
+                ]
+            })
+            .collect();
+        let (min_mm, max_mm) = caliper_of(&nodes);
+        assert!((min_mm - 2.0 * b).abs() < 0.02, "min {min_mm}");
+        assert!((max_mm - 2.0 * a).abs() < 0.02, "max {max_mm}");
+        let one_at_a_time = (0..90).fold((f64::INFINITY, 0f64), |(lo_w, hi_w), d| {
+            let angle = PI * d as f64 / 90.0;
+            let along = nodes
+                .iter()
+                .map(|n| n[0] * angle.cos() + n[1] * angle.sin());
+            let w = along.clone().fold(f64::NEG_INFINITY, f64::max)
+                - along.fold(f64::INFINITY, f64::min);
+            (lo_w.min(w), hi_w.max(w))
+        });
+        assert_eq!(
+            (min_mm.to_bits(), max_mm.to_bits()),
+            (one_at_a_time.0.to_bits(), one_at_a_time.1.to_bits())
+        );
     }
 }
