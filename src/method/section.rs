@@ -65,9 +65,13 @@ const WIDE_SEARCH_PX: usize = 8;
 /// Pixels on a side of those blocks.
 const SEED_BLOCK_PX: usize = 8;
 
-/// How far around a region pixel the region must reach for the pixel to
-/// be deep inside it ([`SectionSampler::is_deep`]), pixels.
-const DEEP_PX: usize = 2;
+/// How far above the iso-level the pixels around a deep pixel must lie
+/// ([`SectionSampler::is_deep`]), in the field's units (0..1): then no
+/// wall point lies within 5·10⁻⁴ pixel of them (a wall point's place
+/// between a region pixel and its neighbour outside is (here − iso) /
+/// (here − there), and the cubic's samples of a field in 0..1 lie within
+/// −0.5..1.5), some 10⁵ times the points' nudge before triangulation.
+const DEEP_MARGIN: f32 = 1e-3;
 
 impl SectionSampler {
     /// A grid of `pixel_mm` pixels covering `[-half_extent_mm, half_extent_mm]²`.
@@ -166,21 +170,46 @@ impl SectionSampler {
         self.seedless.iter().all(|&s| s)
     }
 
-    /// Whether the pixels within [`DEEP_PX`] (Chebyshev) of `cell` all
-    /// belong to the region grown last: no wall point lies within two
-    /// pixels of it, and every Delaunay triangle at it has its eight
-    /// neighbours for corners (their circumcircles hold no other pixel),
-    /// so that the alpha shape's outer boundary does not depend on it
-    /// (when α exceeds a pixel's half diagonal).
-    pub(crate) fn is_deep(&self, cell: usize) -> bool {
+    /// Whether `cell` and its eight neighbours all belong to the region
+    /// grown last, each at least [`DEEP_MARGIN`] above `iso`: a pixel
+    /// deep inside the region, which the alpha shape's outer boundary
+    /// does not depend on when α exceeds a pixel's half diagonal
+    /// (`Sectioner` leaves such pixels out of the triangulation: most of
+    /// its work). Why, for any set `D` of deep pixels left out at once:
+    /// - Every other point lies outside the closed 3 × 3 square around a
+    ///   deep pixel `p`: wall points sit on grid lines, on the way from a
+    ///   region pixel to a 4-neighbour outside, and the margin keeps them
+    ///   off the square's pixels. So the triangles at `p` lie in the four
+    ///   pixel squares around it (the circles through three corners of
+    ///   such a square reach the grid lines only inside the 3 × 3 square):
+    ///   circumradius a half diagonal, kept.
+    /// - Left out, `D` leaves a cavity, the union of those triangles,
+    ///   triangulated anew; every triangle outside it stays (its empty
+    ///   circle stays empty). Each edge of the cavity joins two of the
+    ///   square's pixels: a square's diagonal, with the square's other
+    ///   half beyond it, or a side, beyond which the next point along the
+    ///   grid line (a pixel, wall or border point within one pixel) makes
+    ///   the triangle there no wider than a half diagonal either: the
+    ///   cavity is ringed by kept triangles.
+    /// - None of the square's pixels is on the outer boundary (a triangle
+    ///   there wider than α would need an empty circle of radius > 1
+    ///   pixel through a pixel whose eight neighbours, and the next point
+    ///   beyond each side, are points).
+    ///
+    /// So whatever the cavity's new triangles are, they make at most holes
+    /// (loops turning clockwise) and islands inside the outer boundary,
+    /// which stays the same edge for edge (the sectioner's test checks it
+    /// to the bit).
+    pub(crate) fn is_deep(&self, cell: usize, iso: f64) -> bool {
         let (a, b) = (cell % self.side, cell / self.side);
-        if a < DEEP_PX || b < DEEP_PX || a + DEEP_PX >= self.side || b + DEEP_PX >= self.side {
+        if a == 0 || b == 0 || a + 1 >= self.side || b + 1 >= self.side {
             return false;
         }
-        (b - DEEP_PX..=b + DEEP_PX).all(|bb| {
-            self.in_region[bb * self.side + a - DEEP_PX..=bb * self.side + a + DEEP_PX]
-                .iter()
-                .all(|&r| r)
+        let floor = iso as f32 + DEEP_MARGIN;
+        (b - 1..=b + 1).all(|bb| {
+            let row = bb * self.side + a - 1..=bb * self.side + a + 1;
+            self.in_region[row.clone()].iter().all(|&r| r)
+                && self.values[row].iter().all(|&v| v >= floor)
         })
     }
 

@@ -37,6 +37,13 @@ pub struct PlaneContour {
 /// section is cut off like one leaving the slices.
 const BORDER_SHARE_MAX: (usize, usize) = (1, 3);
 
+/// The α (pixels) past which the region's deep pixels are left out of the
+/// alpha shape ([`SectionSampler::is_deep`]): a pixel's half diagonal
+/// (0.707) is what the outer boundary's independence of them needs, with
+/// a margin far above the points' nudge. (`contour.alpha_px` is at least
+/// 1.)
+const DEEP_ALPHA_MIN_PX: f64 = 0.75;
+
 /// Why a section gave no contour.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SectionFault {
@@ -70,8 +77,7 @@ pub struct Sectioner {
     /// Each of `points`' place among the region's pixels and wall points.
     keys: Vec<u32>,
     /// Whether the region's deep pixels are left out of the alpha shape:
-    /// where α exceeds a pixel (a pixel's half diagonal is what the
-    /// boundary's independence of them needs).
+    /// where α exceeds [`DEEP_ALPHA_MIN_PX`].
     leave_out_deep: bool,
     iso: f64,
     alpha_mm: f64,
@@ -110,7 +116,7 @@ impl Sectioner {
             region: Region::default(),
             points: Vec::new(),
             keys: Vec::new(),
-            leave_out_deep: cfg.contour.alpha_px > 1.0,
+            leave_out_deep: cfg.contour.alpha_px > DEEP_ALPHA_MIN_PX,
             iso: cfg.contour.iso_level,
             alpha_mm: cfg.contour.alpha_px * px,
             sigma_mm: correction_sigma_mm(cfg, spacing_mm),
@@ -247,7 +253,7 @@ impl Sectioner {
         self.keys.clear();
         let reg = &self.region;
         for (i, (p, &cell)) in reg.pixels_mm.iter().zip(&reg.cells).enumerate() {
-            if !(leave_out_deep && self.sampler.is_deep(cell)) {
+            if !(leave_out_deep && self.sampler.is_deep(cell, self.iso)) {
                 self.points.push(*p);
                 self.keys.push(i as u32);
             }
@@ -298,8 +304,10 @@ mod tests {
     use ndarray::Array3;
 
     /// A lumpy tube along z with a few pin-holes of tissue in it and beside
-    /// it: regions with wavy walls, holes and thin bridges.
-    fn lumpy_tube(sp: DVec3, n: usize) -> Field3 {
+    /// it: regions with wavy walls, holes and thin bridges; on the side
+    /// x > centre, the field no higher than `cap` (a plateau at the
+    /// iso-level puts wall points right beside region pixels).
+    fn lumpy_tube(sp: DVec3, n: usize, cap: f32) -> Field3 {
         let c = n as f64 * sp.x / 2.0;
         let data = Array3::from_shape_fn((n, n, n), |(k, j, i)| {
             let p = DVec3::new(i as f64, j as f64, k as f64) * sp;
@@ -309,7 +317,8 @@ mod tests {
             let wall = 3.0 + 0.6 * (3.0 * th + 0.4 * p.z).sin() + 0.25 * (7.0 * th - p.z).cos();
             let hole = ((i * 7 + j * 13 + k * 5) % 97 == 0) as u8 as f32;
             let tube = (1.0 / (1.0 + ((r - wall) / 0.3).exp())) as f32;
-            (tube - 0.8 * hole).max(0.0)
+            let v = (tube - 0.8 * hole).max(0.0);
+            if dx > 0.0 { v.min(cap) } else { v }
         });
         Field3 {
             data,
@@ -321,13 +330,18 @@ mod tests {
 
     /// Leaving out the region's deep pixels gives the outer boundary the
     /// whole region gives, to the bit: oblique sections of a lumpy tube,
-    /// three α.
+    /// whole and with a plateau at the iso-level, five α from the least
+    /// that leaves them out.
     #[test]
     fn the_deep_pixels_left_out_leave_the_outline_as_it_is() {
         let sp = DVec3::new(0.5, 0.5, 0.6);
-        let f = lumpy_tube(sp, 36);
         let (mut compared, mut left_out) = (0, 0);
-        for alpha_px in [1.2, 2.5, 4.0] {
+        let alphas_px = [DEEP_ALPHA_MIN_PX + 0.01, 1.0, 1.2, 2.5, 4.0];
+        let runs = [1.0, 0.5, 0.5005]
+            .map(|cap| (cap, lumpy_tube(sp, 36, cap)))
+            .into_iter()
+            .flat_map(|(cap, f)| alphas_px.map(|a| (cap, a, f.clone())));
+        for (cap, alpha_px, f) in runs {
             let mut cfg = Config::default();
             cfg.contour.alpha_px = alpha_px;
             let mut s = Sectioner::new(&cfg, sp);
@@ -357,13 +371,14 @@ mod tests {
                         .map(|v| v.iter().map(|p| p.map(f64::to_bits)).collect::<Vec<_>>())
                         .ok()
                 };
-                assert_eq!(bits(&whole), bits(&rim), "α {alpha_px} px, section {t}");
-                assert!(whole.is_ok(), "α {alpha_px} px, section {t}");
+                let at = format!("cap {cap}, α {alpha_px} px, section {t}");
+                assert_eq!(bits(&whole), bits(&rim), "{at}");
+                assert!(whole.is_ok(), "{at}");
                 compared += 1;
                 left_out += all.len() - part.len();
             }
         }
-        assert!(compared >= 60, "{compared} sections compared");
+        assert!(compared >= 300, "{compared} sections compared");
         assert!(left_out > 20 * compared, "{left_out} points left out");
     }
 }
