@@ -107,6 +107,21 @@ impl Tiles {
         }
     }
 
+    /// The values at `(i, j)` to `(i + 3, j)`, as [`Tiles::get`] reads
+    /// them, for a pixel of the image at most `TILE − 4` into its tile
+    /// (the four in one tile).
+    #[inline(always)]
+    pub(crate) fn run4(&self, i: usize, j: usize) -> [f32; 4] {
+        match self.slot[(j / TILE) * self.nx + i / TILE] {
+            0 => [0.0; 4],
+            s => {
+                let at = (s as usize - 1) * TILE_PX + (j % TILE) * TILE + i % TILE;
+                let r = &self.data[at..at + 4];
+                [r[0], r[1], r[2], r[3]]
+            }
+        }
+    }
+
     pub(crate) fn tile(&self, t: usize) -> Option<&[f32]> {
         match self.slot.get(t).copied().unwrap_or(0) {
             0 => None,

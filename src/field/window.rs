@@ -7,7 +7,7 @@
 use glam::DVec3;
 use std::collections::VecDeque;
 
-use crate::field::smoother::{Layer, Smoother, Tiles};
+use crate::field::smoother::{Layer, Smoother, TILE, Tiles};
 
 use crate::field::volume::{Field3, LumenField, NotReady};
 
@@ -395,8 +395,12 @@ impl SliceWindow {
 /// the same taps.
 fn tap_origin(v: f64, n: usize) -> (i64, f64) {
     let local = v.clamp(-0.5, (n - 1) as f64 + 0.5);
-    let f = local.floor();
-    (f as i64, local - f)
+    // the floor by truncation, one down for a negative non-integer: the
+    // same integer as `floor`, without its call into libm (the baseline
+    // x86-64 has no rounding instruction), once per axis and sample
+    let t = local as i64;
+    let f = if (t as f64) > local { t - 1 } else { t };
+    (f, local - f as f64)
 }
 
 impl SliceWindow {
@@ -489,14 +493,24 @@ impl LumenField for SliceWindow {
             [at(-1), at(0), at(1), at(2)]
         };
         let (ti, tj) = (taps(0), taps(1));
+        // the four columns in one tile, none clamped (most samples): each
+        // row read as one run, with no check per row
+        let i0 = base[0] - 1;
+        let run = i0 >= 0 && i0 as usize + 3 < self.width && (i0 as usize) % TILE <= TILE - 4;
+        let first = self.finals.front().map_or(0, |l| l.k);
         let mut acc = 0.0;
         for (k, wk) in taps(2).into_iter().zip(wz) {
-            let Some(layer) = self.layer(k) else {
+            let Some(layer) = k.checked_sub(first).and_then(|at| self.finals.get(at)) else {
                 // dropped from the window: no data there any more
                 return Ok(f64::NAN);
             };
+            let layer = &layer.rect;
             for (j, wj) in tj.into_iter().zip(wy) {
-                let row = layer.get4(ti, j);
+                let row = if run {
+                    layer.run4(i0 as usize, j)
+                } else {
+                    layer.get4(ti, j)
+                };
                 let mut line = 0.0;
                 for (v, wi) in row.into_iter().zip(wx) {
                     line += wi * v as f64;
