@@ -238,6 +238,25 @@ impl Ghosted {
         out
     }
 
+    /// Sets every ghost (face, edge and corner) of `u` to 0, the box's
+    /// voxels left as they are.
+    #[inline(always)]
+    fn zero_ghosts(self, u: &mut [f32]) {
+        let [nx, ny, nz] = self.d;
+        let (row, plane) = self.strides();
+        u[..plane].fill(0.0);
+        u[(nz + 1) * plane..].fill(0.0);
+        for k in 1..=nz {
+            let p = &mut u[k * plane..(k + 1) * plane];
+            p[..row].fill(0.0);
+            p[(ny + 1) * row..].fill(0.0);
+            for j in 1..=ny {
+                p[j * row] = 0.0;
+                p[j * row + nx + 1] = 0.0;
+            }
+        }
+    }
+
     /// Sets every face ghost to the voxel inside it (the step reads no
     /// edge or corner ghost).
     #[inline(always)]
@@ -341,9 +360,10 @@ fn step_reference(
 /// of one study share one scale, which the warm start needs), or by the
 /// box's own maximum.
 #[inline(always)]
-fn edge_map(s: &[f32], d: [usize; 3], h: DVec3, sigma_mm: Option<f64>) -> Vec<f32> {
+fn edge_map(s: &[f32], d: [usize; 3], h: DVec3, sigma_mm: Option<f64>, f: &mut Vec<f32>) {
     let nx = d[0];
-    let mut f = vec![0f32; s.len()];
+    // every voxel is written below: what a reused buffer held is not read
+    f.resize(s.len(), 0.0);
     let mut g = [vec![0f32; nx], vec![0f32; nx], vec![0f32; nx]];
     for k in 0..d[2] {
         for j in 0..d[1] {
@@ -362,7 +382,6 @@ fn edge_map(s: &[f32], d: [usize; 3], h: DVec3, sigma_mm: Option<f64>) -> Vec<f3
     if fmax > 0.0 {
         f.iter_mut().for_each(|x| *x = (*x / fmax).min(1.0));
     }
-    f
 }
 
 /// Copies the field `warm` (over another box of the same study) into `cur`
@@ -456,12 +475,51 @@ pub fn compute(lumen: &Field3, cfg: &GvfConfig) -> GvfField {
     compute_from(lumen, cfg, cfg.iterations, None, None)
 }
 
+/// The buffers a box's GVF is worked out in, kept from box to box by the
+/// tracker: the boxes along a tube are about one size, so a box then
+/// needs no allocation and no clearing but of its ghosts (at 5,600 voxels
+/// a box, the fresh zeroed buffers had cost a third of the work of the
+/// iterations). What a buffer held before is never read: each is written
+/// whole before use.
+#[derive(Debug, Default)]
+pub struct GvfScratch {
+    /// The edge map `f`, box layout.
+    edge: Vec<f32>,
+    /// ∇f, ghosted layout (ghosts 0).
+    g: [Vec<f32>; 3],
+    /// |∇f|², ghosted layout.
+    b: Vec<f32>,
+    /// The field being iterated and the next step's, ghosted layout.
+    cur: [Vec<f32>; 3],
+    next: [Vec<f32>; 3],
+}
+
 /// The GVF with `iterations` steps, warm-started from `warm` (a field over
 /// another box of the same study) where the boxes overlap, and from ∇f
 /// elsewhere: the incremental update as the region of interest moves.
 /// `sigma_mm`, the smoothing of the field, fixes the edge map's scale (one
 /// for every box of a study); `None` scales each box by its own maximum.
 pub fn compute_from(
+    lumen: &Field3,
+    cfg: &GvfConfig,
+    iterations: u32,
+    warm: Option<&GvfField>,
+    sigma_mm: Option<f64>,
+) -> GvfField {
+    compute_in(
+        &mut GvfScratch::default(),
+        lumen,
+        cfg,
+        iterations,
+        warm,
+        sigma_mm,
+    )
+}
+
+/// [`compute_from`] in the buffers of `scratch` (the same field, bit for
+/// bit, whatever they held).
+pub fn compute_in(
+    scratch: &mut GvfScratch,
     lumen: &Field3,
     cfg: &GvfConfig,
     iterations: u32,
@@ -479,9 +537,9 @@ pub fn compute_from(
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above), the only thing
         // `compute_from_avx2` requires beyond what the portable build does.
-        return unsafe { compute_from_avx2(run) };
+        return unsafe { compute_from_avx2(run, scratch) };
     }
-    compute_box(run)
+    compute_box(run, scratch)
 }
 
 /// The arguments of [`compute_from`], for its compilations.
@@ -499,13 +557,13 @@ struct BoxRun<'a> {
 /// (no fused multiply-add), so bit for bit the same field.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn compute_from_avx2(run: BoxRun) -> GvfField {
-    compute_box(run)
+unsafe fn compute_from_avx2(run: BoxRun, scratch: &mut GvfScratch) -> GvfField {
+    compute_box(run, scratch)
 }
 
 /// The body of [`compute_from`], inlined into each of its compilations.
 #[inline(always)]
-fn compute_box(run: BoxRun) -> GvfField {
+fn compute_box(run: BoxRun, scratch: &mut GvfScratch) -> GvfField {
     let BoxRun {
         lumen,
         cfg,
@@ -513,6 +571,13 @@ fn compute_box(run: BoxRun) -> GvfField {
         warm,
         sigma_mm,
     } = run;
+    let GvfScratch {
+        edge: f,
+        g: gp,
+        b: bp,
+        cur,
+        next,
+    } = scratch;
     let d = lumen.dims();
     let h = lumen.spacing_mm;
     let copied: Vec<f32>;
@@ -523,17 +588,22 @@ fn compute_box(run: BoxRun) -> GvfField {
             &copied
         }
     };
-    let f = edge_map(s, d, h, sigma_mm);
+    edge_map(s, d, h, sigma_mm, f);
     // ∇f and |∇f|² straight into the ghosted layout of the iteration (the
-    // ghosts of both stay 0: no box voxel's step reads them)
+    // ghosts of ∇f are 0, so its largest square is the box voxels'; no box
+    // voxel's step reads a ghost of either)
     let layout = Ghosted { d };
-    let mut gp = [0; 3].map(|_| vec![0f32; layout.len()]);
-    gradient_into(&f, d, h, &mut gp, |j, k| layout.at(0, j, k));
-    let mut bp = vec![0f32; layout.len()];
+    let len = layout.len();
+    for g in gp.iter_mut() {
+        g.resize(len, 0.0);
+        layout.zero_ghosts(g);
+    }
+    gradient_into(f, d, h, gp, |j, k| layout.at(0, j, k));
+    bp.resize(len, 0.0);
     for (((b, x), y), z) in bp.iter_mut().zip(&gp[0]).zip(&gp[1]).zip(&gp[2]) {
         *b = x * x + y * y + z * z;
     }
-    let bmax = largest(&bp) as f64;
+    let bmax = largest(bp) as f64;
     let inv_h2 = [1.0 / (h.x * h.x), 1.0 / (h.y * h.y), 1.0 / (h.z * h.z)];
     let diffusion_bound = 1.0 / (2.0 * cfg.mu * (inv_h2[0] + inv_h2[1] + inv_h2[2]));
     let reaction_bound = if bmax > 0.0 {
@@ -542,14 +612,21 @@ fn compute_box(run: BoxRun) -> GvfField {
         f64::INFINITY
     };
     let dt = cfg.time_step_fraction * diffusion_bound.min(reaction_bound);
-    let mut cur = gp.clone();
-    if let Some(w) = warm {
-        warm_start(&mut cur, lumen, w, |i, j, k| layout.at(i, j, k));
+    for (c, g) in cur.iter_mut().zip(gp.iter()) {
+        c.clear();
+        c.extend_from_slice(g);
     }
-    for c in &mut cur {
+    if let Some(w) = warm {
+        warm_start(cur, lumen, w, |i, j, k| layout.at(i, j, k));
+    }
+    for c in cur.iter_mut() {
         layout.refresh(c);
     }
-    let mut next = [0; 3].map(|_| vec![0f32; layout.len()]);
+    // every element of a step's output is written (the box's planes whole,
+    // then the two ghost planes): what `next` held is not read
+    for n in next.iter_mut() {
+        n.resize(len, 0.0);
+    }
     let (mu_dt, cx, cy, cz) = (
         (cfg.mu * dt) as f32,
         inv_h2[0] as f32,
@@ -564,19 +641,20 @@ fn compute_box(run: BoxRun) -> GvfField {
         cz,
         dt: dtf,
     };
+    let (mut cur, mut next) = (cur, next);
     for _ in 0..iterations {
         for comp in 0..3 {
             let input = StepInput {
                 u: &cur[comp],
                 g: &gp[comp],
-                b: &bp,
+                b: bp,
                 layout,
             };
             step(input, coef, &mut next[comp]);
         }
         std::mem::swap(&mut cur, &mut next);
     }
-    let cur = cur.map(|c| layout.unpad(&c));
+    let cur = [0, 1, 2].map(|c| layout.unpad(&cur[c]));
     let max_mag = largest_norm2(&cur).sqrt();
     let shape = (d[2], d[1], d[0]);
     let [cu, cv, cw] = cur;
@@ -854,7 +932,7 @@ mod tests {
             };
             let (dispatched, portable) = (
                 compute_from(lumen, &cfg, iterations, warm, Some(0.6)),
-                compute_box(run),
+                compute_box(run, &mut GvfScratch::default()),
             );
             for (x, y) in [
                 (&dispatched.u, &portable.u),
@@ -869,6 +947,60 @@ mod tests {
                 dispatched.max_magnitude.to_bits(),
                 portable.max_magnitude.to_bits()
             );
+        }
+    }
+
+    /// One scratch through boxes of several sizes and fields, warm and
+    /// cold, gives each box the field fresh buffers give, bit for bit:
+    /// what the buffers held before is never read.
+    #[test]
+    fn a_reused_scratch_gives_what_fresh_buffers_give() {
+        let sp = DVec3::new(0.6, 0.7, 1.1);
+        let (nx, ny, nz) = (21, 19, 13);
+        let mut full = Array3::<f32>::zeros((nz, ny, nx));
+        for ((k, j, i), v) in full.indexed_iter_mut() {
+            let p = DVec3::new(i as f64 - 9.3, j as f64 - 8.1, k as f64 - 5.7) * sp;
+            *v = (p.x * p.x / 16.0 + p.y * p.y / 9.0 + p.z * p.z / 30.0 <= 1.0) as u8 as f32;
+        }
+        // unblurred: a sharper edge map, whose gradients left in the
+        // buffers exceed the blurred boxes' own (and a small μ, so that
+        // the largest |∇f|² sets the time step)
+        let sharp = full.clone();
+        gaussian_blur(&mut full, sp, 0.6);
+        let cfg = GvfConfig {
+            mu: 0.02,
+            iterations: 30,
+            warm_iterations: 8,
+            time_step_fraction: 0.9,
+        };
+        let mut scratch = GvfScratch::default();
+        let mut last: Option<GvfField> = None;
+        let bits = |g: &GvfField| {
+            [&g.u, &g.v, &g.w].map(|f| f.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+        };
+        // largest first, so that later boxes run in buffers holding more
+        for (k0, n, study) in [
+            (0, 13, &sharp),
+            (2, 7, &full),
+            (1, 11, &full),
+            (3, 5, &sharp),
+            (0, 13, &full),
+        ] {
+            let lumen = slab(study, sp, k0, n);
+            let iterations = if last.is_some() { 8 } else { 30 };
+            let fresh = compute_from(&lumen, &cfg, iterations, last.as_ref(), Some(0.6));
+            let reused = compute_in(
+                &mut scratch,
+                &lumen,
+                &cfg,
+                iterations,
+                last.as_ref(),
+                Some(0.6),
+            );
+            assert_eq!(bits(&fresh), bits(&reused), "box {k0}+{n}");
+            assert_eq!(fresh.time_step.to_bits(), reused.time_step.to_bits());
+            assert!(fresh.max_magnitude > 0.0);
+            last = Some(reused);
         }
     }
 

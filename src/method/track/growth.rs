@@ -180,7 +180,8 @@ impl Tracker {
         } else {
             self.cfg.gvf.iterations
         };
-        let field = gvf::compute_from(
+        let field = gvf::compute_in(
+            &mut self.gvf_scratch,
             &field_box,
             &self.cfg.gvf,
             iterations,

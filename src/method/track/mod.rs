@@ -134,6 +134,8 @@ pub struct Tracker {
     chain: RingChain,
     /// The last GVF box: the warm start of the next.
     last_gvf: Option<gvf::GvfField>,
+    /// The GVF's buffers, kept from box to box.
+    gvf_scratch: gvf::GvfScratch,
     pub stats: TrackStats,
     /// Why the tracking stopped, once it has.
     why_ended: Option<String>,
@@ -199,6 +201,7 @@ impl Tracker {
             radius_mm: 3.0,
             chain: RingChain::default(),
             last_gvf: None,
+            gvf_scratch: gvf::GvfScratch::default(),
             stats: TrackStats::default(),
             why_ended: None,
             ended_at_edge: false,
