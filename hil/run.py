@@ -37,6 +37,9 @@ BIN = Path(os.environ.get("LUMENMESH") or
 PACE_KEPT = 0.97
 # How often the watch process's VmRSS is sampled, s.
 RSS_SAMPLE_S = 0.1
+# A scenario during which the hypervisor took at least this share of the
+# cores' time (steal) gets a warning beside its verdict, %.
+STEAL_WARN_PCT = 5.0
 
 
 def pinned(cmd):
@@ -187,6 +190,30 @@ def completeness(sc, rep, live, out, sim_written):
             "problems": problems}
 
 
+def cpu_times():
+    """The machine's aggregate CPU times from /proc/stat's `cpu` line (user,
+    nice, system, idle, iowait, irq, softirq, steal, in clock ticks), or
+    None where there is no /proc/stat."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if not fields or fields[0] != "cpu" or len(fields) < 9:
+        return None
+    return [int(x) for x in fields[1:9]]
+
+
+def steal_pct(before, after):
+    """The share of the cores' time the hypervisor gave to other guests
+    between two `cpu_times()` (the `st` column of vmstat), in %."""
+    if before is None or after is None:
+        return None
+    d = [b - a for a, b in zip(before, after)]
+    total = sum(d)
+    return 100.0 * d[7] / total if total > 0 else None
+
+
 def free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -274,6 +301,7 @@ def run_scenario(sc, out_root, rate=None, keep=False):
     watch = subprocess.Popen(pinned([str(BIN), "watch", str(live), "--out", str(out)] + cfg),
                              stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
+    cpu0 = cpu_times()
     side, side_stop, igtl_counts, scrapes, shot = [], threading.Event(), {}, [], [None]
     if viewer:
         side.append(threading.Thread(target=igtl_reader, args=(igtl_port, igtl_counts, side_stop), daemon=True))
@@ -303,6 +331,7 @@ def run_scenario(sc, out_root, rate=None, keep=False):
         for t in side:
             t.join(timeout=70)
     wall = time.monotonic() - t0
+    host_steal = steal_pct(cpu0, cpu_times())
     if watch.returncode != 0 or sim.returncode != 0:
         raise RuntimeError(f"{name}: watch exit {watch.returncode}, simulate exit {sim.returncode}\n{watch_err}\n{sim.stderr}")
     rep = json.loads((out / "report.json").read_text())
@@ -359,6 +388,7 @@ def run_scenario(sc, out_root, rate=None, keep=False):
         "complete": complete,
         "total_ms": rep["total_ms"],
         "wall_s": wall,
+        "host_steal_pct": host_steal,
         "simulator": sim_line,
         "viewer": {"igtl_messages": igtl_counts, "metrics_scrapes": len(scrapes), "live_page_png": shot[0],
                    "report": rep.get("viewer")} if viewer else None,
@@ -381,6 +411,15 @@ def run_scenario(sc, out_root, rate=None, keep=False):
     if not keep:
         shutil.rmtree(work, ignore_errors=True)
     return summary
+
+
+def warn_steal(s):
+    """Say so when the host took a noticeable share of the cores during a
+    scenario: its latency then tells of the host more than of watch."""
+    steal = s.get("host_steal_pct")
+    if steal is not None and steal >= STEAL_WARN_PCT:
+        print(f"{s['scenario']}: warning: the host took {steal:.0f} % of the cores' time during the run "
+              f"(steal, /proc/stat): its latency says more of the host than of watch", file=sys.stderr)
 
 
 def check(sc, s, done):
@@ -447,6 +486,7 @@ def main():
         lj.write_text(json.dumps(d, indent=1))
         failed |= bool(fails)
         print(json.dumps(s, indent=1))
+        warn_steal(s)
         print(f"{sc['name']}: {'PASS' if not fails else 'FAIL: ' + '; '.join(fails)}", file=sys.stderr)
     if args.max_pace:
         sc = tomllib.loads((ROOT / "hil" / "scenarios" / "throughput_300.toml").read_text())
@@ -467,8 +507,10 @@ def main():
                 fails.append(f"watch finished the steady slices at {steady:.0f}/s, "
                              f"behind the {sim_rate:.0f}/s they arrived at")
             ok = not fails
+            steal = s.get("host_steal_pct")
             print(f"pace {rate}/s: p99 {s['latency_ms']['p99']:.1f} ms, simulator {sim_rate:.0f}/s, "
                   f"throughput {s['throughput_slices_per_s']:.0f}/s, steady mesh {steady:.0f}/s, "
+                  + (f"host steal {steal:.0f} %, " if steal is not None else "") +
                   f"{'holds' if ok else 'falls behind: ' + '; '.join(fails)}", file=sys.stderr)
             if not ok:
                 break
