@@ -456,6 +456,10 @@ def check(sc, s, done):
                          f"(max {exp['rss_slope_max_mib_per_1000_rings']})")
     if exp.get("complete"):
         fails += s["complete"]["problems"]
+    if sc.get("viewer") and sc.get("screenshot") and not (s["viewer"] or {}).get("live_page_png"):
+        browser = shutil.which("chromium") or shutil.which("chromium-browser")
+        fails.append("no live_page.png: " + (f"{browser} --headless --screenshot made none" if browser else
+                                             "no headless Chromium (`chromium`) on this machine"))
     return fails
 
 
