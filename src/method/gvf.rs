@@ -886,8 +886,19 @@ mod tests {
         }
     }
 
-    /// A box shifted along the tube, warm-started from the previous box,
-    /// agrees with a cold computation after a few iterations.
+    /// A 21 × 19 × 13 study (spacing `sp`) holding an off-centre
+    /// ellipsoid of semi-axes 4, 3 and √30 mm as 1, the rest 0: rows no
+    /// multiple of the eight lanes.
+    fn ellipsoid_mask(sp: DVec3) -> Array3<f32> {
+        let (nx, ny, nz) = (21, 19, 13);
+        let mut full = Array3::<f32>::zeros((nz, ny, nx));
+        for ((k, j, i), v) in full.indexed_iter_mut() {
+            let p = DVec3::new(i as f64 - 9.3, j as f64 - 8.1, k as f64 - 5.7) * sp;
+            *v = (p.x * p.x / 16.0 + p.y * p.y / 9.0 + p.z * p.z / 30.0 <= 1.0) as u8 as f32;
+        }
+        full
+    }
+
     /// Slices `k0..k0 + n` of the study `full` (spacing `sp`), as a box.
     fn slab(full: &Array3<f32>, sp: DVec3, k0: usize, n: usize) -> Field3 {
         let (nz, ny, nx) = full.dim();
@@ -905,12 +916,7 @@ mod tests {
     #[test]
     fn the_avx2_box_is_the_portable_box() {
         let sp = DVec3::new(0.6, 0.7, 1.1);
-        let (nx, ny, nz) = (21, 19, 13);
-        let mut full = Array3::<f32>::zeros((nz, ny, nx));
-        for ((k, j, i), v) in full.indexed_iter_mut() {
-            let p = DVec3::new(i as f64 - 9.3, j as f64 - 8.1, k as f64 - 5.7) * sp;
-            *v = (p.x * p.x / 16.0 + p.y * p.y / 9.0 + p.z * p.z / 30.0 <= 1.0) as u8 as f32;
-        }
+        let mut full = ellipsoid_mask(sp);
         gaussian_blur(&mut full, sp, 0.6);
         let field = |k0: usize, n: usize| slab(&full, sp, k0, n);
         let cfg = GvfConfig {
@@ -956,12 +962,7 @@ mod tests {
     #[test]
     fn a_reused_scratch_gives_what_fresh_buffers_give() {
         let sp = DVec3::new(0.6, 0.7, 1.1);
-        let (nx, ny, nz) = (21, 19, 13);
-        let mut full = Array3::<f32>::zeros((nz, ny, nx));
-        for ((k, j, i), v) in full.indexed_iter_mut() {
-            let p = DVec3::new(i as f64 - 9.3, j as f64 - 8.1, k as f64 - 5.7) * sp;
-            *v = (p.x * p.x / 16.0 + p.y * p.y / 9.0 + p.z * p.z / 30.0 <= 1.0) as u8 as f32;
-        }
+        let mut full = ellipsoid_mask(sp);
         // unblurred: a sharper edge map, whose gradients left in the
         // buffers exceed the blurred boxes' own (and a small μ, so that
         // the largest |∇f|² sets the time step)
@@ -1004,6 +1005,8 @@ mod tests {
         }
     }
 
+    /// A box shifted along the tube, warm-started from the previous box,
+    /// agrees with a cold computation after a few iterations.
     #[test]
     fn warm_start_from_a_shifted_box_matches_a_cold_start() {
         let sp = DVec3::new(0.5, 0.5, 1.0);
