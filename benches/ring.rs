@@ -38,8 +38,10 @@ fn bench(c: &mut Criterion) {
         b.iter(|| ring::check_crossing(&p0, &prev, &p1, &cur))
     });
     let flat: Vec<[f64; 2]> = cur.iter().map(|p| [p.x, p.y]).collect();
+    // as the sectioner measures them: the directions worked out once
+    let calipers = lumenmesh::contour::Calipers::default();
     c.bench_function("caliper_100_nodes", |b| {
-        b.iter(|| lumenmesh::contour::caliper_of(&flat))
+        b.iter(|| calipers.widths_mm(&flat))
     });
 }
 

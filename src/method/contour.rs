@@ -316,41 +316,60 @@ pub fn correct_smoothing_bias(ring: &mut [[f64; 2]], sigma_mm: f64, span: usize)
     }
 }
 
-/// Directions [`caliper_of`] measures the width along, 2° apart.
+/// Directions [`Calipers`] measures the width along, 2° apart.
 const CALIPER_DIRECTIONS: usize = 90;
 
-/// Min and max caliper width of a closed polygon (mm), over 90 directions.
-/// Each node is projected on all the directions at once (a loop over the
-/// directions, which vectorises), each direction's extremes kept as it
-/// goes: the same projections as one direction at a time, so the same
-/// widths.
-pub fn caliper_of(nodes: &[[f64; 2]]) -> (f64, f64) {
-    let mut cos = [0f64; CALIPER_DIRECTIONS];
-    let mut sin = [0f64; CALIPER_DIRECTIONS];
-    for (d, (c, s)) in cos.iter_mut().zip(&mut sin).enumerate() {
-        let angle = std::f64::consts::PI * d as f64 / CALIPER_DIRECTIONS as f64;
-        (*c, *s) = (angle.cos(), angle.sin());
-    }
-    let mut lowest = [f64::INFINITY; CALIPER_DIRECTIONS];
-    let mut highest = [f64::NEG_INFINITY; CALIPER_DIRECTIONS];
-    for node in nodes {
-        for d in 0..CALIPER_DIRECTIONS {
-            let along = node[0] * cos[d] + node[1] * sin[d];
-            lowest[d] = if along < lowest[d] { along } else { lowest[d] };
-            highest[d] = if along > highest[d] {
-                along
-            } else {
-                highest[d]
-            };
+/// The directions the caliper widths are measured along, worked out once
+/// (by whoever measures many contours: the sectioner makes one).
+#[derive(Debug, Clone)]
+pub struct Calipers {
+    cos: [f64; CALIPER_DIRECTIONS],
+    sin: [f64; CALIPER_DIRECTIONS],
+}
+
+impl Default for Calipers {
+    fn default() -> Self {
+        let mut cos = [0f64; CALIPER_DIRECTIONS];
+        let mut sin = [0f64; CALIPER_DIRECTIONS];
+        for (d, (c, s)) in cos.iter_mut().zip(&mut sin).enumerate() {
+            let angle = std::f64::consts::PI * d as f64 / CALIPER_DIRECTIONS as f64;
+            (*c, *s) = (angle.cos(), angle.sin());
         }
+        Calipers { cos, sin }
     }
-    let mut min_width_mm = f64::INFINITY;
-    let mut max_width_mm = 0f64;
-    for (hi, lo) in highest.iter().zip(&lowest) {
-        min_width_mm = min_width_mm.min(hi - lo);
-        max_width_mm = max_width_mm.max(hi - lo);
+}
+
+impl Calipers {
+    /// Min and max caliper width of a closed polygon (mm), over the 90
+    /// directions. Each node is projected on all the directions at once
+    /// (a loop over the directions, which vectorises), each direction's
+    /// extremes kept as it goes: the same projections as one direction at
+    /// a time, so the same widths.
+    pub fn widths_mm(&self, nodes: &[[f64; 2]]) -> (f64, f64) {
+        let (cos, sin) = (&self.cos, &self.sin);
+        let mut lowest = [f64::INFINITY; CALIPER_DIRECTIONS];
+        let mut highest = [f64::NEG_INFINITY; CALIPER_DIRECTIONS];
+        for node in nodes {
+            for d in 0..CALIPER_DIRECTIONS {
+                let along = node[0] * cos[d] + node[1] * sin[d];
+                // selects, not `f64::min`/`max` (whose NaN rule keeps the
+                // loop scalar): the same for the nodes' finite values
+                lowest[d] = if along < lowest[d] { along } else { lowest[d] };
+                highest[d] = if along > highest[d] {
+                    along
+                } else {
+                    highest[d]
+                };
+            }
+        }
+        let mut min_width_mm = f64::INFINITY;
+        let mut max_width_mm = 0f64;
+        for (hi, lo) in highest.iter().zip(&lowest) {
+            min_width_mm = min_width_mm.min(hi - lo);
+            max_width_mm = max_width_mm.max(hi - lo);
+        }
+        (min_width_mm, max_width_mm)
     }
-    (min_width_mm, max_width_mm)
 }
 
 #[cfg(test)]
@@ -461,7 +480,7 @@ mod tests {
                 ]
             })
             .collect();
-        let (min_mm, max_mm) = caliper_of(&nodes);
+        let (min_mm, max_mm) = Calipers::default().widths_mm(&nodes);
         assert!((min_mm - 2.0 * b).abs() < 0.02, "min {min_mm}");
         assert!((max_mm - 2.0 * a).abs() < 0.02, "max {max_mm}");
         let one_at_a_time = (0..90).fold((f64::INFINITY, 0f64), |(lo_w, hi_w), d| {

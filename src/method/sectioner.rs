@@ -24,7 +24,7 @@ pub struct PlaneContour {
     pub area_mm2: f64,
     pub perimeter_mm: f64,
     pub centroid: [f64; 2],
-    /// Min and max caliper width of the contour (mm, [`contour::caliper_of`]):
+    /// Min and max caliper width of the contour (mm, [`contour::Calipers`]):
     /// made with the contour, on the worker that made it.
     pub caliper_mm: (f64, f64),
     /// Closed along the image's side border: the lumen runs on past the
@@ -79,6 +79,8 @@ pub struct Sectioner {
     /// Whether the region's deep pixels are left out of the alpha shape:
     /// where α exceeds [`DEEP_ALPHA_MIN_PX`].
     leave_out_deep: bool,
+    /// The caliper widths' directions, worked out once.
+    calipers: contour::Calipers,
     iso: f64,
     alpha_mm: f64,
     sigma_mm: f64,
@@ -117,6 +119,7 @@ impl Sectioner {
             points: Vec::new(),
             keys: Vec::new(),
             leave_out_deep: cfg.contour.alpha_px > DEEP_ALPHA_MIN_PX,
+            calipers: contour::Calipers::default(),
             iso: cfg.contour.iso_level,
             alpha_mm: cfg.contour.alpha_px * px,
             sigma_mm: correction_sigma_mm(cfg, spacing_mm),
@@ -290,7 +293,7 @@ impl Sectioner {
             area_mm2: contour::signed_area(&nodes),
             perimeter_mm: contour::perimeter(&nodes),
             centroid: contour::centroid(&nodes),
-            caliper_mm: contour::caliper_of(&nodes),
+            caliper_mm: self.calipers.widths_mm(&nodes),
             nodes,
             cut_by_border: border,
         })
