@@ -497,14 +497,12 @@ impl LumenField for SliceWindow {
         // row read as one run, with no check per row
         let i0 = base[0] - 1;
         let run = i0 >= 0 && i0 as usize + 3 < self.width && (i0 as usize) % TILE <= TILE - 4;
-        let first = self.finals.front().map_or(0, |l| l.k);
         let mut acc = 0.0;
         for (k, wk) in taps(2).into_iter().zip(wz) {
-            let Some(layer) = k.checked_sub(first).and_then(|at| self.finals.get(at)) else {
+            let Some(layer) = self.layer(k) else {
                 // dropped from the window: no data there any more
                 return Ok(f64::NAN);
             };
-            let layer = &layer.rect;
             for (j, wj) in tj.into_iter().zip(wy) {
                 let row = if run {
                     layer.run4(i0 as usize, j)
