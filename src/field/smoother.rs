@@ -18,6 +18,14 @@ use crate::core::membership::{FULL, HALF};
 pub(crate) const TILE: usize = 16;
 pub(crate) const TILE_PX: usize = TILE * TILE;
 
+/// Where pixel `(i, j)` of the image lies in [`Tiles`]' data when its tile
+/// is in slot `s` (1 + the tile's place in the data, as `Tiles::slot`
+/// holds it).
+#[inline(always)]
+fn in_slot(s: u32, i: usize, j: usize) -> usize {
+    (s as usize - 1) * TILE_PX + (j % TILE) * TILE + i % TILE
+}
+
 /// One smoothed slice, as tiles; values in absent tiles are 0.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Tiles {
@@ -48,7 +56,7 @@ impl Tiles {
         }
         match self.slot[tj * self.nx + ti] {
             0 => 0.0,
-            s => self.data[(s as usize - 1) * TILE_PX + (j % TILE) * TILE + i % TILE],
+            s => self.data[in_slot(s, i, j)],
         }
     }
 
@@ -70,7 +78,7 @@ impl Tiles {
             match slot {
                 0 => here.fill(0.0),
                 s => {
-                    let at = (s as usize - 1) * TILE_PX + (j % TILE) * TILE + i % TILE;
+                    let at = in_slot(s, i, j);
                     here.copy_from_slice(&self.data[at..at + run]);
                 }
             }
@@ -96,7 +104,7 @@ impl Tiles {
         match self.slot[tj * self.nx + ti] {
             0 => [0.0; 4],
             s => {
-                let row = &self.data[(s as usize - 1) * TILE_PX + (j % TILE) * TILE..][..TILE];
+                let row = &self.data[in_slot(s, 0, j)..][..TILE];
                 [
                     row[i[0] % TILE],
                     row[i[1] % TILE],
@@ -115,7 +123,7 @@ impl Tiles {
         match self.slot[(j / TILE) * self.nx + i / TILE] {
             0 => [0.0; 4],
             s => {
-                let at = (s as usize - 1) * TILE_PX + (j % TILE) * TILE + i % TILE;
+                let at = in_slot(s, i, j);
                 let r = &self.data[at..at + 4];
                 [r[0], r[1], r[2], r[3]]
             }
