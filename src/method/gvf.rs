@@ -901,11 +901,21 @@ mod tests {
 
     /// Slices `k0..k0 + n` of the study `full` (spacing `sp`), as a box.
     fn slab(full: &Array3<f32>, sp: DVec3, k0: usize, n: usize) -> Field3 {
+        let (_, ny, nx) = full.dim();
+        sub_box(full, sp, [0, 0, k0], [nx, ny, n])
+    }
+
+    /// The box of `n` voxels (x, y, z) from voxel `lo` of the study `full`
+    /// (spacing `sp`).
+    fn sub_box(full: &Array3<f32>, sp: DVec3, lo: [usize; 3], n: [usize; 3]) -> Field3 {
         let (nz, ny, nx) = full.dim();
+        let [i0, j0, k0] = lo;
         Field3 {
-            data: full.slice(ndarray::s![k0..k0 + n, .., ..]).to_owned(),
+            data: full
+                .slice(ndarray::s![k0..k0 + n[2], j0..j0 + n[1], i0..i0 + n[0]])
+                .to_owned(),
             spacing_mm: sp,
-            origin: [0, 0, k0],
+            origin: lo,
             study_dims: [nx, ny, nz],
         }
     }
@@ -979,15 +989,17 @@ mod tests {
         let bits = |g: &GvfField| {
             [&g.u, &g.v, &g.w].map(|f| f.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
         };
-        // largest first, so that later boxes run in buffers holding more
-        for (k0, n, study) in [
-            (0, 13, &sharp),
-            (2, 7, &full),
-            (1, 11, &full),
-            (3, 5, &sharp),
-            (0, 13, &full),
+        // largest first, so that later boxes run in buffers holding more;
+        // each of another size on every axis (as the tracker's boxes are),
+        // so that the ghosts of one layout are voxels of the last one
+        for (lo, n, study) in [
+            ([0, 0, 0], [21, 19, 13], &sharp),
+            ([3, 2, 2], [12, 15, 7], &full),
+            ([1, 4, 1], [19, 9, 11], &full),
+            ([5, 1, 3], [9, 17, 5], &sharp),
+            ([0, 0, 0], [21, 19, 13], &full),
         ] {
-            let lumen = slab(study, sp, k0, n);
+            let lumen = sub_box(study, sp, lo, n);
             let iterations = if last.is_some() { 8 } else { 30 };
             let fresh = compute_from(&lumen, &cfg, iterations, last.as_ref(), Some(0.6));
             let reused = compute_in(
@@ -998,7 +1010,7 @@ mod tests {
                 last.as_ref(),
                 Some(0.6),
             );
-            assert_eq!(bits(&fresh), bits(&reused), "box {k0}+{n}");
+            assert_eq!(bits(&fresh), bits(&reused), "box {n:?} at {lo:?}");
             assert_eq!(fresh.time_step.to_bits(), reused.time_step.to_bits());
             assert!(fresh.max_magnitude > 0.0);
             last = Some(reused);
