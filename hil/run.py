@@ -267,9 +267,14 @@ def scraper(port, scrapes, stop):
             pass
 
 
+def chromium():
+    """Headless Chromium's executable on this machine, or None."""
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
 def screenshot(port, path):
     """The live page in headless Chromium, if there is one."""
-    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    browser = chromium()
     if not browser:
         return None
     subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
@@ -457,7 +462,7 @@ def check(sc, s, done):
     if exp.get("complete"):
         fails += s["complete"]["problems"]
     if sc.get("viewer") and sc.get("screenshot") and not (s["viewer"] or {}).get("live_page_png"):
-        browser = shutil.which("chromium") or shutil.which("chromium-browser")
+        browser = chromium()
         fails.append("no live_page.png: " + (f"{browser} --headless --screenshot made none" if browser else
                                              "no headless Chromium (`chromium`) on this machine"))
     return fails
